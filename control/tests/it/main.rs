@@ -1,0 +1,12 @@
+//! Integration tests of the `control` crate, one module per area.
+
+mod controllers;
+mod hysteresis;
+mod identify;
+mod linear;
+mod margins;
+mod metrics;
+mod plants;
+mod qp;
+mod reference;
+mod scenario;

@@ -1,0 +1,2 @@
+//! The `piezolab` binary.
+fn main() {}
