@@ -1,1 +1,300 @@
-//! (filled below)
+//! Identification of Prandtl-Ishlinskii weights by linear least squares (000 §2.3.2).
+//!
+//! With the thresholds fixed (e.g. by [`crate::hysteresis::uniform_thresholds`]),
+//! eq. (3) of 000 is linear in the weights, so they solve `min ‖Φ q − y‖₂` where
+//! column `i` of `Φ` is the play operator `F_{r_i}[u]` over the record. The
+//! problem is solved by a Householder QR of `Φ` (columns scaled to unit norm)
+//! followed by an SVD of the small triangular factor, which also exposes
+//! collinear operators instead of returning meaningless weights.
+//!
+//! The same machinery fits the modified P-I model of 001 (eq. 3), whose
+//! polynomial terms are two more linear columns.
+
+use nalgebra::{DMatrix, DVector};
+use thiserror::Error;
+
+use crate::hysteresis::{
+    HysteresisError, ModifiedPrandtlIshlinskii, PrandtlIshlinskii, operator_matrix,
+};
+
+/// Why a least-squares identification failed.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum IdentifyError {
+    /// The thresholds are invalid.
+    #[error(transparent)]
+    Thresholds(#[from] HysteresisError),
+    /// Input and output records differ in length.
+    #[error(
+        "field `{field}`: length {got} is not allowed (allowed: equal to the input's length = {expected})"
+    )]
+    LengthMismatch {
+        /// The output record's name (`y` or `v`).
+        field: &'static str,
+        /// Its length.
+        got: usize,
+        /// The input record's length.
+        expected: usize,
+    },
+    /// Fewer samples than unknowns.
+    #[error(
+        "field `{field}`: {got} samples is not allowed (allowed: at least {needed}, one per unknown)"
+    )]
+    TooFewSamples {
+        /// The input record's name (`u` or `y`).
+        field: &'static str,
+        /// Samples given.
+        got: usize,
+        /// Unknowns to fit.
+        needed: usize,
+    },
+    /// A sample is NaN or infinite.
+    #[error("field `{field}`: sample {index} is not finite (allowed: any finite number)")]
+    NotFinite {
+        /// The record's name (`u`, `y` or `v`).
+        field: &'static str,
+        /// Index of the first bad sample.
+        index: usize,
+    },
+    /// The output never changes, so its range (the error scale) is zero.
+    #[error("field `{0}`: a constant record is not allowed (allowed: max({0}) - min({0}) > 0)")]
+    FlatOutput(&'static str),
+    /// Some regressor columns are linearly dependent over this input.
+    #[error(
+        "the regressor has rank {rank} of {columns}: {} are collinear over this input{}",
+        .collinear.join(", "),
+        idle_hint(.idle_operators)
+    )]
+    RankDeficient {
+        /// Numerical rank of the regressor.
+        rank: usize,
+        /// Number of columns (unknowns).
+        columns: usize,
+        /// The columns that take part in a linear dependence, e.g. `operator 10 (r = 4.5)`.
+        collinear: Vec<String>,
+        /// Operators (0-based) whose output never moves from zero over the input.
+        idle_operators: Vec<usize>,
+    },
+}
+
+fn idle_hint(idle: &[usize]) -> String {
+    if idle.is_empty() {
+        String::new()
+    } else {
+        let list: Vec<String> = idle.iter().map(|i| (i + 1).to_string()).collect();
+        format!(
+            " (operators {} never move: their thresholds are at or above the input's excursion)",
+            list.join(", ")
+        )
+    }
+}
+
+/// A fitted classical P-I model and its error on the identification record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PiFit {
+    /// The model with the least-squares weights.
+    pub model: PrandtlIshlinskii,
+    /// Eq. (30) of 000 applied to `y − H[u]`.
+    pub rmse: f64,
+    /// Eq. (31) of 000 applied to `y − H[u]`.
+    pub max_abs_error: f64,
+    /// `rmse` as a percentage of `max(y) − min(y)` (000 reports 0.42 %).
+    pub rmse_pct_of_range: f64,
+    /// `max_abs_error` as a percentage of `max(y) − min(y)` (000 reports 0.92 %).
+    pub max_pct_of_range: f64,
+}
+
+/// A fitted modified P-I model (001 eq. 3) and its error on the identification record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpiFit {
+    /// The model with the least-squares `a1`, `a2` and `p_i`.
+    pub model: ModifiedPrandtlIshlinskii,
+    /// RMS of `v − model[y]`.
+    pub rmse: f64,
+    /// Maximum of `|v − model[y]|`.
+    pub max_abs_error: f64,
+    /// `rmse` as a percentage of `max(v) − min(v)`.
+    pub rmse_pct_of_range: f64,
+    /// `max_abs_error` as a percentage of `max(v) − min(v)`.
+    pub max_pct_of_range: f64,
+}
+
+/// Checks an (input, output) record pair named `names` and returns the output's range.
+fn check_records(
+    u: &[f64],
+    y: &[f64],
+    unknowns: usize,
+    names: (&'static str, &'static str),
+) -> Result<f64, IdentifyError> {
+    if u.len() != y.len() {
+        return Err(IdentifyError::LengthMismatch {
+            field: names.1,
+            got: y.len(),
+            expected: u.len(),
+        });
+    }
+    if u.len() < unknowns {
+        return Err(IdentifyError::TooFewSamples {
+            field: names.0,
+            got: u.len(),
+            needed: unknowns,
+        });
+    }
+    for (field, v) in [(names.0, u), (names.1, y)] {
+        if let Some(index) = v.iter().position(|x| !x.is_finite()) {
+            return Err(IdentifyError::NotFinite { field, index });
+        }
+    }
+    let (lo, hi) = y
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    if hi - lo <= 0.0 {
+        return Err(IdentifyError::FlatOutput(names.1));
+    }
+    Ok(hi - lo)
+}
+
+/// Solves `min ‖phi x − target‖₂`, or names the dependent columns.
+///
+/// `names[j]` describes column `j`; `operator_offset` is the index of the first
+/// play-operator column (for the idle-operator hint).
+fn solve_columns(
+    mut phi: DMatrix<f64>,
+    target: &[f64],
+    names: &[String],
+    operator_offset: usize,
+) -> Result<Vec<f64>, IdentifyError> {
+    let (rows, cols) = phi.shape();
+    // Unit-norm columns make the rank decision independent of the signal's units.
+    let mut scale = vec![0.0; cols];
+    let mut idle = Vec::new();
+    for j in 0..cols {
+        let norm = phi.column(j).norm();
+        scale[j] = norm;
+        if norm > 0.0 {
+            phi.column_mut(j).unscale_mut(norm);
+        } else if j >= operator_offset {
+            idle.push(j - operator_offset);
+        }
+    }
+    let qr = phi.qr();
+    let mut rhs = DVector::from_column_slice(target);
+    qr.q_tr_mul(&mut rhs);
+    let r = qr.r();
+    let svd = r.svd(true, true);
+    let sigma = &svd.singular_values;
+    let sigma_max = sigma.max();
+    // The usual numerical-rank tolerance (as in LAPACK-based rank tests).
+    let tol = sigma_max * rows.max(cols) as f64 * f64::EPSILON;
+    let rank = sigma.iter().filter(|&&s| s > tol).count();
+    if rank < cols || !idle.is_empty() {
+        let v_t = svd.v_t.as_ref().expect("computed above");
+        let mut involved = vec![false; cols];
+        for (k, &s) in sigma.iter().enumerate() {
+            if s <= tol {
+                let row = v_t.row(k);
+                let peak = row.amax();
+                for j in 0..cols {
+                    if row[j].abs() > 1e-6 * peak {
+                        involved[j] = true;
+                    }
+                }
+            }
+        }
+        for &i in &idle {
+            involved[i + operator_offset] = true;
+        }
+        let collinear = (0..cols)
+            .filter(|&j| involved[j])
+            .map(|j| names[j].clone())
+            .collect();
+        return Err(IdentifyError::RankDeficient {
+            rank: rank.min(cols - idle.len()),
+            columns: cols,
+            collinear,
+            idle_operators: idle,
+        });
+    }
+    let top = rhs.rows(0, cols).into_owned();
+    let x = svd
+        .solve(&top, tol)
+        .expect("singular vectors were computed");
+    Ok((0..cols).map(|j| x[j] / scale[j]).collect())
+}
+
+fn operator_names(thresholds: &[f64]) -> Vec<String> {
+    thresholds
+        .iter()
+        .enumerate()
+        .map(|(i, r)| format!("operator {} (r = {r})", i + 1))
+        .collect()
+}
+
+fn error_stats(target: &[f64], fitted: &[f64], range: f64) -> (f64, f64, f64, f64) {
+    let mut sq = 0.0;
+    let mut max = 0.0f64;
+    for (t, f) in target.iter().zip(fitted) {
+        let e = t - f;
+        sq += e * e;
+        max = max.max(e.abs());
+    }
+    let rmse = (sq / target.len() as f64).sqrt();
+    (rmse, max, 100.0 * rmse / range, 100.0 * max / range)
+}
+
+/// Fits the weights `q_i` of a classical P-I model (000 eq. 3) to an input `u`
+/// and measured output `y`, with the thresholds given.
+///
+/// The model starts from the zero state at `u[0]`, as in eq. (1) of 000; pass a
+/// record that starts at rest (or trim it) and remove any sensor bias first.
+pub fn pi_least_squares(u: &[f64], y: &[f64], thresholds: &[f64]) -> Result<PiFit, IdentifyError> {
+    let phi = operator_matrix(thresholds, u)?;
+    let range = check_records(u, y, thresholds.len(), ("u", "y"))?;
+    let q = solve_columns(phi, y, &operator_names(thresholds), 0)?;
+    let model = PrandtlIshlinskii::new(thresholds.to_vec(), q)?;
+    let fitted = model.evaluate(u);
+    let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(y, &fitted, range);
+    Ok(PiFit {
+        model,
+        rmse,
+        max_abs_error,
+        rmse_pct_of_range,
+        max_pct_of_range,
+    })
+}
+
+/// Fits `a1`, `a2` and the weights `p_i` of the modified P-I model (001 eq. 3),
+/// `v = a1 y³ + a2 y + Σ p_i F_{r_i}[y]`, to a displacement record `y` and the
+/// command record `v`, with the thresholds given (001 eq. 18).
+///
+/// 001 identifies these parameters with a particle swarm; since the model is
+/// linear in them, least squares gives the global optimum directly.
+pub fn mpi_least_squares(
+    y: &[f64],
+    v: &[f64],
+    thresholds: &[f64],
+) -> Result<MpiFit, IdentifyError> {
+    let ops = operator_matrix(thresholds, y)?;
+    let n = thresholds.len();
+    let range = check_records(y, v, n + 2, ("y", "v"))?;
+    let mut phi = DMatrix::zeros(y.len(), n + 2);
+    for (k, &yk) in y.iter().enumerate() {
+        phi[(k, 0)] = yk * yk * yk;
+        phi[(k, 1)] = yk;
+    }
+    phi.columns_mut(2, n).copy_from(&ops);
+    let mut names = vec!["a1 (y^3)".to_string(), "a2 (y)".to_string()];
+    names.extend(operator_names(thresholds));
+    let x = solve_columns(phi, v, &names, 2)?;
+    let model = ModifiedPrandtlIshlinskii::new(x[0], x[1], thresholds.to_vec(), x[2..].to_vec())?;
+    let fitted = model.evaluate(y);
+    let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(v, &fitted, range);
+    Ok(MpiFit {
+        model,
+        rmse,
+        max_abs_error,
+        rmse_pct_of_range,
+        max_pct_of_range,
+    })
+}

@@ -1,1 +1,194 @@
-//! Tests: identify.
+//! Tests: least-squares identification of P-I weights (000 §2.3.2) and of the
+//! modified P-I parameters (001 eq. 3), on data simulated with known models.
+
+use control::hysteresis::{ModifiedPrandtlIshlinskii, PrandtlIshlinskii, uniform_thresholds};
+use control::identify::{IdentifyError, mpi_least_squares, pi_least_squares};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::f64::consts::PI;
+
+/// `u = 5 sin(0.2πt)` V, the identification input of 000, sampled at `fs_hz` for `dur_s`.
+fn ming_input(fs_hz: f64, dur_s: f64) -> Vec<f64> {
+    let n = (fs_hz * dur_s).round() as usize;
+    (0..=n)
+        .map(|k| 5.0 * (0.2 * PI * k as f64 / fs_hz).sin())
+        .collect()
+}
+
+#[test]
+fn recovers_table1_from_noise_free_data() {
+    let truth = PrandtlIshlinskii::ming2018_table1();
+    // 5 kHz for 10 s (the paper's sample rate over one period), then two periods at 100 Hz.
+    for (fs_hz, dur_s) in [(5000.0, 10.0), (100.0, 20.0)] {
+        let u = ming_input(fs_hz, dur_s);
+        let y = truth.evaluate(&u);
+        let r = uniform_thresholds(10, 5.0).unwrap();
+        let fit = pi_least_squares(&u, &y, &r).unwrap();
+        for (q, q0) in fit.model.weights().iter().zip(truth.weights()) {
+            assert!((q - q0).abs() < 1e-9, "fs {fs_hz}: {q} vs {q0}");
+        }
+        assert!(fit.rmse < 1e-10 && fit.max_abs_error < 1e-9);
+        assert!(fit.rmse_pct_of_range < 1e-8);
+    }
+}
+
+/// With white measurement noise of σ the residual RMS is σ·√((N − n)/N) in
+/// expectation; N = 20001 makes its relative spread ≈ 1/√(2N) = 0.5 %.
+#[test]
+fn noisy_fit_leaves_the_noise_as_residual() {
+    let truth = PrandtlIshlinskii::ming2018_table1();
+    let u = ming_input(1000.0, 20.0);
+    let sigma = 0.01;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let noise = Normal::new(0.0, sigma).unwrap();
+    let y: Vec<f64> = truth
+        .evaluate(&u)
+        .iter()
+        .map(|w| w + noise.sample(&mut rng))
+        .collect();
+    let fit = pi_least_squares(&u, &y, truth.thresholds()).unwrap();
+    let n = u.len() as f64;
+    let expected = sigma * ((n - 10.0) / n).sqrt();
+    assert!(
+        (fit.rmse - expected).abs() < 0.03 * expected,
+        "{} vs {expected}",
+        fit.rmse
+    );
+    let range =
+        y.iter().cloned().fold(f64::MIN, f64::max) - y.iter().cloned().fold(f64::MAX, f64::min);
+    assert!((fit.rmse_pct_of_range - 100.0 * fit.rmse / range).abs() < 1e-12);
+    assert!(fit.max_abs_error > 3.0 * sigma && fit.max_abs_error < 6.0 * sigma);
+    for (q, q0) in fit.model.weights().iter().zip(truth.weights()) {
+        assert!((q - q0).abs() < 0.01, "{q} vs {q0}");
+    }
+}
+
+#[test]
+fn idle_operators_are_named() {
+    // A non-negative input up to 5: thresholds 6 and 7 never move.
+    let u: Vec<f64> = (0..500)
+        .map(|k| 2.5 * (1.0 - (2.0 * PI * k as f64 / 250.0).cos()))
+        .collect();
+    let truth = PrandtlIshlinskii::new(vec![0.0, 1.0], vec![1.0, 0.5]).unwrap();
+    let y = truth.evaluate(&u);
+    let err = pi_least_squares(&u, &y, &[0.0, 1.0, 6.0, 7.0]).unwrap_err();
+    match &err {
+        IdentifyError::RankDeficient {
+            idle_operators,
+            collinear,
+            columns,
+            ..
+        } => {
+            assert_eq!(idle_operators, &vec![2, 3]);
+            assert_eq!(*columns, 4);
+            assert!(
+                collinear.iter().any(|c| c.contains("r = 6")),
+                "{collinear:?}"
+            );
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    let msg = err.to_string();
+    assert!(msg.contains("never move") && msg.contains("3, 4"), "{msg}");
+}
+
+#[test]
+fn collinear_operators_are_named() {
+    // u = 5 sin spans [-5, 5]: for r >= 10 an operator only tracks the running
+    // minimum of u, so thresholds 10.5 and 11 give identical columns.
+    let u = ming_input(100.0, 20.0);
+    let truth = PrandtlIshlinskii::ming2018_table1();
+    let y = truth.evaluate(&u);
+    let mut r = truth.thresholds().to_vec();
+    r.extend([10.5, 11.0]);
+    match pi_least_squares(&u, &y, &r).unwrap_err() {
+        IdentifyError::RankDeficient {
+            rank,
+            columns,
+            collinear,
+            idle_operators,
+        } => {
+            assert_eq!((rank, columns), (11, 12));
+            assert!(idle_operators.is_empty());
+            assert!(
+                collinear.iter().any(|c| c.contains("operator 11"))
+                    && collinear.iter().any(|c| c.contains("operator 12")),
+                "{collinear:?}"
+            );
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+}
+
+#[test]
+fn input_errors() {
+    let r = [0.0, 1.0];
+    assert_eq!(
+        pi_least_squares(&[0.0, 1.0, 2.0], &[0.0, 1.0], &r),
+        Err(IdentifyError::LengthMismatch {
+            field: "y",
+            got: 2,
+            expected: 3
+        })
+    );
+    assert_eq!(
+        pi_least_squares(&[1.0], &[1.0], &r),
+        Err(IdentifyError::TooFewSamples {
+            field: "u",
+            got: 1,
+            needed: 2
+        })
+    );
+    assert_eq!(
+        pi_least_squares(&[0.0, 1.0, f64::NAN], &[0.0, 1.0, 2.0], &r),
+        Err(IdentifyError::NotFinite {
+            field: "u",
+            index: 2
+        })
+    );
+    assert_eq!(
+        pi_least_squares(&[0.0, 1.0, 2.0], &[1.0; 3], &r),
+        Err(IdentifyError::FlatOutput("y"))
+    );
+    assert!(matches!(
+        pi_least_squares(&[0.0, 1.0, 2.0], &[0.0, 1.0, 2.0], &[1.0, 0.0]),
+        Err(IdentifyError::Thresholds(_))
+    ));
+}
+
+#[test]
+fn recovers_a_modified_pi_model() {
+    // A decaying multi-amplitude excitation (peaks 0.9, 0.7, 0.5, 0.3) so that
+    // inner loops are visited too.
+    let y: Vec<f64> = (0..4000)
+        .map(|k| {
+            let t = k as f64 / 1000.0;
+            0.5 * (1.0 - (2.0 * PI * t).cos()) * (1.0 - 0.2 * t)
+        })
+        .collect();
+    let r: Vec<f64> = (1..=8).map(|i| 0.1 * i as f64).collect();
+    let p = vec![0.9, 0.12, 0.08, 0.05, 0.04, 0.03, 0.02, 0.01];
+    let truth = ModifiedPrandtlIshlinskii::new(0.15, 0.3, r.clone(), p).unwrap();
+    let v = truth.evaluate(&y);
+    let fit = mpi_least_squares(&y, &v, &r).unwrap();
+    assert!((fit.model.a1() - 0.15).abs() < 1e-9);
+    assert!((fit.model.a2() - 0.3).abs() < 1e-9);
+    for (a, b) in fit.model.weights().iter().zip(truth.weights()) {
+        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+    }
+    assert!(fit.rmse < 1e-10);
+
+    // With 001 eq. 18's r_0 = 0 the first operator equals y itself, so it cannot
+    // be told apart from the a2 term: the fit refuses and names both.
+    let r0 = uniform_thresholds(8, 0.9).unwrap();
+    match mpi_least_squares(&y, &v, &r0).unwrap_err() {
+        IdentifyError::RankDeficient { collinear, .. } => {
+            assert_eq!(
+                collinear,
+                vec!["a2 (y)".to_string(), "operator 1 (r = 0)".to_string()]
+            );
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+}
