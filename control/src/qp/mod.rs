@@ -10,7 +10,7 @@ mod active_set;
 mod reference;
 
 pub use active_set::ActiveSetQp;
-pub use reference::solve_clarabel;
+pub use reference::{ClarabelReference, clarabel_reference, solve_clarabel};
 
 use thiserror::Error;
 
