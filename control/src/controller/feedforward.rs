@@ -1,0 +1,227 @@
+//! Hysteresis compensators used as input stages: the inverse multiplicative
+//! feedforward of 000 (eq 6) and the direct inverse of 001 (eq 3).
+//!
+//! Both sit between a controller's command and the actuator. [`HysteresisCompensator`]
+//! names either one as a concrete enum, so a loop holding an `Option` of it inlines.
+
+use thiserror::Error;
+
+use crate::hysteresis::{ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii};
+
+/// Why an [`InverseMultiplicativeFf`] was refused.
+#[derive(Debug, Error, Clone, Copy, PartialEq)]
+pub enum InverseMultiplicativeFfError {
+    /// A branch slope of the P-I model lies outside `[0, 2)`, so eq 6 would diverge.
+    #[error(
+        "field `weights`: q_1 + … + q_{count} = {sum} is not allowed (allowed: 0 <= every partial sum < 2; the iteration of 000 eq 6 diverges on a branch this steep or falling)"
+    )]
+    Slope {
+        /// How many weights (in threshold order) were summed.
+        count: usize,
+        /// Their sum, the model's slope on that branch.
+        sum: f64,
+    },
+}
+
+/// Eq. (6) of 000: `u(k) = v(k) + u(k−1) − H[u](k−1)`, `H` the classical P-I model of the plant.
+///
+/// With an exact model the hysteresis output follows the command, `h(k) ≈ v(k)`
+/// (eqs 13-16), with an error `(H' − 1)·(u(k) − u(k−1))` that shrinks with the
+/// sample period. Starts from `u(−1) = 0`, `H[u](−1) = 0` and zero operator outputs.
+///
+/// The recursion is a fixed-point iteration on `H[u] = v` whose error contracts
+/// by `1 − H'` per sample, `H'` the model's slope on the current branch (a partial
+/// sum of the weights in threshold order); [`InverseMultiplicativeFf::new`]
+/// refuses models with a slope outside `[0, 2)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InverseMultiplicativeFf {
+    model: PrandtlIshlinskii,
+    /// The model's operator outputs `F_{r_i}[u](k−1)`, stepped here rather than through
+    /// [`PrandtlIshlinskii::step`] so the hot loop uses plain compares (see [`play_finite`]).
+    w: Vec<f64>,
+    u_prev: f64,
+    h_prev: f64,
+}
+
+/// Eq. (2) of 000, `max(u − r, min(u, w))`, for finite arguments.
+///
+/// `f64::max`/`min` carry NaN handling that costs a compare-and-blend per call;
+/// the FF's inputs are finite (a NaN command would poison the loop either way), so
+/// plain compares give the same value and compile to one `minsd` and one `maxsd`.
+#[inline(always)]
+fn play_finite(u: f64, w: f64, r: f64) -> f64 {
+    let lo = u - r;
+    let m = if u < w { u } else { w };
+    if lo > m { lo } else { m }
+}
+
+impl InverseMultiplicativeFf {
+    /// A compensator holding `model` (the plant's P-I of 000 eq 3) at rest.
+    pub fn new(model: PrandtlIshlinskii) -> Result<Self, InverseMultiplicativeFfError> {
+        let mut sum = 0.0;
+        for (i, q) in model.weights().iter().enumerate() {
+            sum += q;
+            if !(0.0..2.0).contains(&sum) {
+                return Err(InverseMultiplicativeFfError::Slope { count: i + 1, sum });
+            }
+        }
+        let w = vec![0.0; model.len()];
+        Ok(Self {
+            model,
+            w,
+            u_prev: 0.0,
+            h_prev: 0.0,
+        })
+    }
+
+    /// The P-I model inside the compensator.
+    pub fn model(&self) -> &PrandtlIshlinskii {
+        &self.model
+    }
+
+    /// `H[u](k)` of the internal model after the last [`apply`](Self::apply).
+    pub fn model_output(&self) -> f64 {
+        self.h_prev
+    }
+
+    /// Returns the actuator input `u(k)` for the desired hysteresis output `v(k)`.
+    #[inline]
+    pub fn apply(&mut self, v: f64) -> f64 {
+        let u = v + self.u_prev - self.h_prev;
+        // Eq. (3) of 000 with two partial sums, which halves the add chain that the
+        // next sample's `u` waits for.
+        let (mut h0, mut h1) = (0.0, 0.0);
+        let r = self.model.thresholds();
+        let q = self.model.weights();
+        let mut pairs = self
+            .w
+            .chunks_exact_mut(2)
+            .zip(r.chunks_exact(2).zip(q.chunks_exact(2)));
+        for (w, (r, q)) in &mut pairs {
+            w[0] = play_finite(u, w[0], r[0]);
+            w[1] = play_finite(u, w[1], r[1]);
+            h0 += q[0] * w[0];
+            h1 += q[1] * w[1];
+        }
+        if self.w.len() % 2 == 1 {
+            let i = self.w.len() - 1;
+            self.w[i] = play_finite(u, self.w[i], r[i]);
+            h0 += q[i] * self.w[i];
+        }
+        self.h_prev = h0 + h1;
+        self.u_prev = u;
+        u
+    }
+
+    /// Returns to `u(−1) = 0`, `H[u](−1) = 0` and zero operator outputs.
+    pub fn reset(&mut self) {
+        self.w.fill(0.0);
+        self.u_prev = 0.0;
+        self.h_prev = 0.0;
+    }
+}
+
+/// Eq. (3) of 001: the modified P-I model evaluated on the desired displacement gives the voltage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DirectInverse {
+    model: ModifiedPrandtlIshlinskii,
+    state: PlayState,
+}
+
+impl DirectInverse {
+    /// A compensator holding the identified inverse `model` (001 eqs 1-3), at rest.
+    pub fn new(model: ModifiedPrandtlIshlinskii) -> Self {
+        let state = model.new_state();
+        Self { model, state }
+    }
+
+    /// The modified P-I model inside the compensator.
+    pub fn model(&self) -> &ModifiedPrandtlIshlinskii {
+        &self.model
+    }
+
+    /// Returns the actuator input `v(k)` for the desired displacement `y_d(k)`.
+    #[inline]
+    pub fn apply(&mut self, y_d: f64) -> f64 {
+        self.model.step(&mut self.state, y_d)
+    }
+
+    /// Returns the play operators to zero.
+    pub fn reset(&mut self) {
+        self.state.reset();
+    }
+}
+
+/// Either hysteresis compensator, as an input stage of a loop.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HysteresisCompensator {
+    /// 000's inverse multiplicative feedforward (eq 6).
+    InverseMultiplicative(InverseMultiplicativeFf),
+    /// 001's direct inverse (eq 3).
+    DirectInverse(DirectInverse),
+}
+
+impl HysteresisCompensator {
+    /// Turns the command into the actuator input.
+    #[inline]
+    pub fn apply(&mut self, command: f64) -> f64 {
+        match self {
+            Self::InverseMultiplicative(f) => f.apply(command),
+            Self::DirectInverse(f) => f.apply(command),
+        }
+    }
+
+    /// Returns the compensator to rest.
+    pub fn reset(&mut self) {
+        match self {
+            Self::InverseMultiplicative(f) => f.reset(),
+            Self::DirectInverse(f) => f.reset(),
+        }
+    }
+}
+
+impl From<InverseMultiplicativeFf> for HysteresisCompensator {
+    fn from(f: InverseMultiplicativeFf) -> Self {
+        Self::InverseMultiplicative(f)
+    }
+}
+
+impl From<DirectInverse> for HysteresisCompensator {
+    fn from(f: DirectInverse) -> Self {
+        Self::DirectInverse(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hysteresis::play;
+
+    /// The hot-loop operator and sum equal the hysteresis module's model on finite inputs.
+    #[test]
+    fn fast_operators_match_the_model() {
+        for u in [-3.0, -0.5, 0.0, 0.2, 1.0, 7.5] {
+            for w in [-2.0, 0.0, 0.3, 5.0] {
+                for r in [0.0, 0.5, 4.5] {
+                    assert_eq!(play_finite(u, w, r), play(u, w, r));
+                }
+            }
+        }
+        let h = PrandtlIshlinskii::ming2018_table1();
+        for n in [10, 9] {
+            let h = PrandtlIshlinskii::new(h.thresholds()[..n].to_vec(), h.weights()[..n].to_vec())
+                .unwrap();
+            let mut ff = InverseMultiplicativeFf::new(h.clone()).unwrap();
+            let mut s = h.new_state();
+            for k in 0..2000 {
+                let v = 4.0 + 4.0 * (0.01 * k as f64).sin() * (0.0007 * k as f64).cos();
+                let u = ff.apply(v);
+                let hk = h.step(&mut s, u);
+                assert!(
+                    (ff.model_output() - hk).abs() <= 1e-13 * (1.0 + hk.abs()),
+                    "n={n} k={k}"
+                );
+            }
+        }
+    }
+}

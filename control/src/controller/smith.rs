@@ -1,0 +1,67 @@
+//! Smith predictor around an inside-the-loop input shaper (001 eq 10, Fig. 7).
+//!
+//! With `C_s = P_m (1 − IS)` the correction `y_sp(k) = P_m[u_c](k) − P_m[u_s](k)`,
+//! `u_s = IS[u_c]`, is subtracted from the feedback (`e = r − y − y_sp`), so that for
+//! `P = P_m` the loop sees `P_m[u_c]`, the shaper's delay leaves the
+//! characteristic equation and `T = C·P/(1 + C·P)·IS` (001 eq 13).
+//!
+//! Both copies of the nominal model follow the closed-loop timing convention: the
+//! model output at sample `k` is `C x(k) + D·input(k−1)`, read before the new
+//! command is known, so the correction never forms an algebraic loop.
+
+use crate::linear::{DiscreteSs, SsState};
+
+/// Two copies of the nominal model `P_m`, one driven by `u_c` and one by `u_s = IS[u_c]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SmithPredictor {
+    model: DiscreteSs,
+    direct: SsState,
+    shaped: SsState,
+    uc_prev: f64,
+    us_prev: f64,
+}
+
+impl SmithPredictor {
+    /// A predictor for the nominal model `model` (the discretised `P_m` of 001 eq 19), at rest.
+    pub fn new(model: DiscreteSs) -> Self {
+        let direct = model.zero_state();
+        let shaped = model.zero_state();
+        Self {
+            model,
+            direct,
+            shaped,
+            uc_prev: 0.0,
+            us_prev: 0.0,
+        }
+    }
+
+    /// The nominal model.
+    pub fn model(&self) -> &DiscreteSs {
+        &self.model
+    }
+
+    /// `y_sp(k) = P_m[u_c](k) − P_m[u_s](k)`, from the inputs up to sample `k − 1`.
+    #[inline]
+    pub fn correction(&self) -> f64 {
+        let d = self.model.d();
+        (self.model.output_strict(&self.direct) + d * self.uc_prev)
+            - (self.model.output_strict(&self.shaped) + d * self.us_prev)
+    }
+
+    /// Feeds sample `k`'s controller output `u_c` and shaped command `u_s` to the two copies.
+    #[inline]
+    pub fn advance(&mut self, u_c: f64, u_s: f64) {
+        self.model.advance(&mut self.direct, u_c);
+        self.model.advance(&mut self.shaped, u_s);
+        self.uc_prev = u_c;
+        self.us_prev = u_s;
+    }
+
+    /// Returns both model copies to rest.
+    pub fn reset(&mut self) {
+        self.direct.x.fill(0.0);
+        self.shaped.x.fill(0.0);
+        self.uc_prev = 0.0;
+        self.us_prev = 0.0;
+    }
+}
