@@ -18,36 +18,12 @@ use control::controller::{
     Controller, HysteresisCompensator, IntegralCompensator, IntegralConfig,
     InverseMultiplicativeFf, Mpc, MpcConfig, MpcConstraints, MpcLoop, QpBackend,
 };
-use control::hysteresis::{PlayState, PrandtlIshlinskii};
-use control::linear::{DiscreteSs, SsState};
+use control::hysteresis::PrandtlIshlinskii;
+use control::plants;
+use control::scenario::{HammersteinPlant, Plant};
 use criterion::{Criterion, Throughput};
 
-const TS_S: f64 = 2e-4;
-
-/// 000 eq 4 with the first row of `Ad` repaired (stable, DC gain 0.84).
-fn ming_model() -> DiscreteSs {
-    let fix = [
-        -2.5926e-5, -5.1852e-5, -1.0370e-4, -1.0370e-4, -1.0370e-4, -2.5926e-5,
-    ];
-    let row0 = [3.236, -2.627, 1.401, -0.979, 0.4128, -0.321];
-    let mut a = vec![vec![0.0; 6]; 6];
-    for j in 0..6 {
-        a[0][j] = row0[j] + fix[j];
-    }
-    a[1][0] = 2.0;
-    a[2][1] = 2.0;
-    a[3][2] = 1.0;
-    a[4][3] = 1.0;
-    a[5][4] = 0.25;
-    DiscreteSs::new(
-        a,
-        vec![0.5, 0.0, 0.0, 0.0, 0.0, 0.0],
-        vec![0.001362, 0.1425, -0.113, 0.06919, -0.002594, -0.09873],
-        0.0,
-        TS_S,
-    )
-    .unwrap()
-}
+const TS_S: f64 = plants::MING2018_TS_S;
 
 /// Steps, a triangle raster and 000 eq 32 (f_max = 9 Hz, scaled to 0..11 µm, above the 8.4 µm reach).
 fn trajectory() -> Vec<f64> {
@@ -76,38 +52,9 @@ fn trajectory() -> Vec<f64> {
     r
 }
 
-/// Plant `[P-I →] G` under the closed-loop timing convention (y read before u is applied).
-struct Plant {
-    hyst: Option<(PrandtlIshlinskii, PlayState)>,
-    g: DiscreteSs,
-    s: SsState,
-}
-
-impl Plant {
-    fn new(hyst: Option<PrandtlIshlinskii>) -> Self {
-        let g = ming_model();
-        let s = g.zero_state();
-        Self {
-            hyst: hyst.map(|h| {
-                let st = h.new_state();
-                (h, st)
-            }),
-            g,
-            s,
-        }
-    }
-    #[inline]
-    fn output(&self) -> f64 {
-        self.g.output_strict(&self.s)
-    }
-    #[inline]
-    fn apply(&mut self, u: f64) {
-        let w = match &mut self.hyst {
-            Some((h, st)) => h.step(st, u),
-            None => u,
-        };
-        self.g.advance(&mut self.s, w);
-    }
+/// The stage as the scenario runner simulates it, `[P-I →] G` with the repaired 000 model.
+fn plant(hyst: Option<PrandtlIshlinskii>) -> HammersteinPlant {
+    HammersteinPlant::new(hyst, plants::ming2018_repaired())
 }
 
 fn constrained(backend: QpBackend) -> MpcLoop {
@@ -116,7 +63,7 @@ fn constrained(backend: QpBackend) -> MpcLoop {
         .unwrap()
         .with_backend(backend);
     MpcLoop::new(
-        Mpc::new(&ming_model(), cfg, Some(cons)).unwrap(),
+        Mpc::new(&plants::ming2018_repaired(), cfg, Some(cons)).unwrap(),
         None,
         None,
     )
@@ -131,7 +78,7 @@ fn ff_mpc_i() -> MpcLoop {
             .into();
     let i = IntegralCompensator::new(IntegralConfig::new(350.0, TS_S).unwrap());
     MpcLoop::new(
-        Mpc::new(&ming_model(), cfg, None).unwrap(),
+        Mpc::new(&plants::ming2018_repaired(), cfg, None).unwrap(),
         Some(i),
         Some(ff),
     )
@@ -141,7 +88,7 @@ fn ff_mpc_i() -> MpcLoop {
 /// One pass of the trajectory timing every step; returns (step times in µs, steps with an active bound, fallbacks, max iterations).
 fn timed_pass(ctrl: &mut MpcLoop, r: &[f64], times: &mut Vec<f64>) -> (usize, u64, usize) {
     ctrl.reset();
-    let mut plant = Plant::new(None);
+    let mut plant = plant(None);
     let mut win = [0.0; 5];
     let (mut active, mut max_iter) = (0, 0);
     let last = r.len() - 1;
@@ -149,7 +96,7 @@ fn timed_pass(ctrl: &mut MpcLoop, r: &[f64], times: &mut Vec<f64>) -> (usize, u6
         for (i, w) in win.iter_mut().enumerate() {
             *w = r[(k + i).min(last)];
         }
-        let y = plant.output();
+        let y = plant.measure();
         let t0 = Instant::now();
         let u = ctrl.step(black_box(&win), black_box(y));
         times.push(t0.elapsed().as_secs_f64() * 1e6);
@@ -199,7 +146,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("constrained_mpc");
     {
         let mut ctrl = constrained(QpBackend::ActiveSet);
-        let mut plant = Plant::new(None);
+        let mut plant = plant(None);
         let mut k = 0;
         let mut win = [0.0; 5];
         g.bench_function("active_set_step_in_closed_loop", |b| {
@@ -207,7 +154,7 @@ fn bench(c: &mut Criterion) {
                 for (i, w) in win.iter_mut().enumerate() {
                     *w = r[(k + i).min(last)];
                 }
-                let u = ctrl.step(&win, plant.output());
+                let u = ctrl.step(&win, plant.measure());
                 plant.apply(u);
                 k = if k == last { 0 } else { k + 1 };
             })
@@ -217,7 +164,7 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(BATCH as u64));
     {
         let mut ctrl = ff_mpc_i();
-        let mut plant = Plant::new(Some(PrandtlIshlinskii::ming2018_table1()));
+        let mut plant = plant(Some(PrandtlIshlinskii::ming2018_table1()));
         let mut k = 0;
         let mut win = [0.0; 5];
         g.bench_function("ff_mpc_i_closed_loop_sample_x10000", |b| {
@@ -226,7 +173,7 @@ fn bench(c: &mut Criterion) {
                     for (i, w) in win.iter_mut().enumerate() {
                         *w = r[(k + i).min(last)];
                     }
-                    let u = ctrl.step(&win, plant.output());
+                    let u = ctrl.step(&win, plant.measure());
                     plant.apply(u);
                     k = if k == last { 0 } else { k + 1 };
                 }

@@ -102,9 +102,14 @@ pub enum MpcLoopError {
 /// The MPC and the integral produce `v(k) = u_mpc(k) + u_i(k)`, the desired
 /// hysteresis output (eq 29); the compensator, if any, turns it into the
 /// actuator input `u(k)` (eq 6). The MPC's model copy is driven by `v`, the input
-/// of the linear part it models. With constraints, the bounds of eq 25 apply to `v`
-/// (the integral's current value is held over the horizon; the move bounds apply
-/// to the MPC's own moves).
+/// of the linear part it models. With constraints, the bounds of eq 25 apply to `v`,
+/// the input of the MPC's model (the integral's current value is held over the
+/// horizon; the move bounds apply to the MPC's own moves). With the feedforward the
+/// actuator voltage `u` differs from `v` by the hysteresis inversion, so bounds on
+/// the voltage itself belong to the actuator, not to eq 25. The integral has no
+/// anti-windup (000 has none): while `v` sits on a bound it keeps integrating, and
+/// a jump of `K_i·Ts·e` larger than `Δu_max` can make the QP infeasible, which the
+/// MPC then counts as a fallback.
 #[derive(Debug, Clone)]
 pub struct MpcLoop {
     mpc: Mpc,

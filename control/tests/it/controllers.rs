@@ -8,99 +8,29 @@ use control::controller::{
     ZvShaperDesign,
 };
 use control::hysteresis::{ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii};
-use control::linear::{DiscreteSs, SsState};
+use control::linear::{ContinuousSs, DiscretePiTf, DiscreteSs, SsState, ZvTf, c2d_zoh};
+use control::plants;
 use control::qp::QpStatus;
 use nalgebra::{Complex, DMatrix, DVector};
 use std::f64::consts::PI;
 
-const TS_000: f64 = 2e-4;
-const TS_001: f64 = 5e-5;
+const TS_000: f64 = plants::MING2018_TS_S;
+const TS_001: f64 = plants::YANG2014_TS_S;
 
 /// 000 eq 4 with the first row of `Ad` repaired (stable, DC gain 0.84).
 fn ming_model() -> DiscreteSs {
-    let fix = [
-        -2.5926e-5, -5.1852e-5, -1.0370e-4, -1.0370e-4, -1.0370e-4, -2.5926e-5,
-    ];
-    let row0 = [3.236, -2.627, 1.401, -0.979, 0.4128, -0.321];
-    let mut a = vec![vec![0.0; 6]; 6];
-    for j in 0..6 {
-        a[0][j] = row0[j] + fix[j];
-    }
-    a[1][0] = 2.0;
-    a[2][1] = 2.0;
-    a[3][2] = 1.0;
-    a[4][3] = 1.0;
-    a[5][4] = 0.25;
-    DiscreteSs::new(
-        a,
-        vec![0.5, 0.0, 0.0, 0.0, 0.0, 0.0],
-        vec![0.001362, 0.1425, -0.113, 0.06919, -0.002594, -0.09873],
-        0.0,
-        TS_000,
-    )
-    .unwrap()
+    plants::ming2018_repaired()
 }
 
-/// ZOH discretisation of `ẋ = A x + B u`, `y = C x + D u` through the exponential of `[[A, B], [0, 0]]·ts`.
+/// ZOH discretisation of `ẋ = A x + B u`, `y = C x + D u`.
 fn zoh(a: &DMatrix<f64>, b: &DVector<f64>, c: &DVector<f64>, d: f64, ts_s: f64) -> DiscreteSs {
-    let n = a.nrows();
-    let mut m = DMatrix::zeros(n + 1, n + 1);
-    m.view_mut((0, 0), (n, n)).copy_from(&(a * ts_s));
-    m.view_mut((0, n), (n, 1)).copy_from(&(b * ts_s));
-    let e = m.exp();
-    let ad = e.view((0, 0), (n, n)).into_owned();
-    let bd = e.view((0, n), (n, 1)).column(0).into_owned();
-    DiscreteSs::from_matrices(&ad, &bd, c, d, ts_s).unwrap()
+    let sys = ContinuousSs::new(a.clone(), b.clone(), c.clone(), d).unwrap();
+    c2d_zoh(&sys, ts_s).unwrap()
 }
 
-/// Controllable canonical form of `num(s)/den(s)` (coefficients highest power first, same degree).
-fn tf_to_ss(num: &[f64], den: &[f64]) -> (DMatrix<f64>, DVector<f64>, DVector<f64>, f64) {
-    let n = den.len() - 1;
-    let a0 = den[0];
-    let den: Vec<f64> = den.iter().map(|v| v / a0).collect();
-    let num: Vec<f64> = num.iter().map(|v| v / a0).collect();
-    let d = num[0];
-    let mut a = DMatrix::zeros(n, n);
-    for j in 0..n {
-        a[(0, j)] = -den[j + 1];
-    }
-    for i in 1..n {
-        a[(i, i - 1)] = 1.0;
-    }
-    let mut b = DVector::zeros(n);
-    b[0] = 1.0;
-    let c = DVector::from_iterator(n, (0..n).map(|j| num[j + 1] - d * den[j + 1]));
-    (a, b, c, d)
-}
-
-fn poly_mul(p: &[f64], q: &[f64]) -> Vec<f64> {
-    let mut r = vec![0.0; p.len() + q.len() - 1];
-    for (i, a) in p.iter().enumerate() {
-        for (j, b) in q.iter().enumerate() {
-            r[i + j] += a * b;
-        }
-    }
-    r
-}
-
-/// 001 eq 19, `P_m(s)`, with `s` scaled by 1e4 rad/s for conditioning, ZOH-discretised at 20 kHz.
+/// 001 eq 19, `P_m(s)`, ZOH-discretised at 20 kHz.
 fn pm_model() -> DiscreteSs {
-    let w0 = 1e4;
-    // Factors in ŝ = s/w0: (s + a) = w0 (ŝ + a/w0), (s² + b s + c) = w0² (ŝ² + b/w0 ŝ + c/w0²).
-    let lin = |a: f64| vec![1.0, a / w0];
-    let quad = |b: f64, c: f64| vec![1.0, b / w0, c / (w0 * w0)];
-    let num = poly_mul(
-        &poly_mul(&lin(-1.214e5), &quad(1095.0, 1.568e8)),
-        &quad(-2.111e4, 1.894e9),
-    );
-    let num: Vec<f64> = num.iter().map(|v| -0.017996 * v).collect();
-    let den = poly_mul(
-        &poly_mul(&lin(6.208e4), &quad(1.7e4, 1.053e8)),
-        &quad(1005.0, 1.393e8),
-    );
-    let (a, b, c, d) = tf_to_ss(&num, &den);
-    // ŝ-domain A scaled back to s: dx/dt = w0 Â x + w0 B̂ u.
-    zoh(&(a * w0), &(b * w0), &c, d, TS_001)
+    plants::yang2014_pm_discrete()
 }
 
 /// A plant `[P-I →] G` under the closed-loop timing convention.
@@ -368,12 +298,13 @@ fn mpc_on_exact_model_tracks_a_step_without_steady_state_error() {
     assert_eq!(ctrl.preview(), 4);
     let mut plant = Plant::new(g, None);
     let (y, _) = run(&mut ctrl, &mut plant, &vec![1.0; 3000]);
-    // First samples from an independent numpy implementation of eqs 20-26.
+    // First samples from an independent numpy implementation of eqs 20-26 on the
+    // same repaired model (matrix powers for F and Φ, a dense solve for eq 24).
     for (k, want) in [
-        (1, 0.0012460517130744675),
-        (2, 0.26609954383576706),
-        (3, 0.7204042942248258),
-        (8, 1.119980772020467),
+        (1, 0.001246051712998096),
+        (2, 0.2660995438205989),
+        (3, 0.720404294434542),
+        (8, 1.1199807985390433),
     ] {
         assert!((y[k] - want).abs() < 1e-9, "y({k}) = {} vs {want}", y[k]);
     }
@@ -955,6 +886,79 @@ fn ff_mpc_i_tracks_the_hysteretic_000_plant_better_than_mpc_alone() {
     let ff: HysteresisCompensator = InverseMultiplicativeFf::new(h.clone()).unwrap().into();
     let mut full = MpcLoop::new(mpc(), Some(integral), Some(ff)).unwrap();
     let (e_mpc, e_full) = (rmse(&mut mpc_only), rmse(&mut full));
+    println!("1 Hz sine RMSE: MPC {e_mpc:.3e}, FF+MPC+I {e_full:.3e}");
     assert!(e_full < 0.5 * e_mpc, "FF+MPC+I {e_full} vs MPC {e_mpc}");
     assert!(e_full < 0.01, "FF+MPC+I rmse {e_full}");
+}
+
+#[test]
+fn short_reference_window_holds_its_last_value() {
+    // A caller that cannot preview passes fewer samples; the MPC then assumes the
+    // reference stays at the last one given, i.e. a constant window.
+    let g = ming_model();
+    for cons in [None, Some(bench_constraints())] {
+        let mk =
+            || MpcLoop::new(Mpc::new(&g, paper_mpc_config(), cons).unwrap(), None, None).unwrap();
+        let (mut full, mut short) = (mk(), mk());
+        let (mut p1, mut p2) = (Plant::new(g.clone(), None), Plant::new(g.clone(), None));
+        for k in 0..500 {
+            let r = if k < 100 {
+                1.0
+            } else {
+                3.0 + (0.02 * k as f64).sin()
+            };
+            let u1 = full.step(&[r, 2.0, 2.0, 2.0, 2.0], p1.output());
+            let u2 = short.step(&[r, 2.0], p2.output());
+            assert!(
+                (u1 - u2).abs() < 1e-10 * (1.0 + u1.abs()),
+                "k={k}: {u1} vs {u2}"
+            );
+            p1.apply(u1);
+            p2.apply(u2);
+        }
+    }
+}
+
+#[test]
+fn smith_loop_frequency_response_matches_the_eq13_transfer_function() {
+    // Simulated PI+IS+SP around P = P_m against T(z) = C P/(1 + C P)·IS(z), built
+    // from the linear module's discrete PI and ZV transfer functions (the forms the
+    // margins are computed with) and P_m as the loop sees it (D·z^-1).
+    let pm = pm_model();
+    let (f, zeta) = pm_mode();
+    let d = ZvShaperDesign::from_mode(f, zeta).unwrap();
+    let c_tf = DiscretePiTf::new(1.2, 3500.0, TS_001).unwrap();
+    let is_tf = ZvTf::new(d.a1(), d.a2(), d.t2_s())
+        .unwrap()
+        .discretise(TS_001)
+        .unwrap();
+    for freq_hz in [50.0, 400.0, 1878.0, 3000.0] {
+        let mut ctrl = PiLoop::new(
+            Pi::new(PiConfig::new(1.2, 3500.0, TS_001).unwrap()),
+            None,
+            Some(ZvShaper::new(d, TS_001, DelayMode::Interpolate).unwrap()),
+            Some(SmithPredictor::new(pm.clone())),
+        )
+        .unwrap();
+        let w = 2.0 * PI * freq_hz * TS_001;
+        let r: Vec<f64> = (0..6000).map(|k| (w * k as f64).sin()).collect();
+        let (y, _) = run(&mut ctrl, &mut Plant::new(pm.clone(), None), &r);
+        // Least-squares fit y ≈ a sin + b cos + c over the settled part.
+        let ks: Vec<usize> = (3000..6000).collect();
+        let m = DMatrix::from_fn(ks.len(), 3, |i, j| {
+            let k = ks[i] as f64;
+            [(w * k).sin(), (w * k).cos(), 1.0][j]
+        });
+        let rhs = DVector::from_iterator(ks.len(), ks.iter().map(|&k| y[k]));
+        let coef = m.clone().svd(true, true).solve(&rhs, 1e-12).unwrap();
+        // sin(ωk) through T gives |T| sin(ωk + ∠T) = Re T · sin + Im T · cos.
+        let measured = Complex::new(coef[0], coef[1]);
+        let z = Complex::from_polar(1.0, w);
+        let (c, p, is) = (c_tf.eval(z), pm.eval_z_sensor(z), is_tf.eval(z));
+        let t = c * p / (1.0 + c * p) * is;
+        assert!(
+            (measured - t).norm() < 1e-6 * (1.0 + t.norm()),
+            "{freq_hz} Hz: {measured} vs {t}"
+        );
+    }
 }
