@@ -36,11 +36,20 @@ pub enum InverseMultiplicativeFfError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct InverseMultiplicativeFf {
     model: PrandtlIshlinskii,
-    /// The model's operator outputs `F_{r_i}[u](k−1)`, stepped here rather than through
-    /// [`PrandtlIshlinskii::step`] so the hot loop uses plain compares (see [`play_finite`]).
-    w: Vec<f64>,
+    /// Each operator's threshold, weight and output `F_{r_i}[u](k−1)`, side by side and
+    /// stepped here rather than through [`PrandtlIshlinskii::step`] so the hot loop
+    /// reads one array and uses plain compares (see [`play_finite`]).
+    ops: Vec<Operator>,
     u_prev: f64,
     h_prev: f64,
+}
+
+/// One play operator of the FF's model: threshold `r_i`, weight `q_i`, output `w_i`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Operator {
+    r: f64,
+    q: f64,
+    w: f64,
 }
 
 /// Eq. (2) of 000, `max(u − r, min(u, w))`, for finite arguments.
@@ -65,10 +74,15 @@ impl InverseMultiplicativeFf {
                 return Err(InverseMultiplicativeFfError::Slope { count: i + 1, sum });
             }
         }
-        let w = vec![0.0; model.len()];
+        let ops = model
+            .thresholds()
+            .iter()
+            .zip(model.weights())
+            .map(|(&r, &q)| Operator { r, q, w: 0.0 })
+            .collect();
         Ok(Self {
             model,
-            w,
+            ops,
             u_prev: 0.0,
             h_prev: 0.0,
         })
@@ -91,22 +105,16 @@ impl InverseMultiplicativeFf {
         // Eq. (3) of 000 with two partial sums, which halves the add chain that the
         // next sample's `u` waits for.
         let (mut h0, mut h1) = (0.0, 0.0);
-        let r = self.model.thresholds();
-        let q = self.model.weights();
-        let mut pairs = self
-            .w
-            .chunks_exact_mut(2)
-            .zip(r.chunks_exact(2).zip(q.chunks_exact(2)));
-        for (w, (r, q)) in &mut pairs {
-            w[0] = play_finite(u, w[0], r[0]);
-            w[1] = play_finite(u, w[1], r[1]);
-            h0 += q[0] * w[0];
-            h1 += q[1] * w[1];
+        let mut pairs = self.ops.chunks_exact_mut(2);
+        for p in &mut pairs {
+            p[0].w = play_finite(u, p[0].w, p[0].r);
+            p[1].w = play_finite(u, p[1].w, p[1].r);
+            h0 += p[0].q * p[0].w;
+            h1 += p[1].q * p[1].w;
         }
-        if self.w.len() % 2 == 1 {
-            let i = self.w.len() - 1;
-            self.w[i] = play_finite(u, self.w[i], r[i]);
-            h0 += q[i] * self.w[i];
+        for o in pairs.into_remainder() {
+            o.w = play_finite(u, o.w, o.r);
+            h0 += o.q * o.w;
         }
         self.h_prev = h0 + h1;
         self.u_prev = u;
@@ -115,7 +123,9 @@ impl InverseMultiplicativeFf {
 
     /// Returns to `u(−1) = 0`, `H[u](−1) = 0` and zero operator outputs.
     pub fn reset(&mut self) {
-        self.w.fill(0.0);
+        for o in &mut self.ops {
+            o.w = 0.0;
+        }
         self.u_prev = 0.0;
         self.h_prev = 0.0;
     }
