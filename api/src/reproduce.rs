@@ -50,14 +50,19 @@ pub struct Row {
 pub struct Cell {
     /// The paper's value, if printed.
     pub published: Option<f64>,
-    /// The value piezolab computes.
-    pub simulated: f64,
+    /// The value piezolab computes; `None` where it does not apply (e.g. the linear
+    /// margins of a loop that holds a hysteresis) or is not a finite number.
+    pub simulated: Option<f64>,
 }
 
 impl Cell {
-    /// A cell from a published and a simulated value.
+    /// A cell from a published and a simulated value; a NaN or infinite simulated
+    /// value becomes `None` (JSON has no such numbers).
     pub fn new(published: Option<f64>, simulated: f64) -> Self {
-        Self { published, simulated }
+        Self {
+            published,
+            simulated: simulated.is_finite().then_some(simulated),
+        }
     }
 }
 
@@ -71,7 +76,8 @@ pub struct Check {
 }
 
 impl Report {
-    /// Renders the report as Markdown: one table per table, cells as `simulated (published)`.
+    /// Renders the report as Markdown: one table per table, cells as `simulated (published)`
+    /// (plain `simulated` in a table where the paper publishes nothing).
     pub fn to_markdown(&self) -> String {
         let mut s = format!("# Reproduction: {}\n\n{}\n\n", self.paper, self.citation);
         for t in &self.tables {
@@ -79,7 +85,15 @@ impl Report {
             if !t.unit.is_empty() {
                 s.push_str(&format!(" [{}]", t.unit));
             }
-            s.push_str("\n\nEach cell: simulated (published).\n\n| |");
+            let any_published = t
+                .rows
+                .iter()
+                .flat_map(|r| &r.cells)
+                .any(|c| c.published.is_some());
+            if any_published {
+                s.push_str("\n\nEach cell: simulated (published; – where the paper gives none).");
+            }
+            s.push_str("\n\n| |");
             for c in &t.columns {
                 s.push_str(&format!(" {c} |"));
             }
@@ -91,7 +105,12 @@ impl Report {
             for r in &t.rows {
                 s.push_str(&format!("| {} |", r.label));
                 for c in &r.cells {
-                    s.push_str(&format!(" {} |", format_cell(c)));
+                    let text = if any_published {
+                        format_cell(c)
+                    } else {
+                        sig4_opt(c.simulated)
+                    };
+                    s.push_str(&format!(" {text} |"));
                 }
                 s.push('\n');
             }
@@ -100,7 +119,11 @@ impl Report {
         if !self.checks.is_empty() {
             s.push_str("## Checks\n\n");
             for c in &self.checks {
-                s.push_str(&format!("- [{}] {}\n", if c.passed { "x" } else { " " }, c.name));
+                s.push_str(&format!(
+                    "- [{}] {}\n",
+                    if c.passed { "x" } else { " " },
+                    c.name
+                ));
             }
             s.push('\n');
         }
@@ -112,20 +135,31 @@ impl Report {
     }
 }
 
-/// `simulated (published)` with four significant digits, or `simulated (–)`.
+/// `simulated (published)` with four significant digits, or `simulated (–)`; a
+/// missing simulated value reads `n/a`.
 pub fn format_cell(c: &Cell) -> String {
     match c.published {
-        Some(p) => format!("{} ({})", sig4(c.simulated), sig4(p)),
-        None => format!("{} (–)", sig4(c.simulated)),
+        Some(p) => format!("{} ({})", sig4_opt(c.simulated), sig4(p)),
+        None => format!("{} (–)", sig4_opt(c.simulated)),
     }
+}
+
+fn sig4_opt(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".into(), sig4)
 }
 
 fn sig4(v: f64) -> String {
     if !v.is_finite() {
-        return if v.is_nan() { "n/a".into() } else if v > 0.0 { "∞".into() } else { "−∞".into() };
+        return if v.is_nan() {
+            "n/a".into()
+        } else if v > 0.0 {
+            "∞".into()
+        } else {
+            "−∞".into()
+        };
     }
-    if v == 0.0 {
-        return "0".into();
+    if v.fract() == 0.0 && v.abs() < 1e6 {
+        return format!("{v:.0}");
     }
     let mag = v.abs().log10().floor() as i32;
     let decimals = (3 - mag).clamp(0, 8) as usize;
@@ -146,18 +180,36 @@ mod tests {
             tables: vec![Table {
                 title: "T".into(),
                 unit: "um".into(),
-                columns: vec!["A".into(), "B".into()],
+                columns: vec!["A".into(), "B".into(), "C".into()],
                 rows: vec![Row {
                     label: "x".into(),
-                    cells: vec![Cell::new(Some(1.0), 1.23456), Cell::new(None, 123456.0)],
+                    cells: vec![
+                        Cell::new(Some(1.0), 1.23456),
+                        Cell::new(None, 123456.0),
+                        Cell::new(Some(2.0), f64::NAN),
+                    ],
                 }],
             }],
-            checks: vec![Check { name: "ordering".into(), passed: true }],
+            checks: vec![Check {
+                name: "ordering".into(),
+                passed: true,
+            }],
         };
         let md = r.to_markdown();
-        assert!(md.contains("| x | 1.235 (1.000) | 123456 (–) |"), "{md}");
+        assert!(
+            md.contains("| x | 1.235 (1) | 123456 (–) | n/a (2) |"),
+            "{md}"
+        );
         assert!(md.contains("- offset 0"));
         assert!(md.contains("- [x] ordering"));
+        assert!(md.contains("Each cell: simulated (published"));
+        let mut plain = r.clone();
+        for c in &mut plain.tables[0].rows[0].cells {
+            c.published = None;
+        }
+        let md = plain.to_markdown();
+        assert!(md.contains("| x | 1.235 | 123456 | n/a |"), "{md}");
+        assert!(!md.contains("Each cell"), "{md}");
         let back: Report = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
         assert_eq!(back, r);
     }
@@ -168,5 +220,7 @@ mod tests {
         assert_eq!(sig4(7.7198), "7.720");
         assert_eq!(sig4(110.58), "110.6");
         assert_eq!(sig4(f64::INFINITY), "∞");
+        assert_eq!(sig4(65.0), "65");
+        assert_eq!(sig4(0.0), "0");
     }
 }

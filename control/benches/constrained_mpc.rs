@@ -1,5 +1,4 @@
-//! Cost of one constrained MPC step (000 eq 25) on 000's plant, and of one
-//! unconstrained FF+MPC+I closed-loop sample.
+//! Cost of one constrained MPC step (000 eq 25) on 000's plant.
 //!
 //! The constrained MPC (Np = 4, Nc = 3, Q0 = 1, R0 = 0.1, u ∈ [0, 10] V,
 //! Δu ∈ [−0.1, 0.1] V per sample) runs in closed loop on the repaired 000 model
@@ -7,21 +6,17 @@
 //! signal (eq 32) scaled past the reachable range, so the rate and input bounds are
 //! active part of the time. A timing loop prints the median, p99 and p99.9 of one
 //! step for the active-set backend and the clarabel reference; criterion then times
-//! the active-set step and the FF+MPC+I sample (plant P-I + plant dynamics + FF P-I
-//! + MPC + integral + model update) as throughput.
+//! the active-set step. The unconstrained closed-loop throughput is in `closed_loop.rs`.
 
 use std::f64::consts::PI;
 use std::hint::black_box;
 use std::time::Instant;
 
-use control::controller::{
-    Controller, HysteresisCompensator, IntegralCompensator, IntegralConfig,
-    InverseMultiplicativeFf, Mpc, MpcConfig, MpcConstraints, MpcLoop, QpBackend,
-};
+use control::controller::{Controller, Mpc, MpcConfig, MpcConstraints, MpcLoop, QpBackend};
 use control::hysteresis::PrandtlIshlinskii;
 use control::plants;
 use control::scenario::{HammersteinPlant, Plant};
-use criterion::{Criterion, Throughput};
+use criterion::Criterion;
 
 const TS_S: f64 = plants::MING2018_TS_S;
 
@@ -66,21 +61,6 @@ fn constrained(backend: QpBackend) -> MpcLoop {
         Mpc::new(&plants::ming2018_repaired(), cfg, Some(cons)).unwrap(),
         None,
         None,
-    )
-    .unwrap()
-}
-
-fn ff_mpc_i() -> MpcLoop {
-    let cfg = MpcConfig::new(4, 3, 1.0, 0.1).unwrap();
-    let ff: HysteresisCompensator =
-        InverseMultiplicativeFf::new(PrandtlIshlinskii::ming2018_table1())
-            .unwrap()
-            .into();
-    let i = IntegralCompensator::new(IntegralConfig::new(350.0, TS_S).unwrap());
-    MpcLoop::new(
-        Mpc::new(&plants::ming2018_repaired(), cfg, None).unwrap(),
-        Some(i),
-        Some(ff),
     )
     .unwrap()
 }
@@ -157,26 +137,6 @@ fn bench(c: &mut Criterion) {
                 let u = ctrl.step(&win, plant.measure());
                 plant.apply(u);
                 k = if k == last { 0 } else { k + 1 };
-            })
-        });
-    }
-    const BATCH: usize = 10_000;
-    g.throughput(Throughput::Elements(BATCH as u64));
-    {
-        let mut ctrl = ff_mpc_i();
-        let mut plant = plant(Some(PrandtlIshlinskii::ming2018_table1()));
-        let mut k = 0;
-        let mut win = [0.0; 5];
-        g.bench_function("ff_mpc_i_closed_loop_sample_x10000", |b| {
-            b.iter(|| {
-                for _ in 0..BATCH {
-                    for (i, w) in win.iter_mut().enumerate() {
-                        *w = r[(k + i).min(last)];
-                    }
-                    let u = ctrl.step(&win, plant.measure());
-                    plant.apply(u);
-                    k = if k == last { 0 } else { k + 1 };
-                }
             })
         });
     }

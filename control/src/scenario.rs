@@ -39,7 +39,13 @@ impl HammersteinPlant {
     pub fn new(hysteresis: Option<PrandtlIshlinskii>, dynamics: DiscreteSs) -> Self {
         let play = hysteresis.as_ref().map(|h| h.new_state());
         let x = dynamics.zero_state();
-        Self { hysteresis, play, dynamics, x, w_prev: 0.0 }
+        Self {
+            hysteresis,
+            play,
+            dynamics,
+            x,
+            w_prev: 0.0,
+        }
     }
 
     /// The linear part.
@@ -118,7 +124,11 @@ impl InputRange {
     /// one-sided piezo stack).
     #[inline]
     pub fn clamp(&self, u: f64) -> f64 {
-        if u.is_nan() { self.u_min_v } else { u.clamp(self.u_min_v, self.u_max_v) }
+        if u.is_nan() {
+            self.u_min_v
+        } else {
+            u.clamp(self.u_min_v, self.u_max_v)
+        }
     }
 }
 
@@ -151,10 +161,18 @@ impl Trace {
     /// RMSE and MAXE (000 eqs 30-31) of the samples from `skip` on.
     pub fn tracking(&self, skip: usize) -> Tracking {
         let e: Vec<f64> = self.error().into_iter().skip(skip).collect();
-        let (lo, hi) = self.r.iter().skip(skip).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &r| {
-            (lo.min(r), hi.max(r))
-        });
-        Tracking { rmse: rmse(&e), maxe: maxe(&e), reference_range: hi - lo }
+        let (lo, hi) = self
+            .r
+            .iter()
+            .skip(skip)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &r| {
+                (lo.min(r), hi.max(r))
+            });
+        Tracking {
+            rmse: rmse(&e),
+            maxe: maxe(&e),
+            reference_range: hi - lo,
+        }
     }
 }
 
@@ -184,7 +202,7 @@ impl Tracking {
 /// Runs `controller` against `plant` over the whole `reference`, from the current states.
 ///
 /// The controller's preview past the end of the reference repeats the last sample.
-pub fn run_closed_loop<P: Plant, C: Controller>(
+pub fn run_closed_loop<P: Plant + ?Sized, C: Controller + ?Sized>(
     plant: &mut P,
     controller: &mut C,
     reference: &[f64],
@@ -218,5 +236,11 @@ pub fn run_closed_loop<P: Plant, C: Controller>(
         u.push(uk);
         y.push(yk);
     }
-    Ok(Trace { ts_s, r: reference.to_vec(), u, y, clamped })
+    Ok(Trace {
+        ts_s,
+        r: reference.to_vec(),
+        u,
+        y,
+        clamped,
+    })
 }

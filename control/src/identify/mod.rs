@@ -270,6 +270,11 @@ pub fn pi_least_squares(u: &[f64], y: &[f64], thresholds: &[f64]) -> Result<PiFi
 ///
 /// 001 identifies these parameters with a particle swarm; since the model is
 /// linear in them, least squares gives the global optimum directly.
+///
+/// When the first threshold is zero (as eq. 18 makes it), `F_0[y] = y` for every
+/// record, so `a2 y` and `p_0 F_0[y]` are the same column and only their sum is
+/// identifiable. The fit then drops the `a2` column: it returns `a2 = 0` and lets
+/// `p_0` carry the whole linear term, which is the same model.
 pub fn mpi_least_squares(
     y: &[f64],
     v: &[f64],
@@ -277,17 +282,25 @@ pub fn mpi_least_squares(
 ) -> Result<MpiFit, IdentifyError> {
     let ops = operator_matrix(thresholds, y)?;
     let n = thresholds.len();
-    let range = check_records(y, v, n + 2, ("y", "v"))?;
-    let mut phi = DMatrix::zeros(y.len(), n + 2);
+    let linear = usize::from(thresholds.first() != Some(&0.0));
+    let lead = 1 + linear;
+    let range = check_records(y, v, n + lead, ("y", "v"))?;
+    let mut phi = DMatrix::zeros(y.len(), n + lead);
     for (k, &yk) in y.iter().enumerate() {
         phi[(k, 0)] = yk * yk * yk;
-        phi[(k, 1)] = yk;
+        if linear == 1 {
+            phi[(k, 1)] = yk;
+        }
     }
-    phi.columns_mut(2, n).copy_from(&ops);
-    let mut names = vec!["a1 (y^3)".to_string(), "a2 (y)".to_string()];
+    phi.columns_mut(lead, n).copy_from(&ops);
+    let mut names = vec!["a1 (y^3)".to_string()];
+    if linear == 1 {
+        names.push("a2 (y)".to_string());
+    }
     names.extend(operator_names(thresholds));
-    let x = solve_columns(phi, v, &names, 2)?;
-    let model = ModifiedPrandtlIshlinskii::new(x[0], x[1], thresholds.to_vec(), x[2..].to_vec())?;
+    let x = solve_columns(phi, v, &names, lead)?;
+    let a2 = if linear == 1 { x[1] } else { 0.0 };
+    let model = ModifiedPrandtlIshlinskii::new(x[0], a2, thresholds.to_vec(), x[lead..].to_vec())?;
     let fitted = model.evaluate(y);
     let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(v, &fitted, range);
     Ok(MpiFit {

@@ -124,7 +124,14 @@ impl DiscreteSs {
         if !(ts_s.is_finite() && ts_s > 0.0) {
             return Err(SsError::SampleTime(ts_s));
         }
-        Ok(Self { n, a, b, c, d, ts_s })
+        Ok(Self {
+            n,
+            a,
+            b,
+            c,
+            d,
+            ts_s,
+        })
     }
 
     /// Builds a model from nalgebra matrices (`a` n×n, `b` n×1, `c` 1×n).
@@ -142,7 +149,14 @@ impl DiscreteSs {
                 flat.push(a[(i, j)]);
             }
         }
-        Self::from_flat(n, flat, b.iter().copied().collect(), c.iter().copied().collect(), d, ts_s)
+        Self::from_flat(
+            n,
+            flat,
+            b.iter().copied().collect(),
+            c.iter().copied().collect(),
+            d,
+            ts_s,
+        )
     }
 
     /// State dimension.
@@ -192,7 +206,10 @@ impl DiscreteSs {
 
     /// A zero state `x(0) = 0`.
     pub fn zero_state(&self) -> SsState {
-        SsState { x: vec![0.0; self.n], scratch: vec![0.0; self.n] }
+        SsState {
+            x: vec![0.0; self.n],
+            scratch: vec![0.0; self.n],
+        }
     }
 
     /// `C x(k)`: the output before the input of sample k is known (the strictly proper part).
@@ -213,7 +230,12 @@ impl DiscreteSs {
     #[inline]
     pub fn advance(&self, s: &mut SsState, u: f64) {
         let n = self.n;
-        for ((out, row), bi) in s.scratch.iter_mut().zip(self.a.chunks_exact(n)).zip(&self.b) {
+        for ((out, row), bi) in s
+            .scratch
+            .iter_mut()
+            .zip(self.a.chunks_exact(n))
+            .zip(&self.b)
+        {
             *out = dot(row, &s.x) + bi * u;
         }
         std::mem::swap(&mut s.x, &mut s.scratch);
@@ -230,7 +252,11 @@ impl DiscreteSs {
         let m = DMatrix::identity(self.n, self.n) - self.a();
         let x = m.lu().solve(&self.b()).ok_or(SsError::PoleAtOne)?;
         let g = self.c().dot(&x) + self.d;
-        if g.is_finite() { Ok(g) } else { Err(SsError::PoleAtOne) }
+        if g.is_finite() {
+            Ok(g)
+        } else {
+            Err(SsError::PoleAtOne)
+        }
     }
 }
 

@@ -179,16 +179,19 @@ fn recovers_a_modified_pi_model() {
     }
     assert!(fit.rmse < 1e-10);
 
-    // With 001 eq. 18's r_0 = 0 the first operator equals y itself, so it cannot
-    // be told apart from the a2 term: the fit refuses and names both.
+    // With 001 eq. 18's r_0 = 0 the first operator equals y itself, so only
+    // a2 + p_0 is identifiable: the fit returns a2 = 0 and p_0 = a2 + p_0 of the
+    // truth, which is the same model.
     let r0 = uniform_thresholds(8, 0.9).unwrap();
-    match mpi_least_squares(&y, &v, &r0).unwrap_err() {
-        IdentifyError::RankDeficient { collinear, .. } => {
-            assert_eq!(
-                collinear,
-                vec!["a2 (y)".to_string(), "operator 1 (r = 0)".to_string()]
-            );
-        }
-        other => panic!("unexpected {other:?}"),
+    let p0 = vec![0.9, 0.12, 0.08, 0.05, 0.04, 0.03, 0.02, 0.01];
+    let truth0 = ModifiedPrandtlIshlinskii::new(0.15, 0.3, r0.clone(), p0.clone()).unwrap();
+    let v0 = truth0.evaluate(&y);
+    let fit0 = mpi_least_squares(&y, &v0, &r0).unwrap();
+    assert_eq!(fit0.model.a2(), 0.0);
+    assert!((fit0.model.a1() - 0.15).abs() < 1e-9);
+    assert!((fit0.model.weights()[0] - 1.2).abs() < 1e-9);
+    for (a, b) in fit0.model.weights()[1..].iter().zip(&p0[1..]) {
+        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
     }
+    assert!(fit0.rmse < 1e-10);
 }

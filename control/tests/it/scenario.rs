@@ -37,7 +37,9 @@ fn lag() -> DiscreteSs {
 fn pass_through_run_equals_open_loop_simulation() {
     let g = lag();
     let h = PrandtlIshlinskii::ming2018_table1();
-    let u: Vec<f64> = (0..500).map(|k| 3.0 + 2.0 * (k as f64 * 0.05).sin()).collect();
+    let u: Vec<f64> = (0..500)
+        .map(|k| 3.0 + 2.0 * (k as f64 * 0.05).sin())
+        .collect();
     let expected = g.dlsim(&h.evaluate(&u));
     let mut plant = HammersteinPlant::new(Some(h), g);
     let range = InputRange::new(0.0, 10.0).unwrap();
@@ -79,7 +81,14 @@ fn preview_past_the_end_repeats_the_last_sample() {
     let mut c = Peek(Vec::new());
     let range = InputRange::new(-1.0, 1.0).unwrap();
     run_closed_loop(&mut plant, &mut c, &[1.0, 2.0, 3.0], range, 1e-3).unwrap();
-    assert_eq!(c.0, vec![vec![1.0, 2.0, 3.0], vec![2.0, 3.0, 3.0], vec![3.0, 3.0, 3.0]]);
+    assert_eq!(
+        c.0,
+        vec![
+            vec![1.0, 2.0, 3.0],
+            vec![2.0, 3.0, 3.0],
+            vec![3.0, 3.0, 3.0]
+        ]
+    );
 }
 
 #[test]
@@ -88,7 +97,8 @@ fn bad_scenarios_are_refused_with_the_field() {
     let range = InputRange::new(0.0, 1.0).unwrap();
     let e = run_closed_loop(&mut plant, &mut PassThrough, &[], range, 1e-3).unwrap_err();
     assert_eq!(e, ScenarioError::EmptyReference);
-    let e = run_closed_loop(&mut plant, &mut PassThrough, &[0.0, f64::NAN], range, 1e-3).unwrap_err();
+    let e =
+        run_closed_loop(&mut plant, &mut PassThrough, &[0.0, f64::NAN], range, 1e-3).unwrap_err();
     assert_eq!(e, ScenarioError::NonFiniteReference(1));
     assert!(e.to_string().contains("reference"));
     let e = InputRange::new(1.0, 1.0).unwrap_err();
@@ -98,7 +108,10 @@ fn bad_scenarios_are_refused_with_the_field() {
 
 #[test]
 fn tracking_metrics_match_hand_computation() {
-    let mut plant = HammersteinPlant::new(None, DiscreteSs::new(vec![vec![0.0]], vec![1.0], vec![1.0], 0.0, 1.0).unwrap());
+    let mut plant = HammersteinPlant::new(
+        None,
+        DiscreteSs::new(vec![vec![0.0]], vec![1.0], vec![1.0], 0.0, 1.0).unwrap(),
+    );
     // y(k) = u(k-1) = r(k-1): e = [r0, r1 - r0, r2 - r1, r3 - r2].
     let r = [1.0, 3.0, 2.0, 2.0];
     let range = InputRange::new(-10.0, 10.0).unwrap();
