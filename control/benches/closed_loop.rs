@@ -47,6 +47,31 @@ fn bench(c: &mut Criterion) {
             black_box(acc)
         })
     });
+    // The two halves alone, to show where a sample's time goes.
+    group.bench_function("plant_only", |b| {
+        let mut plant =
+            HammersteinPlant::new(Some(PrandtlIshlinskii::ming2018_table1()), g.clone());
+        b.iter(|| {
+            plant.reset();
+            let mut acc = 0.0;
+            for &u in &r[..N] {
+                acc += plant.measure();
+                plant.apply(u);
+            }
+            black_box(acc)
+        })
+    });
+    group.bench_function("controller_only", |b| {
+        let mut ctrl = proposed();
+        b.iter(|| {
+            ctrl.reset();
+            let mut acc = 0.0;
+            for k in 0..N {
+                acc += ctrl.step(&r[k..k + 5], 0.9 * r[k]);
+            }
+            black_box(acc)
+        })
+    });
     group.finish();
 }
 

@@ -8,7 +8,7 @@
 
 use crate::controller::Controller;
 use crate::hysteresis::{PlayState, PrandtlIshlinskii};
-use crate::linear::{DiscreteSs, SsState};
+use crate::linear::{DiscreteSs, PaddedSs, SsState};
 use crate::metrics::{maxe, rmse};
 use thiserror::Error;
 
@@ -30,21 +30,36 @@ pub struct HammersteinPlant {
     hysteresis: Option<PrandtlIshlinskii>,
     play: Option<PlayState>,
     dynamics: DiscreteSs,
-    x: SsState,
-    w_prev: f64,
+    state: Dynamics,
+    /// `y(k)`, the reading at the current sample.
+    y: f64,
+}
+
+/// The state of the linear part: fixed-size and unrolled up to order 8, general above.
+///
+/// The padded variant is the one the hot loop uses; it stays inline rather than
+/// boxed so that a sample does not chase a pointer.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
+enum Dynamics {
+    Padded(PaddedSs),
+    General(SsState),
 }
 
 impl HammersteinPlant {
     /// A stage with hysteresis `hysteresis` (or none: `w = u`) and dynamics `dynamics`.
     pub fn new(hysteresis: Option<PrandtlIshlinskii>, dynamics: DiscreteSs) -> Self {
         let play = hysteresis.as_ref().map(|h| h.new_state());
-        let x = dynamics.zero_state();
+        let state = match PaddedSs::new(&dynamics) {
+            Some(p) => Dynamics::Padded(p),
+            None => Dynamics::General(dynamics.zero_state()),
+        };
         Self {
             hysteresis,
             play,
             dynamics,
-            x,
-            w_prev: 0.0,
+            state,
+            y: 0.0,
         }
     }
 
@@ -57,7 +72,7 @@ impl HammersteinPlant {
 impl Plant for HammersteinPlant {
     #[inline]
     fn measure(&self) -> f64 {
-        self.dynamics.output_strict(&self.x) + self.dynamics.d() * self.w_prev
+        self.y
     }
 
     #[inline]
@@ -66,16 +81,24 @@ impl Plant for HammersteinPlant {
             (Some(h), Some(s)) => h.step(s, u),
             _ => u,
         };
-        self.dynamics.advance(&mut self.x, w);
-        self.w_prev = w;
+        self.y = match &mut self.state {
+            Dynamics::Padded(p) => p.advance(w),
+            Dynamics::General(x) => {
+                self.dynamics.advance(x, w);
+                self.dynamics.output_strict(x) + self.dynamics.d() * w
+            }
+        };
     }
 
     fn reset(&mut self) {
         if let (Some(h), Some(s)) = (&self.hysteresis, &mut self.play) {
             *s = h.new_state();
         }
-        self.x = self.dynamics.zero_state();
-        self.w_prev = 0.0;
+        match &mut self.state {
+            Dynamics::Padded(p) => p.reset(),
+            Dynamics::General(x) => *x = self.dynamics.zero_state(),
+        }
+        self.y = 0.0;
     }
 }
 

@@ -6,7 +6,7 @@
 
 use thiserror::Error;
 
-use crate::hysteresis::{ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii};
+use crate::hysteresis::{ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii, play};
 
 /// Why an [`InverseMultiplicativeFf`] was refused.
 #[derive(Debug, Error, Clone, Copy, PartialEq)]
@@ -38,7 +38,7 @@ pub struct InverseMultiplicativeFf {
     model: PrandtlIshlinskii,
     /// Each operator's threshold, weight and output `F_{r_i}[u](k−1)`, side by side and
     /// stepped here rather than through [`PrandtlIshlinskii::step`] so the hot loop
-    /// reads one array and uses plain compares (see [`play_finite`]).
+    /// reads one array and uses the compare-based [`play`].
     ops: Vec<Operator>,
     u_prev: f64,
     h_prev: f64,
@@ -50,18 +50,6 @@ struct Operator {
     r: f64,
     q: f64,
     w: f64,
-}
-
-/// Eq. (2) of 000, `max(u − r, min(u, w))`, for finite arguments.
-///
-/// `f64::max`/`min` carry NaN handling that costs a compare-and-blend per call;
-/// the FF's inputs are finite (a NaN command would poison the loop either way), so
-/// plain compares give the same value and compile to one `minsd` and one `maxsd`.
-#[inline(always)]
-fn play_finite(u: f64, w: f64, r: f64) -> f64 {
-    let lo = u - r;
-    let m = if u < w { u } else { w };
-    if lo > m { lo } else { m }
 }
 
 impl InverseMultiplicativeFf {
@@ -107,13 +95,13 @@ impl InverseMultiplicativeFf {
         let (mut h0, mut h1) = (0.0, 0.0);
         let mut pairs = self.ops.chunks_exact_mut(2);
         for p in &mut pairs {
-            p[0].w = play_finite(u, p[0].w, p[0].r);
-            p[1].w = play_finite(u, p[1].w, p[1].r);
+            p[0].w = play(u, p[0].w, p[0].r);
+            p[1].w = play(u, p[1].w, p[1].r);
             h0 += p[0].q * p[0].w;
             h1 += p[1].q * p[1].w;
         }
         for o in pairs.into_remainder() {
-            o.w = play_finite(u, o.w, o.r);
+            o.w = play(u, o.w, o.r);
             h0 += o.q * o.w;
         }
         self.h_prev = h0 + h1;
@@ -205,15 +193,14 @@ impl From<DirectInverse> for HysteresisCompensator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hysteresis::play;
 
-    /// The hot-loop operator and sum equal the hysteresis module's model on finite inputs.
+    /// The operator equals eq 2 written with `f64::max`/`min`, and the hot-loop sum equals the hysteresis module's model.
     #[test]
     fn fast_operators_match_the_model() {
         for u in [-3.0, -0.5, 0.0, 0.2, 1.0, 7.5] {
             for w in [-2.0, 0.0, 0.3, 5.0] {
                 for r in [0.0, 0.5, 4.5] {
-                    assert_eq!(play_finite(u, w, r), play(u, w, r));
+                    assert_eq!(play(u, w, r), (u - r).max(u.min(w)));
                 }
             }
         }

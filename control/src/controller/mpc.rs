@@ -141,8 +141,11 @@ pub enum MpcStepOutcome {
 pub struct Mpc {
     cfg: MpcConfig,
     ts_s: f64,
-    /// The non-zeros `(row, col, value)` of `Ad`: 000's companion-form `Ad` has 11 of 36.
-    ad_nz: Vec<(usize, usize, f64)>,
+    /// The non-zeros of `Ad` by row (compressed sparse rows): row `i` holds
+    /// `ad_nz[ad_row[i]..ad_row[i + 1]]` as `(col, value)`. 000's companion-form `Ad`
+    /// has 11 of 36. Each row accumulates in a register, so no sum waits on a store.
+    ad_row: Vec<usize>,
+    ad_nz: Vec<(usize, f64)>,
     bd: Vec<f64>,
     dx: Vec<f64>,
     scratch: Vec<f64>,
@@ -234,13 +237,18 @@ impl Mpc {
             .copied()
             .collect();
         let psi_f1_bd = dot(&psi_f1, model.b_flat());
-        let ad_nz: Vec<(usize, usize, f64)> = model
-            .a_flat()
-            .iter()
-            .enumerate()
-            .filter(|(_, v)| **v != 0.0)
-            .map(|(k, &v)| (k / n, k % n, v))
-            .collect();
+        let mut ad_row = Vec::with_capacity(n + 1);
+        let mut ad_nz = Vec::new();
+        ad_row.push(0);
+        for row in model.a_flat().chunks_exact(n) {
+            ad_nz.extend(
+                row.iter()
+                    .enumerate()
+                    .filter(|(_, v)| **v != 0.0)
+                    .map(|(j, &v)| (j, v)),
+            );
+            ad_row.push(ad_nz.len());
+        }
         let qp = constraints.map(|c| ConstrainedQp::new(c, &hess, cfg.q0, &phi, &f, n));
         let outcome = match qp {
             None => MpcStepOutcome::Unconstrained,
@@ -249,6 +257,7 @@ impl Mpc {
         Ok(Self {
             cfg,
             ts_s: model.ts_s(),
+            ad_row,
             ad_nz,
             bd: model.b_flat().to_vec(),
             dx: vec![0.0; n],
@@ -356,11 +365,17 @@ impl Mpc {
         let du = u_applied - self.v_prev;
         self.v_prev = u_applied;
         self.s = dot(&self.psi_f1_ad, &self.dx) + self.psi_f1_bd * du;
-        for (out, bi) in self.scratch.iter_mut().zip(&self.bd) {
-            *out = bi * du;
-        }
-        for &(i, j, a) in &self.ad_nz {
-            self.scratch[i] += a * self.dx[j];
+        for ((out, bi), span) in self
+            .scratch
+            .iter_mut()
+            .zip(&self.bd)
+            .zip(self.ad_row.windows(2))
+        {
+            let mut acc = bi * du;
+            for &(j, a) in &self.ad_nz[span[0]..span[1]] {
+                acc += a * self.dx[j];
+            }
+            *out = acc;
         }
         std::mem::swap(&mut self.dx, &mut self.scratch);
     }

@@ -20,10 +20,16 @@ use thiserror::Error;
 /// Eq. (2) of 000: the one-sided play operator `f_r(u, w) = max(u − r, min(u, w))`.
 ///
 /// `w_prev` is the operator's previous output (0 at the first sample, eq. 1 of 000);
-/// the output stays within `[u − r, u]`.
-#[inline]
+/// the output stays within `[u − r, u]`. A NaN input leaves the output at `w_prev`.
+///
+/// Written with plain compares rather than `f64::max`/`min`, whose NaN handling costs
+/// a compare-and-blend per call in the closed loop's hottest code; on finite inputs the
+/// value is the same, and a NaN `u` holds the state as `f64::max`/`min` would.
+#[inline(always)]
 pub fn play(u: f64, w_prev: f64, r: f64) -> f64 {
-    (u - r).max(u.min(w_prev))
+    let m = if u < w_prev { u } else { w_prev };
+    let lo = u - r;
+    if lo > m { lo } else { m }
 }
 
 /// Why a hysteresis model (or an operator matrix) was refused.
@@ -225,12 +231,27 @@ impl PlayState {
 #[inline]
 fn step_operators(thresholds: &[f64], weights: &[f64], state: &mut PlayState, u: f64) -> f64 {
     debug_assert_eq!(state.w.len(), thresholds.len(), "state from another model");
-    let mut sum = 0.0;
-    for ((w, &r), &q) in state.w.iter_mut().zip(thresholds).zip(weights) {
-        *w = play(u, *w, r);
-        sum += q * *w;
+    // Two partial sums halve the add chain that the output waits for.
+    let (mut s0, mut s1) = (0.0, 0.0);
+    let mut w2 = state.w.chunks_exact_mut(2);
+    let mut r2 = thresholds.chunks_exact(2);
+    let mut q2 = weights.chunks_exact(2);
+    for ((w, r), q) in (&mut w2).zip(&mut r2).zip(&mut q2) {
+        w[0] = play(u, w[0], r[0]);
+        w[1] = play(u, w[1], r[1]);
+        s0 += q[0] * w[0];
+        s1 += q[1] * w[1];
     }
-    sum
+    for ((w, &r), &q) in w2
+        .into_remainder()
+        .iter_mut()
+        .zip(r2.remainder())
+        .zip(q2.remainder())
+    {
+        *w = play(u, *w, r);
+        s0 += q * *w;
+    }
+    s0 + s1
 }
 
 /// A rate-independent hysteresis model stepped one sample at a time.

@@ -6,6 +6,7 @@ mod continuous;
 mod freq;
 mod loop_parts;
 mod margins;
+mod padded;
 mod poles;
 pub mod poly;
 mod repair;
@@ -21,6 +22,7 @@ pub use margins::{
     Crossing, FreqGrid, LoopCrossings, MarginError, Margins, discrete_loop_crossings,
     discrete_loop_margins, loop_crossings, loop_margins,
 };
+pub use padded::{PADDED_MAX_ORDER, PaddedSs};
 pub use poles::{EigError, eigenvalues};
 pub use repair::{Repair, RepairError, RepairReport, RepairSpec, repair_dc_gain_stable};
 pub use sanity::{DC_GAIN_REL_TOL, Finding, SanityReport, sanity_check};

@@ -49,7 +49,7 @@ pub const ASSUMPTIONS: &[&str] = &[
     "ZV shaper: designed from P_m's own lightly damped mode (s^2 + 1005 s + 1.393e8: 1878.4 Hz, zeta 0.0426) by eq 5; the 5.33-sample delay is interpolated linearly.",
     "Smith predictor: eq 10 with the discretised P_m as the nominal model.",
     "Loop width h/H (Fig. 10): open loop at 1 Hz, desired 30 (1 - cos 2 pi t) um (0-60 um); without the compensator the voltage is desired x 150 V / 75 um; h is the largest gap between the rising and falling branches, H the output range.",
-    "PI without compensator: the loop holds the hysteresis, so it has no linear margins or model bandwidth (n/a); 001's 9.41 dB / 102 deg come from its own linearisation.",
+    "PI without compensator: the loop holds the hysteresis, so it has no linear margins or model bandwidth (n/a); 001's 9.41 dB / 102 deg rest on a linearisation it does not state.",
     "Step test: 0 -> 10 um at t = 0 from rest, 50 ms recorded; metrics against the reference's final value.",
     "Sine tests: r = 7.5 (1 - cos 2 pi f t) um from rest; t_ss after max(5 periods, 20 ms); J_m, J_e by eqs 21-23 with k* searched over [0, T/Ts] for every controller (001 shows unshifted errors for PI and PI+HC in Fig. 15).",
     "Bandwidth: 0.1 s at 10 um, then band-limited white noise (0-3 kHz, 0.5 um rms, seed 1) around 10 um for 4 s; H1 estimate from r to y (Hann, 8192-sample segments, 50 % overlap); -3 dB below the low-frequency gain. The model bandwidth is that of the linear closed loop with a perfect compensator.",

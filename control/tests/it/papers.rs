@@ -117,3 +117,11 @@ fn yang2014_results_follow_the_papers_story() {
         }
     }
 }
+
+#[test]
+fn every_assumption_is_written_in_notation_md() {
+    let notation = include_str!("../../../NOTATION.md");
+    for a in ming2018::ASSUMPTIONS.iter().chain(yang2014::ASSUMPTIONS) {
+        assert!(notation.contains(a), "NOTATION.md lacks: {a}");
+    }
+}
