@@ -54,50 +54,54 @@ fn ming2018_report(m: &ming2018::Ming2018) -> Report {
         .map(|c| c.label().to_string())
         .collect();
     let mut tables = Vec::new();
-    for (title, pick_pub, pick_sim) in [
-        (
-            "Table 2: RMSE",
-            (|p: &ming2018::Published| p.rmse_um) as fn(&ming2018::Published) -> [f64; 4],
-            (|t: &control::scenario::Tracking| t.rmse) as fn(&control::scenario::Tracking) -> f64,
-        ),
-        ("Table 3: MAXE", |p| p.maxe_um, |t| t.maxe),
-    ] {
-        let rows = m
-            .signals
-            .iter()
-            .map(|s| Row {
-                label: s.signal.label(),
-                cells: pick_pub(&s.published)
-                    .iter()
-                    .zip(&s.unconstrained)
-                    .map(|(p, t)| Cell::new(Some(*p), pick_sim(t)))
-                    .collect(),
-            })
-            .collect();
-        tables.push(Table {
-            title: title.into(),
-            unit: "um".into(),
-            columns: columns.clone(),
-            rows,
-        });
-        let pct_rows = m
-            .signals
-            .iter()
-            .map(|s| Row {
-                label: s.signal.label(),
-                cells: s
-                    .unconstrained
-                    .iter()
-                    .map(|t| Cell::new(None, 100.0 * pick_sim(t) / t.reference_range))
-                    .collect(),
-            })
-            .collect();
-        tables.push(Table {
-            title: format!("{title} as % of the reference range"),
-            unit: "%".into(),
-            columns: columns.clone(),
-            rows: pct_rows,
-        });
+    type PickPub = fn(&ming2018::Published) -> ([f64; 4], [f64; 4]);
+    type PickSim = fn(&control::scenario::Tracking) -> f64;
+    let picks: [(&str, PickPub, PickSim); 2] = [
+        ("Table 2: RMSE", |p| (p.rmse_um, p.rmse_pct), |t| t.rmse),
+        ("Table 3: MAXE", |p| (p.maxe_um, p.maxe_pct), |t| t.maxe),
+    ];
+    for (title, pick_pub, pick_sim) in picks {
+        let table = |unit: &str, pct: bool| {
+            let rows = m
+                .signals
+                .iter()
+                .map(|s| {
+                    let (um, pc) = pick_pub(&s.published);
+                    let published = if pct { pc } else { um };
+                    Row {
+                        label: s.signal.label(),
+                        cells: published
+                            .iter()
+                            .zip(&s.unconstrained)
+                            .map(|(p, t)| {
+                                let v = pick_sim(t);
+                                Cell::new(
+                                    Some(*p),
+                                    if pct {
+                                        100.0 * v / t.reference_range
+                                    } else {
+                                        v
+                                    },
+                                )
+                            })
+                            .collect(),
+                    }
+                })
+                .collect();
+            let title = if pct {
+                format!("{title} as % of the motion range")
+            } else {
+                title.to_string()
+            };
+            Table {
+                title,
+                unit: unit.into(),
+                columns: columns.clone(),
+                rows,
+            }
+        };
+        tables.push(table("um", false));
+        tables.push(table("%", true));
     }
     let constrained_rows = m
         .signals

@@ -62,6 +62,10 @@ pub struct Published {
     pub rmse_um: [f64; 4],
     /// Table 3, µm.
     pub maxe_um: [f64; 4],
+    /// Table 2, % of the motion range as the paper prints it beside the µm.
+    pub rmse_pct: [f64; 4],
+    /// Table 3, % of the motion range.
+    pub maxe_pct: [f64; 4],
 }
 
 /// One test signal of Tables 2-3.
@@ -131,6 +135,8 @@ pub fn signals() -> Vec<(Signal, Published)> {
             Published {
                 rmse_um: [3.878, 0.346, 0.123, 0.043],
                 maxe_um: [7.173, 0.500, 0.199, 0.085],
+                rmse_pct: [7.329, 0.692, 0.245, 0.087],
+                maxe_pct: [13.558, 0.999, 0.397, 0.169],
             },
         ),
         (
@@ -138,6 +144,8 @@ pub fn signals() -> Vec<(Signal, Published)> {
             Published {
                 rmse_um: [6.588, 3.629, 1.269, 0.407],
                 maxe_um: [11.52, 5.151, 1.992, 0.751],
+                rmse_pct: [12.78, 7.137, 2.518, 0.819],
+                maxe_pct: [22.35, 10.129, 3.952, 1.511],
             },
         ),
         (
@@ -145,6 +153,8 @@ pub fn signals() -> Vec<(Signal, Published)> {
             Published {
                 rmse_um: [10.76, 7.846, 2.899, 0.837],
                 maxe_um: [18.55, 11.723, 5.423, 1.343],
+                rmse_pct: [20.47, 15.03, 5.540, 1.727],
+                maxe_pct: [35.31, 22.46, 10.363, 2.771],
             },
         ),
         (
@@ -152,6 +162,8 @@ pub fn signals() -> Vec<(Signal, Published)> {
             Published {
                 rmse_um: [2.839, 0.136, 0.038, 0.021],
                 maxe_um: [6.147, 0.279, 0.102, 0.059],
+                rmse_pct: [5.404, 0.270, 0.075, 0.042],
+                maxe_pct: [11.69, 0.554, 0.203, 0.118],
             },
         ),
         (
@@ -159,6 +171,8 @@ pub fn signals() -> Vec<(Signal, Published)> {
             Published {
                 rmse_um: [3.512, 1.421, 0.380, 0.210],
                 maxe_um: [8.063, 2.715, 1.053, 0.526],
+                rmse_pct: [6.773, 2.789, 0.754, 0.416],
+                maxe_pct: [15.55, 5.329, 2.088, 1.044],
             },
         ),
     ]
