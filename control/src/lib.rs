@@ -21,6 +21,7 @@ pub mod hysteresis;
 pub mod identify;
 pub mod linear;
 pub mod metrics;
+pub mod model;
 pub mod papers;
 pub mod plants;
 pub mod qp;

@@ -6,6 +6,7 @@ mod identify;
 mod linear;
 mod margins;
 mod metrics;
+mod model;
 mod papers;
 mod plants;
 mod qp;

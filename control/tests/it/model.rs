@@ -1,0 +1,307 @@
+//! Tests: the `piezolab.model/1` reader, writer and simulator, against hand-computed
+//! responses, the JSON Schema in docs/, and fuzzed input.
+
+use control::hysteresis::ModifiedPrandtlIshlinskii;
+use control::model::{MODEL_FORMAT, Model, ModelError, ModelFile};
+use proptest::prelude::*;
+
+/// The example of docs/model-format.md.
+const EXAMPLE: &str = r#"{"format": "piezolab.model/1", "sample_rate_hz": 5000.0,
+ "input": {"unit": "V", "min": 0.0, "max": 10.0}, "output": {"unit": "um"},
+ "hysteresis": {"kind": "prandtl_ishlinskii", "thresholds": [0.0, 0.5], "weights": [0.8353, 0.1803]},
+ "dynamics": {"kind": "discrete_state_space", "a": [[0.5]], "b": [0.5], "c": [1.0], "d": 0.0},
+ "extensions": []}"#;
+
+const SCHEMA: &str = include_str!("../../../docs/model.schema.json");
+
+fn input() -> Vec<f64> {
+    (0..400)
+        .map(|k| 4.0 * (k as f64 * 0.05).sin() + 5.0 + 0.5 * (k as f64 * 0.31).cos())
+        .collect()
+}
+
+/// 000 eqs 1-3 and a first-order lag, written out by hand.
+fn example_by_hand(u: &[f64]) -> Vec<f64> {
+    let (r, q) = ([0.0, 0.5], [0.8353, 0.1803]);
+    let mut w_op = [0.0f64; 2];
+    let mut x = 0.0;
+    let mut y = Vec::new();
+    for &uk in u {
+        let mut w = 0.0;
+        for i in 0..2 {
+            w_op[i] = (uk - r[i]).max(uk.min(w_op[i]));
+            w += q[i] * w_op[i];
+        }
+        y.push(x);
+        x = 0.5 * x + 0.5 * w;
+    }
+    y
+}
+
+fn with(key_path: &[&str], value: serde_json::Value) -> String {
+    let mut v: serde_json::Value = serde_json::from_str(EXAMPLE).unwrap();
+    let mut at = &mut v;
+    for k in &key_path[..key_path.len() - 1] {
+        at = at.get_mut(*k).unwrap();
+    }
+    at[key_path[key_path.len() - 1]] = value;
+    v.to_string()
+}
+
+#[test]
+fn the_documented_example_simulates_as_computed_by_hand() {
+    let m = Model::from_json(EXAMPLE).unwrap();
+    assert_eq!(m.sample_rate_hz(), 5000.0);
+    assert_eq!(m.input_range(), (0.0, 10.0));
+    let u = input();
+    let y = m.simulate(&u).unwrap();
+    for (a, b) in y.iter().zip(example_by_hand(&u)) {
+        assert!((a - b).abs() <= 1e-14, "{a} vs {b}");
+    }
+}
+
+#[test]
+fn written_and_read_back_gives_the_same_file_and_bits() {
+    let m = Model::from_json(EXAMPLE).unwrap();
+    let text = m.to_json();
+    let back = Model::from_json(&text).unwrap();
+    assert_eq!(back.file(), m.file());
+    let u = input();
+    let (y1, y2) = (m.simulate(&u).unwrap(), back.simulate(&u).unwrap());
+    assert!(y1.iter().zip(&y2).all(|(a, b)| a.to_bits() == b.to_bits()));
+}
+
+#[test]
+fn a_transfer_function_is_discretised_by_zoh() {
+    // P(s) = 1 / (tau s + 1): ZOH gives y(k) = 1 - exp(-k ts / tau) for a unit step
+    // from rest (y(0) = 0: strictly proper).
+    let tau = 2e-3;
+    let text = r#"{"format": "piezolab.model/1", "sample_rate_hz": 5000.0,
+        "input": {"unit": "V", "min": -1.0, "max": 1.0}, "output": {"unit": "um"},
+        "hysteresis": null,
+        "dynamics": {"kind": "continuous_transfer_function", "num": [1.0], "den": [0.002, 1.0]}}"#;
+    let m = Model::from_json(text).unwrap();
+    let y = m.simulate(&[1.0; 50]).unwrap();
+    for (k, yk) in y.iter().enumerate() {
+        let exact = 1.0 - (-(k as f64) * 2e-4 / tau).exp();
+        assert!((yk - exact).abs() <= 1e-12, "k = {k}: {yk} vs {exact}");
+    }
+}
+
+#[test]
+fn the_modified_pi_kind_is_the_forward_map_of_001_eq3() {
+    let text = with(
+        &["hysteresis"],
+        serde_json::json!({"kind": "modified_prandtl_ishlinskii", "cubic": 0.01, "linear": 0.2,
+                           "thresholds": [0.0, 1.0, 2.0], "weights": [0.5, 0.2, 0.1]}),
+    );
+    let m = Model::from_json(&text).unwrap();
+    let mpi = ModifiedPrandtlIshlinskii::new(0.01, 0.2, vec![0.0, 1.0, 2.0], vec![0.5, 0.2, 0.1])
+        .unwrap();
+    let u = input();
+    let w = mpi.evaluate(&u);
+    let y_expect = m.dynamics().dlsim(&w);
+    assert_eq!(m.simulate(&u).unwrap(), y_expect);
+}
+
+#[test]
+fn input_delay_shifts_the_dynamics_input() {
+    let text = with(
+        &["extensions"],
+        serde_json::json!([{"kind": "input_delay", "samples": 3}]),
+    );
+    let delayed = Model::from_json(&text).unwrap();
+    assert_eq!(delayed.input_delay_samples(), 3);
+    let plain = Model::from_json(EXAMPLE).unwrap();
+    let u = input();
+    let (yd, y) = (delayed.simulate(&u).unwrap(), plain.simulate(&u).unwrap());
+    // The first-order lag of the example has y(0) = 0; three samples later it starts.
+    assert!(yd[..4].iter().all(|&v| v == 0.0));
+    for k in 3..u.len() {
+        assert!((yd[k] - y[k - 3]).abs() <= 1e-15, "{k}");
+    }
+}
+
+fn error_of(text: &str) -> String {
+    Model::from_json(text).unwrap_err().to_string()
+}
+
+#[test]
+fn bad_files_name_the_field() {
+    let cases: Vec<(String, &str)> = vec![
+        (
+            with(&["colour"], serde_json::json!("red")),
+            "unknown field `colour`",
+        ),
+        (
+            with(&["format"], serde_json::json!("piezolab.model/2")),
+            "field `format`",
+        ),
+        (
+            with(&["sample_rate_hz"], serde_json::json!(0.0)),
+            "field `sample_rate_hz`: 0",
+        ),
+        (
+            with(&["input", "max"], serde_json::json!(-1.0)),
+            "field `input.max`: -1",
+        ),
+        (
+            with(&["input", "volts"], serde_json::json!(1)),
+            "at `input.volts`",
+        ),
+        (
+            with(&["hysteresis", "kind"], serde_json::json!("preisach")),
+            "unknown variant `preisach`",
+        ),
+        (
+            with(&["hysteresis", "weights"], serde_json::json!([1.0, "x"])),
+            "at `hysteresis` (line 1, column 213): invalid type: string \"x\"",
+        ),
+        (
+            with(&["hysteresis", "thresholds"], serde_json::json!([0.5, 0.0])),
+            "in `hysteresis`: field `thresholds`",
+        ),
+        (
+            with(&["dynamics", "a"], serde_json::json!([[0.5, 0.1]])),
+            "in `dynamics`: field `a`",
+        ),
+        (
+            with(&["dynamics", "c"], serde_json::json!([1.0, 2.0])),
+            "in `dynamics`: field `c`",
+        ),
+        (
+            with(
+                &["dynamics"],
+                serde_json::json!({"kind": "continuous_transfer_function", "num": [1.0, 0.0, 0.0], "den": [1.0, 1.0]}),
+            ),
+            "in `dynamics`: field `num`",
+        ),
+        (
+            with(
+                &["dynamics"],
+                serde_json::json!({"kind": "continuous_transfer_function", "num": [1.0], "den": [0.0]}),
+            ),
+            "field `den`",
+        ),
+        (
+            with(
+                &["extensions"],
+                serde_json::json!([{"kind": "creep", "tau_s": 1.0}]),
+            ),
+            "unknown variant `creep`",
+        ),
+        (
+            with(
+                &["extensions"],
+                serde_json::json!([{"kind": "input_delay", "samples": 20001}]),
+            ),
+            "field `extensions[0].samples`",
+        ),
+        ("{".to_string(), "line 1"),
+        ("".to_string(), "model file"),
+    ];
+    for (text, expect) in cases {
+        let e = error_of(&text);
+        assert!(
+            e.contains(expect),
+            "expected `{expect}` in: {e}\nfor: {text}"
+        );
+    }
+    assert!(
+        error_of(&with(
+            &["hysteresis", "kind"],
+            serde_json::json!("preisach")
+        ))
+        .contains("expected `prandtl_ishlinskii` or `modified_prandtl_ishlinskii`")
+    );
+    // A missing required field names itself.
+    let mut v: serde_json::Value = serde_json::from_str(EXAMPLE).unwrap();
+    v.as_object_mut().unwrap().remove("dynamics");
+    assert!(error_of(&v.to_string()).contains("missing field `dynamics`"));
+}
+
+#[test]
+fn simulate_refuses_non_finite_input() {
+    let m = Model::from_json(EXAMPLE).unwrap();
+    assert_eq!(
+        m.simulate(&[1.0, f64::NAN]).unwrap_err(),
+        ModelError::InputNotFinite { index: 1 }
+    );
+}
+
+fn schema() -> jsonschema::Validator {
+    jsonschema::validator_for(&serde_json::from_str(SCHEMA).unwrap()).unwrap()
+}
+
+#[test]
+fn the_schema_and_the_reader_agree() {
+    let v = schema();
+    let good = [
+        EXAMPLE.to_string(),
+        with(&["hysteresis"], serde_json::Value::Null),
+        with(
+            &["extensions"],
+            serde_json::json!([{"kind": "input_delay", "samples": 2}]),
+        ),
+        with(
+            &["dynamics"],
+            serde_json::json!({"kind": "continuous_transfer_function", "num": [1.0], "den": [1e-3, 1.0]}),
+        ),
+    ];
+    for text in &good {
+        let json: serde_json::Value = serde_json::from_str(text).unwrap();
+        assert!(v.is_valid(&json), "schema refuses {text}");
+        Model::from_json(text).unwrap();
+    }
+    let bad = [
+        with(&["colour"], serde_json::json!("red")),
+        with(&["format"], serde_json::json!("piezolab.model/2")),
+        with(&["sample_rate_hz"], serde_json::json!(-5.0)),
+        with(&["hysteresis", "kind"], serde_json::json!("preisach")),
+        with(
+            &["hysteresis", "thresholds"],
+            serde_json::json!([-1.0, 0.5]),
+        ),
+        with(&["dynamics", "kind"], serde_json::json!("zpk")),
+        with(&["extensions"], serde_json::json!([{"kind": "creep"}])),
+        with(
+            &["output"],
+            serde_json::json!({"unit": "um", "offset": 1.0}),
+        ),
+    ];
+    for text in &bad {
+        let json: serde_json::Value = serde_json::from_str(text).unwrap();
+        assert!(!v.is_valid(&json), "schema accepts {text}");
+        assert!(Model::from_json(text).is_err(), "reader accepts {text}");
+    }
+}
+
+#[test]
+fn the_format_tag_is_the_documented_one() {
+    assert_eq!(MODEL_FORMAT, "piezolab.model/1");
+    let f = ModelFile::from_json(EXAMPLE).unwrap();
+    assert_eq!(f.format, MODEL_FORMAT);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    /// Any text: an error or a model, never a panic.
+    #[test]
+    fn arbitrary_text_never_panics(text in ".{0,300}") {
+        let _ = Model::from_json(&text);
+    }
+
+    /// The example with one byte replaced or removed: never a panic, and whatever
+    /// parses simulates.
+    #[test]
+    fn mutated_example_never_panics(pos in 0usize..EXAMPLE.len(), byte in 0u8..128, remove in any::<bool>()) {
+        let mut bytes = EXAMPLE.as_bytes().to_vec();
+        if remove { bytes.remove(pos); } else { bytes[pos] = byte; }
+        if let Ok(text) = String::from_utf8(bytes)
+            && let Ok(m) = Model::from_json(&text)
+        {
+            let _ = m.simulate(&[0.0, 1.0, 2.0]);
+        }
+    }
+}
