@@ -10,6 +10,10 @@
 //! The same machinery fits the modified P-I model of 001 (eq. 3), whose
 //! polynomial terms are two more linear columns.
 
+mod pi_constrained;
+
+pub use pi_constrained::pi_least_squares_nonneg;
+
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
@@ -73,6 +77,22 @@ pub enum IdentifyError {
         collinear: Vec<String>,
         /// Operators (0-based) whose output never moves from zero over the input.
         idle_operators: Vec<usize>,
+    },
+    /// The number of unconstrained leading weights exceeds the operator count.
+    #[error(
+        "field `free`: {got} is not allowed (allowed: 0..={operators}, the number of operators)"
+    )]
+    FreeWeights {
+        /// The value given.
+        got: usize,
+        /// Number of operators.
+        operators: usize,
+    },
+    /// The constrained least-squares QP did not solve.
+    #[error("the constrained least-squares problem did not solve: {message}")]
+    ConstrainedSolve {
+        /// clarabel's or the polishing step's reason.
+        message: String,
     },
 }
 

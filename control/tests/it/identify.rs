@@ -2,7 +2,9 @@
 //! modified P-I parameters (001 eq. 3), on data simulated with known models.
 
 use control::hysteresis::{ModifiedPrandtlIshlinskii, PrandtlIshlinskii, uniform_thresholds};
-use control::identify::{IdentifyError, mpi_least_squares, pi_least_squares};
+use control::identify::{
+    IdentifyError, mpi_least_squares, pi_least_squares, pi_least_squares_nonneg,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -194,4 +196,137 @@ fn recovers_a_modified_pi_model() {
         assert!((a - b).abs() < 1e-9, "{a} vs {b}");
     }
     assert!(fit0.rmse < 1e-10);
+}
+
+/// 000 §2.3.2 as the issue states it: fit on the 0.1 Hz, 5 V sine of Table 1's model
+/// with 0.5 % noise, then predict the complex signal (eq 32) the fit never saw.
+#[test]
+fn pi_fitted_on_a_noisy_sine_predicts_the_complex_signal() {
+    let truth = PrandtlIshlinskii::ming2018_table1();
+    let fs_hz = 1000.0;
+    let u = ming_input(fs_hz, 10.0);
+    let clean = truth.evaluate(&u);
+    let range = clean.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - clean.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let noise = Normal::new(0.0, 0.005 * range).unwrap();
+    let y: Vec<f64> = clean.iter().map(|w| w + noise.sample(&mut rng)).collect();
+    let fit = pi_least_squares(&u, &y, &uniform_thresholds(10, 5.0).unwrap()).unwrap();
+    // The residual is the noise: 0.5 % of the range.
+    assert!(
+        (fit.rmse_pct_of_range - 0.5).abs() < 0.05,
+        "{}",
+        fit.rmse_pct_of_range
+    );
+
+    let cs = control::reference::ComplexSignal::new(0.9, 1.0).unwrap();
+    let u_cs: Vec<f64> = (0..20_000).map(|k| cs.value_at(k as f64 / fs_hz)).collect();
+    let (y_true, y_model) = (truth.evaluate(&u_cs), fit.model.evaluate(&u_cs));
+    let cs_range = y_true.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - y_true.iter().copied().fold(f64::INFINITY, f64::min);
+    let err: Vec<f64> = y_true.iter().zip(&y_model).map(|(a, b)| a - b).collect();
+    let rmse_pct = 100.0 * control::metrics::rmse(&err) / cs_range;
+    println!("CS prediction RMSE: {rmse_pct:.4} % of range");
+    assert!(rmse_pct < 1.0, "{rmse_pct}");
+}
+
+/// Table 1 has q_9 = −0.0170; with q_i ≥ 0 beyond the first the fit sets it to zero and
+/// equals least squares without that operator (a second method), whose other
+/// weights are positive and whose gradient pushes q_9 below zero (KKT).
+#[test]
+fn nonnegative_fit_equals_the_reduced_problem_when_one_bound_is_active() {
+    let truth = PrandtlIshlinskii::ming2018_table1();
+    let u = ming_input(200.0, 20.0);
+    let y = truth.evaluate(&u);
+    let r = truth.thresholds().to_vec();
+    let fit = pi_least_squares_nonneg(&u, &y, &r, 1).unwrap();
+    let q = fit.model.weights();
+    assert_eq!(q[8], 0.0);
+    let mut r_red = r.clone();
+    r_red.remove(8);
+    let reduced = pi_least_squares(&u, &y, &r_red).unwrap();
+    let mut q_red = reduced.model.weights().to_vec();
+    q_red.insert(8, 0.0);
+    for (a, b) in q.iter().zip(&q_red) {
+        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+    }
+    assert!(q[1..].iter().all(|&v| v >= 0.0));
+    // ∂/∂q_9 of ½‖Φq − y‖² = Φ_9ᵀ(Φq − y) ≥ 0: raising q_9 from 0 would cost.
+    let phi = control::hysteresis::operator_matrix(&r, &u).unwrap();
+    let resid: Vec<f64> = fit
+        .model
+        .evaluate(&u)
+        .iter()
+        .zip(&y)
+        .map(|(a, b)| a - b)
+        .collect();
+    let grad: f64 = phi.column(8).iter().zip(&resid).map(|(p, e)| p * e).sum();
+    assert!(grad > 0.0, "{grad}");
+    // Where no bound is active it is plain least squares.
+    let all_pos = PrandtlIshlinskii::new(
+        r.clone(),
+        vec![0.8, 0.2, 0.1, 0.05, 0.05, 0.04, 0.03, 0.02, 0.01, 0.1],
+    )
+    .unwrap();
+    let y2 = all_pos.evaluate(&u);
+    let a = pi_least_squares_nonneg(&u, &y2, &r, 1).unwrap();
+    let b = pi_least_squares(&u, &y2, &r).unwrap();
+    assert_eq!(a.model.weights(), b.model.weights());
+    assert_eq!(
+        pi_least_squares_nonneg(&u, &y2, &r, 11).unwrap_err(),
+        IdentifyError::FreeWeights {
+            got: 11,
+            operators: 10
+        }
+    );
+}
+
+/// 001 §3.2: a direct inverse fitted to an asymmetric stage (a P-I plus a cubic term)
+/// from multi-amplitude data leaves a loop width under 1 % of the range (001: 13.5 % → 0.8 %).
+#[test]
+fn direct_inverse_of_an_asymmetric_stage_leaves_under_one_percent_loop_width() {
+    use control::metrics::loop_width_pct;
+    use control::reference::MultiTriangle;
+    // The stage: 000's Table 1 P-I made asymmetric by 0.002 u³ (V → arbitrary units):
+    // 12.3 % loop width uncompensated, near 001's 13.5 %. The modified P-I's y³ term
+    // only approximates the inverse of a cubic in u: with 0.004 u³ the width left is 1.2 %.
+    let pi = PrandtlIshlinskii::ming2018_table1();
+    let stage = |v: &[f64]| -> Vec<f64> {
+        pi.evaluate(v)
+            .iter()
+            .zip(v)
+            .map(|(w, u)| w + 0.002 * u * u * u)
+            .collect()
+    };
+    // Identification: a decaying multi-amplitude 1 Hz sine of voltage, 0..5 V.
+    let fs_hz = 1000.0;
+    let v_id: Vec<f64> = [5.0, 3.75, 2.5, 1.25]
+        .iter()
+        .flat_map(|&a| {
+            (0..1000).map(move |k| 0.5 * a * (1.0 - (2.0 * PI * k as f64 / fs_hz).cos()))
+        })
+        .collect();
+    let y_id = stage(&v_id);
+    let y_max = y_id.iter().copied().fold(0.0, f64::max);
+    // Ten operators, as 001 §3.2 uses.
+    let n_ops = 10;
+    let fit = mpi_least_squares(&y_id, &v_id, &uniform_thresholds(n_ops, y_max).unwrap()).unwrap();
+
+    println!(
+        "fit: rmse {:.3} %, max {:.3} % of the voltage range",
+        fit.rmse_pct_of_range, fit.max_pct_of_range
+    );
+    // Compensation of a multi-amplitude triangle of desired output.
+    let tri = MultiTriangle::new(vec![0.9 * y_max, 0.6 * y_max, 0.3 * y_max], 1.0, 0.0).unwrap();
+    let y_d: Vec<f64> = (0..3000).map(|k| tri.value_at(k as f64 / fs_hz)).collect();
+    let v = fit.model.evaluate(&y_d);
+    let y = stage(&v);
+    let raw = stage(&y_d.iter().map(|d| d * 5.0 / y_max).collect::<Vec<_>>());
+    // The largest triangle: one full rise and fall.
+    let first = 0..1000;
+    let width_hc = loop_width_pct(&y_d[first.clone()], &y[first.clone()]);
+    let width_raw = loop_width_pct(&y_d[first.clone()], &raw[first]);
+    println!("loop width: {width_raw:.2} % without, {width_hc:.3} % with the direct inverse");
+    assert!(width_raw > 10.0, "{width_raw}");
+    assert!(width_hc < 1.0, "{width_hc}");
 }
