@@ -1,0 +1,24 @@
+//! The `piezolab` server package as a library: what the binary's subcommands, the
+//! integration tests and the benches share.
+//!
+//! So far that is [`recording`]: lab recordings in and out of CSV, MATLAB `.mat` (v5)
+//! and JSON files.
+//!
+//! ```
+//! use server::recording::{Column, Recording, csv};
+//!
+//! let rec = Recording::new(
+//!     5000.0,
+//!     0.0,
+//!     vec![
+//!         Column::new("u", "V", vec![0.0, 1.5, 3.0]),
+//!         Column::new("y", "um", vec![0.0, 0.1, 0.4]),
+//!     ],
+//! )?;
+//! let mut text = Vec::new();
+//! csv::write(&rec, &mut text, Some("t"))?;
+//! assert_eq!(String::from_utf8(text)?, "t,u,y\n0.0,0.0,0.0\n0.0002,1.5,0.1\n0.0004,3.0,0.4\n");
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+pub mod recording;

@@ -1,0 +1,383 @@
+//! CSV recordings: a header line, then one row per sample, read with the `csv` crate
+//! and written with the shortest round-trip decimal of each value.
+//!
+//! Reading checks the whole file (UTF-8, every row's field count) but parses only the
+//! mapped columns; a leading UTF-8 byte-order mark and blanks around cells are
+//! ignored. Line numbers in errors are the file's, 1-based, the header being line 1.
+
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use ::csv::{ByteRecord, ReaderBuilder};
+use thiserror::Error;
+
+use super::{
+    Column, Mapping, Recording, RecordingError, TimeBase, TimeError, WriteError, check_time_name,
+    create_file, uniform_time_base,
+};
+
+/// Cells longer than this are cut in error messages.
+const MAX_QUOTED_CHARS: usize = 40;
+
+/// Why CSV content is not a valid recording.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CsvError {
+    /// No content at all (or only blanks).
+    #[error("the file is empty (allowed: a header line, then 2 or more rows)")]
+    Empty,
+    /// Bytes that are not UTF-8.
+    #[error("line {line}: not valid UTF-8 (allowed: UTF-8 text)")]
+    NotUtf8 {
+        /// 1-based line of the first invalid byte.
+        line: u64,
+    },
+    /// The header has no column of the mapped name.
+    #[error("line 1: no column `{name}` for the {role} (columns: {})", header.join(", "))]
+    MissingColumn {
+        /// `time`, `input` or `output`.
+        role: &'static str,
+        /// The name the mapping asks for.
+        name: String,
+        /// The header's column names.
+        header: Vec<String>,
+    },
+    /// A row with fewer or more fields than the header.
+    #[error(
+        "line {line}: {found} fields, but the header has {expected} (allowed: {expected} fields per row; {detail})"
+    )]
+    FieldCount {
+        /// 1-based line of the row.
+        line: u64,
+        /// Its number of fields.
+        found: usize,
+        /// The header's number of columns.
+        expected: usize,
+        /// Which column is missing, or how many fields are extra.
+        detail: String,
+    },
+    /// An empty cell in a mapped column: a missing sample.
+    #[error(
+        "line {line}, column `{column}`: empty cell, a missing sample (allowed: a finite number)"
+    )]
+    EmptyCell {
+        /// 1-based line of the row.
+        line: u64,
+        /// Header name of the column.
+        column: String,
+    },
+    /// Text that is not a number.
+    #[error(
+        "line {line}, column `{column}`: {text:?} is not a number (allowed: a finite decimal number)"
+    )]
+    Text {
+        /// 1-based line of the row.
+        line: u64,
+        /// Header name of the column.
+        column: String,
+        /// The cell (cut to 40 characters).
+        text: String,
+    },
+    /// NaN or an infinite value (also a number too large for f64).
+    #[error("line {line}, column `{column}`: {text:?} is not allowed (allowed: a finite number)")]
+    NonFinite {
+        /// 1-based line of the row.
+        line: u64,
+        /// Header name of the column.
+        column: String,
+        /// The cell (cut to 40 characters).
+        text: String,
+    },
+    /// Fewer than 2 data rows.
+    #[error("{rows} data rows are not allowed (allowed: 2 or more)")]
+    TooFewRows {
+        /// Number of data rows.
+        rows: usize,
+    },
+    /// Time that does not increase.
+    #[error(
+        "line {line}, column `{column}`: time {value} is not greater than the previous {previous} (allowed: increasing time)"
+    )]
+    NotIncreasing {
+        /// 1-based line of the row.
+        line: u64,
+        /// Header name of the time column.
+        column: String,
+        /// The time on that line.
+        value: f64,
+        /// The time on the line before.
+        previous: f64,
+    },
+    /// A time step that differs from the median step by more than 1 % (an irregular
+    /// clock, or missing samples).
+    #[error(
+        "line {line}, column `{column}`: time step {step} differs from the median step {median} by more than 1 % (allowed: uniform sampling; missing samples make a gap)"
+    )]
+    NonUniform {
+        /// 1-based line of the row ending the step.
+        line: u64,
+        /// Header name of the time column.
+        column: String,
+        /// The step, in the column's unit.
+        step: f64,
+        /// The median step, in the column's unit.
+        median: f64,
+    },
+    /// The columns do not make a valid recording (e.g. input and output are one column).
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    /// The CSV parser's own error (not expected for in-memory text).
+    #[error("CSV parser: {0}")]
+    Parser(String),
+}
+
+/// How a cell failed to be a finite number.
+enum CellError {
+    Empty,
+    Text,
+    NonFinite,
+}
+
+/// Parses one cell, ignoring blanks around it.
+fn parse_cell(field: &[u8]) -> Result<f64, CellError> {
+    let field = field.trim_ascii();
+    if field.is_empty() {
+        return Err(CellError::Empty);
+    }
+    let text = std::str::from_utf8(field).map_err(|_| CellError::Text)?;
+    let value: f64 = text.parse().map_err(|_| CellError::Text)?;
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(CellError::NonFinite)
+    }
+}
+
+fn quote(field: &[u8]) -> String {
+    let text = String::from_utf8_lossy(field.trim_ascii());
+    if text.chars().count() > MAX_QUOTED_CHARS {
+        let mut cut: String = text.chars().take(MAX_QUOTED_CHARS).collect();
+        cut.push('…');
+        cut
+    } else {
+        text.into_owned()
+    }
+}
+
+fn line_of(record: &ByteRecord) -> u64 {
+    record.position().map_or(0, |p| p.line())
+}
+
+fn parser_error(e: ::csv::Error) -> CsvError {
+    CsvError::Parser(e.to_string())
+}
+
+fn reader(bytes: &[u8]) -> ::csv::Reader<&[u8]> {
+    ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(bytes)
+}
+
+/// The 1-based line on which record `index` (0 = the header) starts; only for errors.
+fn line_of_record(bytes: &[u8], index: usize) -> u64 {
+    let mut reader = reader(bytes);
+    let mut record = ByteRecord::new();
+    for _ in 0..=index {
+        match reader.read_byte_record(&mut record) {
+            Ok(true) => {}
+            _ => return 0,
+        }
+    }
+    line_of(&record)
+}
+
+/// Reads a recording from CSV text: the columns `mapping` names, input then output.
+pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, CsvError> {
+    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    if bytes.trim_ascii().is_empty() {
+        return Err(CsvError::Empty);
+    }
+    if let Err(e) = std::str::from_utf8(bytes) {
+        let newlines = bytes[..e.valid_up_to()]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count();
+        return Err(CsvError::NotUtf8 {
+            line: newlines as u64 + 1,
+        });
+    }
+
+    let mut reader = reader(bytes);
+    let mut record = ByteRecord::new();
+    if !reader.read_byte_record(&mut record).map_err(parser_error)? {
+        return Err(CsvError::Empty);
+    }
+    let header: Vec<String> = record
+        .iter()
+        .map(|name| String::from_utf8_lossy(name.trim_ascii()).into_owned())
+        .collect();
+    let find = |role: &'static str, name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| CsvError::MissingColumn {
+                role,
+                name: name.to_owned(),
+                header: header.clone(),
+            })
+    };
+    // (index in the row, header name, values): time (if any), input, output.
+    let mut wanted: Vec<(usize, &str, Vec<f64>)> = Vec::with_capacity(3);
+    if let TimeBase::Column { name, .. } = &mapping.time {
+        wanted.push((find("time", name)?, name, Vec::new()));
+    }
+    wanted.push((
+        find("input", &mapping.input.name)?,
+        &mapping.input.name,
+        Vec::new(),
+    ));
+    wanted.push((
+        find("output", &mapping.output.name)?,
+        &mapping.output.name,
+        Vec::new(),
+    ));
+
+    let expected = header.len();
+    while reader.read_byte_record(&mut record).map_err(parser_error)? {
+        if record.len() != expected {
+            let detail = if record.len() < expected {
+                format!("column `{}` is missing", header[record.len()])
+            } else {
+                format!("{} extra", record.len() - expected)
+            };
+            return Err(CsvError::FieldCount {
+                line: line_of(&record),
+                found: record.len(),
+                expected,
+                detail,
+            });
+        }
+        for (index, name, values) in &mut wanted {
+            let field = &record[*index];
+            match parse_cell(field) {
+                Ok(v) => values.push(v),
+                Err(kind) => {
+                    let line = line_of(&record);
+                    let column = (*name).to_owned();
+                    return Err(match kind {
+                        CellError::Empty => CsvError::EmptyCell { line, column },
+                        CellError::Text => CsvError::Text {
+                            line,
+                            column,
+                            text: quote(field),
+                        },
+                        CellError::NonFinite => CsvError::NonFinite {
+                            line,
+                            column,
+                            text: quote(field),
+                        },
+                    });
+                }
+            }
+        }
+    }
+
+    let rows = wanted.last().map_or(0, |w| w.2.len());
+    if rows < 2 {
+        return Err(CsvError::TooFewRows { rows });
+    }
+    let mut wanted = wanted.into_iter();
+    let (sample_rate_hz, t0_s) = match &mapping.time {
+        TimeBase::SampleRate {
+            sample_rate_hz,
+            t0_s,
+        } => (*sample_rate_hz, *t0_s),
+        TimeBase::Column { unit, .. } => {
+            let Some((_, name, t)) = wanted.next() else {
+                return Err(CsvError::Parser("time column lost".to_owned()));
+            };
+            uniform_time_base(&t, *unit).map_err(|e| {
+                let column = name.to_owned();
+                match e {
+                    TimeError::NotIncreasing {
+                        index,
+                        previous,
+                        value,
+                    } => CsvError::NotIncreasing {
+                        line: line_of_record(bytes, index + 1),
+                        column,
+                        value,
+                        previous,
+                    },
+                    TimeError::NonUniform {
+                        index,
+                        step,
+                        median,
+                    } => CsvError::NonUniform {
+                        line: line_of_record(bytes, index + 1),
+                        column,
+                        step,
+                        median,
+                    },
+                }
+            })?
+        }
+    };
+    let columns = wanted
+        .zip([&mapping.input.unit, &mapping.output.unit])
+        .map(|((_, name, values), unit)| Column::new(name, unit.as_str(), values))
+        .collect();
+    Ok(Recording::new(sample_rate_hz, t0_s, columns)?)
+}
+
+/// Writes `recording` as CSV: a header of the column names (after `time_column`, if
+/// given, whose values are [`Recording::time_at_s`]), then one row per sample, each
+/// value as the shortest decimal that reads back to the same `f64`.
+pub fn write<W: Write>(
+    recording: &Recording,
+    out: W,
+    time_column: Option<&str>,
+) -> Result<(), WriteError> {
+    check_time_name(recording, time_column)?;
+    let mut out = BufWriter::with_capacity(1 << 16, out);
+    {
+        let mut header = ::csv::Writer::from_writer(&mut out);
+        let names = time_column
+            .into_iter()
+            .chain(recording.columns().iter().map(Column::name));
+        header
+            .write_record(names)
+            .map_err(|e| WriteError::Write(e.into()))?;
+        header.flush().map_err(WriteError::Write)?;
+    }
+    let columns: Vec<&[f64]> = recording.columns().iter().map(Column::values).collect();
+    let mut float = zmij::Buffer::new();
+    let mut row = Vec::with_capacity(32 * (columns.len() + 1));
+    for k in 0..recording.len() {
+        row.clear();
+        if time_column.is_some() {
+            row.extend_from_slice(float.format(recording.time_at_s(k)).as_bytes());
+            row.push(b',');
+        }
+        for values in &columns {
+            row.extend_from_slice(float.format_finite(values[k]).as_bytes());
+            row.push(b',');
+        }
+        // Replace the last comma by the line end.
+        if let Some(last) = row.last_mut() {
+            *last = b'\n';
+        }
+        out.write_all(&row).map_err(WriteError::Write)?;
+    }
+    out.flush().map_err(WriteError::Write)
+}
+
+/// Writes `recording` as CSV to the file `path` (see [`write`]).
+pub fn write_file(
+    recording: &Recording,
+    path: &Path,
+    time_column: Option<&str>,
+) -> Result<(), WriteError> {
+    let file = create_file(path)?;
+    write(recording, file, time_column).map_err(|e| e.at(path))
+}
