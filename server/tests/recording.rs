@@ -631,6 +631,15 @@ fn mat_reads_scipy_compressed_rows_of_single_and_integer_classes() {
 }
 
 #[test]
+fn mat_reads_scipy_int32_vectors() {
+    let rec = mat::read(&golden("int32_compressed.mat"), &tuy()).expect("valid");
+    let u = [0.0, 1.0, -1.0, 2147483647.0, -2147483648.0, 7.0, 8.0, 9.0];
+    assert_eq!(rec.values("u"), Some(&u[..]));
+    assert_eq!(bits(rec.values("y").expect("y")), bits(&Y));
+    assert!((rec.sample_rate_hz() - 1000.0).abs() < 1e-9);
+}
+
+#[test]
 fn mat_errors_name_the_variable() {
     let bytes = golden("double_columns.mat");
     let read = |t: Option<&str>, u: &str, y: &str| {

@@ -137,14 +137,14 @@ enum CellError {
     NonFinite,
 }
 
-/// Parses one cell, ignoring blanks around it.
+/// Parses one cell, ignoring blanks around it. `fast-float2` is correctly rounded like
+/// `str::parse` and takes the bytes as they are, which saves a UTF-8 check per cell.
 fn parse_cell(field: &[u8]) -> Result<f64, CellError> {
     let field = field.trim_ascii();
     if field.is_empty() {
         return Err(CellError::Empty);
     }
-    let text = std::str::from_utf8(field).map_err(|_| CellError::Text)?;
-    let value: f64 = text.parse().map_err(|_| CellError::Text)?;
+    let value: f64 = fast_float2::parse(field).map_err(|_| CellError::Text)?;
     if value.is_finite() {
         Ok(value)
     } else {
@@ -226,20 +226,23 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, CsvError> {
                 header: header.clone(),
             })
     };
+    // One row per line unless cells are quoted across lines: enough room for all.
+    let rows_max = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
+    let values = || Vec::with_capacity(rows_max);
     // (index in the row, header name, values): time (if any), input, output.
     let mut wanted: Vec<(usize, &str, Vec<f64>)> = Vec::with_capacity(3);
     if let TimeBase::Column { name, .. } = &mapping.time {
-        wanted.push((find("time", name)?, name, Vec::new()));
+        wanted.push((find("time", name)?, name, values()));
     }
     wanted.push((
         find("input", &mapping.input.name)?,
         &mapping.input.name,
-        Vec::new(),
+        values(),
     ));
     wanted.push((
         find("output", &mapping.output.name)?,
         &mapping.output.name,
-        Vec::new(),
+        values(),
     ));
 
     let expected = header.len();
@@ -352,23 +355,29 @@ pub fn write<W: Write>(
     }
     let columns: Vec<&[f64]> = recording.columns().iter().map(Column::values).collect();
     let mut float = zmij::Buffer::new();
-    let mut row = Vec::with_capacity(32 * (columns.len() + 1));
+    // Rows are gathered in a chunk and handed to the BufWriter (which then passes
+    // them straight through) a few hundred at a time.
+    const CHUNK_BYTES: usize = 1 << 16;
+    let mut chunk = Vec::with_capacity(CHUNK_BYTES + 32 * (columns.len() + 1));
     for k in 0..recording.len() {
-        row.clear();
         if time_column.is_some() {
-            row.extend_from_slice(float.format(recording.time_at_s(k)).as_bytes());
-            row.push(b',');
+            chunk.extend_from_slice(float.format(recording.time_at_s(k)).as_bytes());
+            chunk.push(b',');
         }
         for values in &columns {
-            row.extend_from_slice(float.format_finite(values[k]).as_bytes());
-            row.push(b',');
+            chunk.extend_from_slice(float.format_finite(values[k]).as_bytes());
+            chunk.push(b',');
         }
-        // Replace the last comma by the line end.
-        if let Some(last) = row.last_mut() {
+        // Replace the row's last comma by the line end.
+        if let Some(last) = chunk.last_mut() {
             *last = b'\n';
         }
-        out.write_all(&row).map_err(WriteError::Write)?;
+        if chunk.len() >= CHUNK_BYTES {
+            out.write_all(&chunk).map_err(WriteError::Write)?;
+            chunk.clear();
+        }
     }
+    out.write_all(&chunk).map_err(WriteError::Write)?;
     out.flush().map_err(WriteError::Write)
 }
 

@@ -4,9 +4,10 @@
 //! Reading uses the `matfile` crate: compressed or not, either byte order, and
 //! variables of other types (char, struct, cell, sparse) are skipped. A variable may
 //! be double, single or integer, a row or a column vector; values become `f64`.
-//! Not readable: v7.3 files (HDF5 containers, `save -v7.3`), and files with an `int32`
-//! array anywhere in them (`matfile` 0.5 takes the int32 class for uint32 and rejects
-//! its data), which fail as a whole with [`MatError::Parse`].
+//! `matfile` 0.5 rejects any file holding an `int32` array (it takes the int32 class
+//! for uint32); such a file is read with `mat5` instead, which does not skip other
+//! types, so it must hold numeric variables only. Not readable: v7.3 files (HDF5
+//! containers, `save -v7.3`), reported as [`MatError::V73`].
 //!
 //! Writing uses the `mat5` crate: one double column vector (N×1) per column, named
 //! after the column, each zlib-compressed as MATLAB does; MATLAB 7 and later, Octave
@@ -124,9 +125,21 @@ pub enum MatError {
     Recording(#[from] RecordingError),
 }
 
-/// Parses the file; `matfile`'s arithmetic on crafted sizes can overflow, so a panic
-/// inside it is turned into an error rather than taking the caller down.
-fn parse(bytes: &[u8]) -> Result<matfile::MatFile, MatError> {
+/// A numeric variable of the file: name, dimensions, and its values as `f64` (`None`
+/// when complex), column-major.
+struct Variable {
+    name: String,
+    size: Vec<usize>,
+    real: Option<Vec<f64>>,
+}
+
+/// Parses the file into its numeric variables.
+///
+/// `matfile` reads first; a file it rejects is tried with `mat5`, which reads the
+/// int32 arrays `matfile` 0.5 cannot (but fails on any char, struct or cell variable).
+/// Both crates' arithmetic on crafted sizes can overflow, so a panic inside them is
+/// turned into an error rather than taking the caller down.
+fn parse(bytes: &[u8]) -> Result<Vec<Variable>, MatError> {
     if bytes.starts_with(b"MATLAB 7.3 MAT-file") {
         return Err(MatError::V73);
     }
@@ -137,10 +150,48 @@ fn parse(bytes: &[u8]) -> Result<matfile::MatFile, MatError> {
         )));
     }
     check_elements(bytes)?;
-    match std::panic::catch_unwind(|| matfile::MatFile::parse(bytes)) {
-        Ok(Ok(file)) => Ok(file),
-        Ok(Err(e)) => Err(MatError::Parse(e.to_string())),
-        Err(_) => Err(MatError::Parse("malformed data element".to_owned())),
+    let first = match std::panic::catch_unwind(|| matfile::MatFile::parse(bytes)) {
+        Ok(Ok(file)) => {
+            return Ok(file
+                .arrays()
+                .iter()
+                .map(|a| Variable {
+                    name: a.name().to_owned(),
+                    size: a.size().clone(),
+                    real: real_f64(a.data()),
+                })
+                .collect());
+        }
+        Ok(Err(e)) => e.to_string(),
+        Err(_) => "malformed data element".to_owned(),
+    };
+    match std::panic::catch_unwind(|| mat5::MatFile::read_bytes(bytes)) {
+        Ok(Ok(file)) => file
+            .arrays
+            .into_iter()
+            .filter_map(|a| match a.matrix {
+                mat5::Matrix::Dense(d) => Some((a.name, d)),
+                mat5::Matrix::Sparse(_) => None,
+            })
+            .map(|(name, d)| {
+                let real = d.values.to_f64();
+                if d.rows.checked_mul(d.cols) == Some(real.len()) {
+                    Ok(Variable {
+                        name,
+                        size: vec![d.rows, d.cols],
+                        real: Some(real),
+                    })
+                } else {
+                    Err(MatError::Parse(format!(
+                        "variable `{name}`: {} values for size {}×{}",
+                        real.len(),
+                        d.rows,
+                        d.cols
+                    )))
+                }
+            })
+            .collect(),
+        _ => Err(MatError::Parse(first)),
     }
 }
 
@@ -222,15 +273,16 @@ fn real_f64(data: &NumericData) -> Option<Vec<f64>> {
 }
 
 /// The values of the vector variable `name`, checked for shape, length and finiteness.
-fn vector(file: &matfile::MatFile, role: &'static str, name: &str) -> Result<Vec<f64>, MatError> {
+fn vector(file: &[Variable], role: &'static str, name: &str) -> Result<Vec<f64>, MatError> {
     let array = file
-        .find_by_name(name)
+        .iter()
+        .find(|v| v.name == name)
         .ok_or_else(|| MatError::MissingVariable {
             role,
             name: name.to_owned(),
-            available: file.arrays().iter().map(|a| a.name().to_owned()).collect(),
+            available: file.iter().map(|v| v.name.clone()).collect(),
         })?;
-    let size = array.size();
+    let size = &array.size;
     let non_singleton = size.iter().filter(|&&d| d != 1).count();
     if size.len() != 2 || non_singleton > 1 {
         return Err(MatError::NotVector {
@@ -238,7 +290,10 @@ fn vector(file: &matfile::MatFile, role: &'static str, name: &str) -> Result<Vec
             size: size.clone(),
         });
     }
-    let values = real_f64(array.data()).ok_or_else(|| MatError::Complex(name.to_owned()))?;
+    let values = array
+        .real
+        .clone()
+        .ok_or_else(|| MatError::Complex(name.to_owned()))?;
     if values.len() < 2 {
         return Err(MatError::TooFewSamples {
             name: name.to_owned(),

@@ -465,23 +465,26 @@ pub(crate) fn uniform_time_base(t: &[f64], unit: TimeUnit) -> Result<(f64, f64),
             value: f64::NAN,
         });
     };
-    let mut sorted = steps.clone();
-    let mid = sorted.len() / 2;
-    let median = if sorted.is_empty() {
+    let mid = steps.len() / 2;
+    let median = if steps.is_empty() {
         0.0
     } else {
-        *sorted.select_nth_unstable_by(mid, f64::total_cmp).1
+        *steps.select_nth_unstable_by(mid, f64::total_cmp).1
     };
+    // `steps` is reordered now; the steps are taken again from `t`, in order.
     let tolerance = MAX_STEP_DEVIATION * median;
-    if let Some(k) = steps.iter().position(|s| (s - median).abs() > tolerance) {
+    if let Some(k) = t
+        .windows(2)
+        .position(|pair| ((pair[1] - pair[0]) - median).abs() > tolerance)
+    {
         return Err(TimeError::NonUniform {
             index: k + 1,
-            step: steps[k],
+            step: t[k + 1] - t[k],
             median,
         });
     }
     let span_s = (last - first) * unit.to_s();
-    Ok((steps.len() as f64 / span_s, first * unit.to_s()))
+    Ok(((t.len() - 1) as f64 / span_s, first * unit.to_s()))
 }
 
 /// The three file formats, by extension.
@@ -496,19 +499,22 @@ pub enum Format {
 }
 
 impl Format {
-    /// The format for `path`'s extension (case-insensitive).
-    pub fn from_path(path: &Path) -> Result<Self, String> {
-        let ext = path
-            .extension()
-            .map(|e| e.to_string_lossy().to_ascii_lowercase())
-            .unwrap_or_default();
-        match ext.as_str() {
-            "csv" => Ok(Self::Csv),
-            "mat" => Ok(Self::Mat),
-            "json" => Ok(Self::Json),
-            _ => Err(ext),
+    /// The format for `path`'s extension (case-insensitive), if it names one.
+    pub fn from_path(path: &Path) -> Option<Self> {
+        match extension(path).as_str() {
+            "csv" => Some(Self::Csv),
+            "mat" => Some(Self::Mat),
+            "json" => Some(Self::Json),
+            _ => None,
         }
     }
+}
+
+/// `path`'s extension in lower case, empty when there is none.
+fn extension(path: &Path) -> String {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
 }
 
 /// Why a recording could not be read from a file.
@@ -618,9 +624,9 @@ impl WriteError {
 /// `.json`) and the columns by `mapping`: input, then output.
 pub fn read_recording(path: impl AsRef<Path>, mapping: &Mapping) -> Result<Recording, ReadError> {
     let path = path.as_ref();
-    let format = Format::from_path(path).map_err(|ext| ReadError::Extension {
+    let format = Format::from_path(path).ok_or_else(|| ReadError::Extension {
         path: path.to_owned(),
-        ext,
+        ext: extension(path),
     })?;
     let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
         path: path.to_owned(),
@@ -645,9 +651,9 @@ pub fn write_recording(
     time_column: Option<&str>,
 ) -> Result<(), WriteError> {
     let path = path.as_ref();
-    let format = Format::from_path(path).map_err(|ext| WriteError::Extension {
+    let format = Format::from_path(path).ok_or_else(|| WriteError::Extension {
         path: path.to_owned(),
-        ext,
+        ext: extension(path),
     })?;
     match format {
         Format::Csv => csv::write_file(recording, path, time_column),

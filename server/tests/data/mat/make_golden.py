@@ -46,3 +46,15 @@ scipy.io.savemat(
     format="5",
     do_compression=True,
 )
+
+# An int32 vector (the class the `matfile` crate cannot read), compressed.
+scipy.io.savemat(
+    "int32_compressed.mat",
+    {
+        "t": np.array(T),
+        "u": np.array([0, 1, -1, 2147483647, -2147483648, 7, 8, 9], dtype=np.int32),
+        "y": np.array(Y),
+    },
+    format="5",
+    do_compression=True,
+)
