@@ -124,6 +124,12 @@ pub enum ExtensionSpec {
         /// Delay in samples, `0..=MAX_INPUT_DELAY_SAMPLES`.
         samples: usize,
     },
+    /// A constant added to the output (sensor bias, and the centre of a loop that the
+    /// at-rest play operators do not reach).
+    OutputOffset {
+        /// The constant, in the output's unit.
+        value: f64,
+    },
 }
 
 /// Why a model file was refused.
@@ -206,6 +212,7 @@ pub struct Model {
     hysteresis: Option<HysteresisModel>,
     dynamics: DiscreteSs,
     input_delay: usize,
+    output_offset: f64,
 }
 
 fn value_error(field: impl Into<String>, value: f64, allowed: &'static str) -> ModelError {
@@ -298,6 +305,7 @@ impl Model {
             }
         };
         let mut input_delay = 0;
+        let mut output_offset = 0.0;
         for (i, e) in file.extensions.iter().enumerate() {
             match e {
                 ExtensionSpec::InputDelay { samples } => {
@@ -309,6 +317,16 @@ impl Model {
                         });
                     }
                     input_delay += samples;
+                }
+                ExtensionSpec::OutputOffset { value } => {
+                    if !value.is_finite() {
+                        return Err(value_error(
+                            format!("extensions[{i}].value"),
+                            *value,
+                            "finite",
+                        ));
+                    }
+                    output_offset += value;
                 }
             }
         }
@@ -324,6 +342,7 @@ impl Model {
             hysteresis,
             dynamics,
             input_delay,
+            output_offset,
         })
     }
 
@@ -355,6 +374,11 @@ impl Model {
     /// Input delay in samples (sum of the `input_delay` extensions).
     pub fn input_delay_samples(&self) -> usize {
         self.input_delay
+    }
+
+    /// The constant added to the output (sum of the `output_offset` extensions).
+    pub fn output_offset(&self) -> f64 {
+        self.output_offset
     }
 
     /// Sample rate, Hz.
@@ -391,7 +415,7 @@ impl Model {
                 let slot = k % d;
                 std::mem::replace(&mut ring[slot], w)
             };
-            y.push(self.dynamics.step(&mut x, w_in));
+            y.push(self.dynamics.step(&mut x, w_in) + self.output_offset);
         }
         Ok(y)
     }

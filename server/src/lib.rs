@@ -1,8 +1,8 @@
 //! The `piezolab` server package as a library: what the binary's subcommands, the
 //! integration tests and the benches share.
 //!
-//! So far that is [`recording`]: lab recordings in and out of CSV, MATLAB `.mat` (v5)
-//! and JSON files.
+//! So far that is [`recording`] (lab recordings in and out of CSV, MATLAB `.mat` v5
+//! and JSON files) and [`bode_plot`] (Bode plots as SVG).
 //!
 //! ```
 //! use server::recording::{Column, Recording, csv};
@@ -21,4 +21,5 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod bode_plot;
 pub mod recording;

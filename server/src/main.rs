@@ -1,8 +1,12 @@
 //! The `piezolab` binary: one program for the lab's stage.
 //!
 //! Subcommands so far: `reproduce ming2018|yang2014` prints a paper's tables with the
-//! simulated values beside the published ones.
+//! simulated values beside the published ones; `identify` fits models to a recording
+//! and writes `piezolab.model/1` files; `bode` plots a model (and a measurement).
 
+mod bode_cmd;
+mod cli_common;
+mod identify_cmd;
 mod reproduce;
 
 use anyhow::Result;
@@ -20,11 +24,18 @@ struct Cli {
 enum Command {
     /// Reproduce a paper's tables on the built-in simulator.
     Reproduce(reproduce::Args),
+    /// Identify a model from a recording and write it as a model file.
+    #[command(subcommand)]
+    Identify(identify_cmd::Command),
+    /// Plot a model's Bode diagram (SVG), optionally with a measured response.
+    Bode(bode_cmd::BodeArgs),
 }
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Reproduce(args) => reproduce::run(&args),
+        Command::Identify(cmd) => identify_cmd::run(&cmd),
+        Command::Bode(args) => bode_cmd::run(&args),
     }
 }

@@ -12,7 +12,7 @@
 
 mod pi_constrained;
 
-pub use pi_constrained::pi_least_squares_nonneg;
+pub use pi_constrained::{PiOffsetFit, pi_least_squares_nonneg, pi_least_squares_offset};
 
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;

@@ -89,3 +89,47 @@ fn solve_qp(phi: &DMatrix<f64>, y: &[f64], free: usize) -> Result<Vec<f64>, Iden
         .map(|(j, (v, s))| if j >= free { (v * s).max(0.0) } else { v * s })
         .collect())
 }
+
+/// A P-I fit with a constant output offset fitted beside the weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PiOffsetFit {
+    /// The weights and the error statistics of `y − offset − H[u]`.
+    pub fit: PiFit,
+    /// The fitted constant `c` of `y ≈ c + H[u]`.
+    pub offset: f64,
+}
+
+/// Fits `y ≈ c + Σ q_i F_{r_i}[u]`: the P-I weights and a constant `c` together.
+///
+/// The one-sided play operators start at rest (`F_r[u](0) = f_r(u(0), 0)`), so on a
+/// symmetric excitation the model's loop is centred at `−Σ q_i r_i / 2`, not at the
+/// sensor's rest value; a real record then needs the constant, which also takes the
+/// sensor's bias.
+pub fn pi_least_squares_offset(
+    u: &[f64],
+    y: &[f64],
+    thresholds: &[f64],
+) -> Result<PiOffsetFit, IdentifyError> {
+    let n = thresholds.len();
+    let ops = operator_matrix(thresholds, u)?;
+    let range = check_records(u, y, n + 1, ("u", "y"))?;
+    let mut phi = DMatrix::from_element(u.len(), n + 1, 1.0);
+    phi.columns_mut(1, n).copy_from(&ops);
+    let mut names = vec!["offset (constant)".to_string()];
+    names.extend(operator_names(thresholds));
+    let x = solve_columns(phi, y, &names, 1)?;
+    let offset = x[0];
+    let model = PrandtlIshlinskii::new(thresholds.to_vec(), x[1..].to_vec())?;
+    let fitted: Vec<f64> = model.evaluate(u).iter().map(|w| w + offset).collect();
+    let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(y, &fitted, range);
+    Ok(PiOffsetFit {
+        fit: PiFit {
+            model,
+            rmse,
+            max_abs_error,
+            rmse_pct_of_range,
+            max_pct_of_range,
+        },
+        offset,
+    })
+}

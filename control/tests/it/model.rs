@@ -305,3 +305,25 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn output_offset_adds_a_constant() {
+    let text = with(
+        &["extensions"],
+        serde_json::json!([{"kind": "output_offset", "value": 1.5}, {"kind": "output_offset", "value": -0.25}]),
+    );
+    let m = Model::from_json(&text).unwrap();
+    assert_eq!(m.output_offset(), 1.25);
+    let plain = Model::from_json(EXAMPLE).unwrap();
+    let u = input();
+    for (a, b) in m
+        .simulate(&u)
+        .unwrap()
+        .iter()
+        .zip(plain.simulate(&u).unwrap())
+    {
+        assert_eq!(*a, b + 1.25);
+    }
+    let v = schema();
+    assert!(v.is_valid(&serde_json::from_str(&text).unwrap()));
+}

@@ -1,0 +1,132 @@
+//! `piezolab bode`: the Bode plot of a model's linear part, with the frequency response
+//! measured from a recording (H1) beside it when one is given.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use control::linear::{BodePoint, log_space};
+use control::metrics::h1_estimate;
+use nalgebra::Complex;
+use server::bode_plot::{Curve, bode_svg};
+use std::path::PathBuf;
+
+use crate::cli_common::{MappingArgs, read_model};
+
+/// Arguments of `piezolab bode`.
+#[derive(Debug, Args)]
+pub struct BodeArgs {
+    /// The model file.
+    #[arg(long)]
+    model: PathBuf,
+    /// A recording whose measured response (H1, u → y) is drawn beside the model's.
+    #[arg(long)]
+    recording: Option<PathBuf>,
+    #[command(flatten)]
+    mapping: MappingArgs,
+    /// Samples per H1 segment (Hann, 50 % overlap); default: the largest power of two
+    /// that gives at least 8 segments, at most 65536.
+    #[arg(long)]
+    segment: Option<usize>,
+    /// Lowest frequency of the model curve, Hz (default 0.1 Hz or the H1 resolution).
+    #[arg(long)]
+    fmin_hz: Option<f64>,
+    /// Highest frequency, Hz (default: Nyquist).
+    #[arg(long)]
+    fmax_hz: Option<f64>,
+    /// Where to write the SVG.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn unwrap_deg(h: impl Iterator<Item = (f64, Complex<f64>)>) -> Vec<BodePoint> {
+    let mut prev: Option<f64> = None;
+    h.map(|(f, g)| {
+        let raw = g.arg().to_degrees();
+        let phase = match prev {
+            Some(p) => raw + 360.0 * ((p - raw) / 360.0).round(),
+            None => raw,
+        };
+        prev = Some(phase);
+        BodePoint {
+            freq_hz: f,
+            mag_db: 20.0 * g.norm().log10(),
+            phase_deg: phase,
+        }
+    })
+    .collect()
+}
+
+/// Runs `bode`.
+pub fn run(a: &BodeArgs) -> Result<()> {
+    let model = read_model(&a.model)?;
+    let fs = model.sample_rate_hz();
+    let nyquist = fs / 2.0;
+    let mut curves = Vec::new();
+    let mut f_lo = a.fmin_hz.unwrap_or(0.1);
+    if let Some(path) = &a.recording {
+        let (rec, u, y) = a.mapping.read(path)?;
+        if (rec.sample_rate_hz() - fs).abs() > 1e-6 * fs {
+            bail!(
+                "the recording is sampled at {} Hz and the model at {fs} Hz (allowed: the same rate)",
+                rec.sample_rate_hz()
+            );
+        }
+        let seg = match a.segment {
+            Some(s) => s,
+            None => {
+                let mut s = 64usize;
+                while s * 2 <= 65536 && s * 2 * 9 / 2 <= u.len() {
+                    s *= 2;
+                }
+                s.min(u.len())
+            }
+        };
+        let frf = h1_estimate(&u, &y, fs, seg).context("estimating the frequency response (H1)")?;
+        let min_coh = 0.8;
+        let pts = frf
+            .freqs_hz
+            .iter()
+            .zip(&frf.h)
+            .zip(&frf.coherence)
+            .filter(|((f, _), c)| **f > 0.0 && **c >= min_coh)
+            .map(|((f, h), _)| (*f, *h));
+        let measured = unwrap_deg(pts);
+        println!(
+            "H1: {} segments of {seg} samples, {} of {} bins with coherence >= {min_coh}",
+            u.len().saturating_sub(seg) / (seg / 2) + 1,
+            measured.len(),
+            frf.freqs_hz.len().saturating_sub(1)
+        );
+        if a.fmin_hz.is_none() {
+            f_lo = f_lo.max(fs / seg as f64);
+        }
+        curves.push(Curve {
+            label: format!("measured (H1, coherence >= {min_coh})"),
+            points: measured,
+            measured: true,
+        });
+    }
+    let f_hi = a.fmax_hz.unwrap_or(nyquist).min(nyquist * 0.999);
+    if !(f_lo > 0.0 && f_hi > f_lo) {
+        bail!(
+            "options `--fmin-hz`/`--fmax-hz`: {f_lo} .. {f_hi} Hz is not allowed (allowed: 0 < fmin < fmax <= {nyquist} Hz)"
+        );
+    }
+    let freqs = log_space(f_lo, f_hi, 400).context("frequency grid")?;
+    let d = model.input_delay_samples() as f64;
+    let ts = 1.0 / fs;
+    let g = model.dynamics();
+    let pts = freqs.iter().map(|&f| {
+        let delay = Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f * d * ts);
+        (f, g.freq_response(f) * delay)
+    });
+    curves.push(Curve {
+        label: "model (linear part)".into(),
+        points: unwrap_deg(pts),
+        measured: false,
+    });
+    let title = format!("Bode: {}", a.model.display());
+    let svg = bode_svg(&title, &curves)?;
+    std::fs::write(&a.out, svg).with_context(|| format!("writing {}", a.out.display()))?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}

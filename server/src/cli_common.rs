@@ -1,0 +1,154 @@
+//! Command-line pieces that several subcommands share: which columns of a recording
+//! are time, input and output, the fit window, and reading/writing model files.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use control::model::{DynamicsSpec, InputSpec, MODEL_FORMAT, Model, ModelFile, OutputSpec};
+use server::recording::{Mapping, Recording, TimeUnit, read_recording};
+use std::path::{Path, PathBuf};
+
+/// Which columns of the recording hold time, input and output, and their units.
+#[derive(Debug, Clone, Args)]
+pub struct MappingArgs {
+    /// Name of the time column (CSV header or MAT variable).
+    #[arg(long, default_value = "t", conflicts_with = "sample_rate_hz")]
+    pub time: String,
+    /// Unit of the time column: s, ms or us.
+    #[arg(long, default_value = "s")]
+    pub time_unit: String,
+    /// The recording has no time column: its samples are this many per second apart.
+    #[arg(long)]
+    pub sample_rate_hz: Option<f64>,
+    /// Name of the input (command) column.
+    #[arg(long, default_value = "u")]
+    pub input: String,
+    /// Name of the output (sensor) column.
+    #[arg(long, default_value = "y")]
+    pub output: String,
+    /// Unit of the input column.
+    #[arg(long, default_value = "V")]
+    pub input_unit: String,
+    /// Unit of the output column.
+    #[arg(long, default_value = "um")]
+    pub output_unit: String,
+}
+
+impl MappingArgs {
+    /// The recording mapping these arguments describe.
+    pub fn mapping(&self) -> Result<Mapping> {
+        let m = match self.sample_rate_hz {
+            Some(fs) => Mapping::sample_rate(fs, &self.input, &self.output),
+            None => {
+                let unit: TimeUnit = self
+                    .time_unit
+                    .parse()
+                    .map_err(|e| anyhow::anyhow!("option `--time-unit`: {e}"))?;
+                Mapping::time_column(&self.time, &self.input, &self.output).with_time_unit(unit)
+            }
+        };
+        Ok(m.with_units(&self.input_unit, &self.output_unit))
+    }
+
+    /// Reads `path` with this mapping: `(recording, u, y)`.
+    pub fn read(&self, path: &Path) -> Result<(Recording, Vec<f64>, Vec<f64>)> {
+        let rec = read_recording(path, &self.mapping()?)
+            .with_context(|| format!("reading the recording {}", path.display()))?;
+        let u = rec
+            .values(&self.input)
+            .context("the recording has no input column")?
+            .to_vec();
+        let y = rec
+            .values(&self.output)
+            .context("the recording has no output column")?
+            .to_vec();
+        Ok((rec, u, y))
+    }
+}
+
+/// A time window of a recording, in seconds from its first sample's time.
+#[derive(Debug, Clone, Args)]
+pub struct WindowArgs {
+    /// Fit from this time on (s, in the recording's time base).
+    #[arg(long)]
+    pub fit_from_s: Option<f64>,
+    /// Fit up to this time (s); the rest of the recording validates the model.
+    #[arg(long)]
+    pub fit_to_s: Option<f64>,
+}
+
+impl WindowArgs {
+    /// The sample range `[start, end)` of `rec` the window covers.
+    pub fn range(&self, rec: &Recording) -> Result<std::ops::Range<usize>> {
+        let n = rec.len();
+        let index = |t: f64, name: &str| -> Result<usize> {
+            if !t.is_finite() {
+                bail!("option `--{name}`: {t} is not allowed (allowed: a finite time)");
+            }
+            let k = ((t - rec.t0_s()) * rec.sample_rate_hz()).round();
+            Ok(k.clamp(0.0, n as f64) as usize)
+        };
+        let start = self.fit_from_s.map_or(Ok(0), |t| index(t, "fit-from-s"))?;
+        let end = self.fit_to_s.map_or(Ok(n), |t| index(t, "fit-to-s"))?;
+        if end < start + 2 {
+            bail!(
+                "options `--fit-from-s`/`--fit-to-s`: the window holds {} samples (allowed: at least 2 of the recording's {n}, from t = {} s to {} s)",
+                end.saturating_sub(start),
+                rec.t0_s(),
+                rec.time_at_s(n - 1)
+            );
+        }
+        Ok(start..end)
+    }
+}
+
+/// Reads and validates a model file.
+pub fn read_model(path: &Path) -> Result<Model> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the model file {}", path.display()))?;
+    Model::from_json(&text).with_context(|| format!("in the model file {}", path.display()))
+}
+
+/// Validates `file` and writes it to `path`.
+pub fn write_model(file: ModelFile, path: &PathBuf) -> Result<Model> {
+    let model = Model::new(file).context("the identified model does not validate")?;
+    std::fs::write(path, model.to_json() + "\n")
+        .with_context(|| format!("writing the model file {}", path.display()))?;
+    Ok(model)
+}
+
+/// A new model file's frame: format, rate, input range and units, static unit dynamics.
+pub fn new_model_file(sample_rate_hz: f64, input: InputSpec, output_unit: &str) -> ModelFile {
+    ModelFile {
+        format: MODEL_FORMAT.to_string(),
+        sample_rate_hz,
+        input,
+        output: OutputSpec {
+            unit: output_unit.to_string(),
+        },
+        hysteresis: None,
+        // y(k) = w(k): one state that nothing reaches.
+        dynamics: DynamicsSpec::DiscreteStateSpace {
+            a: vec![vec![0.0]],
+            b: vec![0.0],
+            c: vec![0.0],
+            d: 1.0,
+        },
+        extensions: Vec::new(),
+    }
+}
+
+/// `max - min` of `v` (0 for an empty slice).
+pub fn range_of(v: &[f64]) -> f64 {
+    let (lo, hi) = v
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    if hi >= lo { hi - lo } else { 0.0 }
+}
+
+/// RMS of `a − b` as % of `b`'s range.
+pub fn rmse_pct(a: &[f64], b: &[f64]) -> f64 {
+    let e: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    100.0 * control::metrics::rmse(&e) / range_of(b)
+}

@@ -1,0 +1,269 @@
+//! `piezolab identify hysteresis|inverse|dynamics`: models from a lab recording,
+//! written as `piezolab.model/1` files.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use control::hysteresis::uniform_thresholds;
+use control::identify::{
+    mpi_least_squares, pi_least_squares, pi_least_squares_nonneg, pi_least_squares_offset,
+};
+use control::model::{ExtensionSpec, HysteresisSpec, InputSpec};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::cli_common::{
+    MappingArgs, WindowArgs, new_model_file, range_of, read_model, rmse_pct, write_model,
+};
+
+/// What to identify.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// P-I weights (000 eq 3) by least squares from a large, slow input (000 §2.3.2).
+    Hysteresis(HysteresisArgs),
+    /// The modified P-I direct inverse v = a1 y³ + a2 y + Σ p_i F_ri[y] (001 eq 3, §3.2).
+    Inverse(InverseArgs),
+}
+
+/// Arguments shared by the hysteresis fits.
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// The recording (.csv, .mat or .json).
+    #[arg(long)]
+    recording: PathBuf,
+    #[command(flatten)]
+    mapping: MappingArgs,
+    #[command(flatten)]
+    window: WindowArgs,
+    /// Number of play operators, thresholds by 000 eq 5 / 001 eq 18.
+    #[arg(long, default_value_t = 10)]
+    operators: usize,
+    /// Sensor offset removed from the output before the fit: `auto` (the mean of the
+    /// window's first 50 samples, which must be at rest), a number, or `fit` (fitted
+    /// with the weights and written as an `output_offset` extension; hysteresis only).
+    #[arg(long, default_value = "auto", allow_hyphen_values = true)]
+    output_offset: String,
+    /// Where to write the model file.
+    #[arg(long)]
+    out_model: PathBuf,
+}
+
+/// `identify hysteresis`.
+#[derive(Debug, Args)]
+pub struct HysteresisArgs {
+    #[command(flatten)]
+    fit: FitArgs,
+    /// Keep q_i ≥ 0 for every operator beyond the first (a monotone, invertible model).
+    #[arg(long)]
+    nonneg: bool,
+    /// Start from this model file: keep its dynamics and extensions, fit y / G(1).
+    #[arg(long)]
+    model_in: Option<PathBuf>,
+    /// Lowest safe input for the model file (default: the recording's minimum).
+    #[arg(long, allow_hyphen_values = true)]
+    input_min: Option<f64>,
+    /// Highest safe input (default: the recording's maximum).
+    #[arg(long, allow_hyphen_values = true)]
+    input_max: Option<f64>,
+}
+
+/// `identify inverse`.
+#[derive(Debug, Args)]
+pub struct InverseArgs {
+    #[command(flatten)]
+    fit: FitArgs,
+}
+
+fn spinner(message: &str) -> ProgressBar {
+    let pb = ProgressBar::new_spinner();
+    if let Ok(style) = ProgressStyle::with_template("{spinner} {msg} {elapsed}") {
+        pb.set_style(style);
+    }
+    pb.set_message(message.to_string());
+    pb.enable_steady_tick(Duration::from_millis(100));
+    pb
+}
+
+fn offset(spec: &str, y: &[f64]) -> Result<f64> {
+    if spec == "fit" {
+        bail!(
+            "option `--output-offset`: `fit` is not allowed here (allowed: auto or a finite number)"
+        );
+    }
+    if spec == "auto" {
+        let n = y.len().min(50);
+        return Ok(y[..n].iter().sum::<f64>() / n as f64);
+    }
+    spec.parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
+        .with_context(|| {
+            format!("option `--output-offset`: `{spec}` is not allowed (allowed: auto or a finite number)")
+        })
+}
+
+/// Runs `identify`.
+pub fn run(cmd: &Command) -> Result<()> {
+    match cmd {
+        Command::Hysteresis(a) => hysteresis(a),
+        Command::Inverse(a) => inverse(a),
+    }
+}
+
+fn check_operators(n: usize) -> Result<()> {
+    if !(1..=200).contains(&n) {
+        bail!("option `--operators`: {n} is not allowed (allowed: 1..=200)");
+    }
+    Ok(())
+}
+
+fn hysteresis(a: &HysteresisArgs) -> Result<()> {
+    let f = &a.fit;
+    check_operators(f.operators)?;
+    let (rec, u, y_raw) = f.mapping.read(&f.recording)?;
+    let win = f.window.range(&rec)?;
+    let fit_offset = f.output_offset == "fit";
+    if fit_offset && a.nonneg {
+        bail!(
+            "options `--output-offset fit` and `--nonneg` do not go together (allowed: one of them)"
+        );
+    }
+    let off = if fit_offset {
+        0.0
+    } else {
+        offset(&f.output_offset, &y_raw[win.clone()])?
+    };
+    let base = match &a.model_in {
+        Some(p) => Some(read_model(p)?),
+        None => None,
+    };
+    let gain = match &base {
+        Some(m) => m
+            .dynamics()
+            .dc_gain()
+            .context("the --model-in dynamics have no DC gain")?,
+        None => 1.0,
+    };
+    let y: Vec<f64> = y_raw.iter().map(|v| (v - off) / gain).collect();
+    let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
+    let amplitude = uw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let r = uniform_thresholds(f.operators, amplitude).context("thresholds")?;
+    let pb = spinner("fitting P-I weights");
+    let (fit, fitted_offset) = if fit_offset {
+        match pi_least_squares_offset(uw, yw, &r) {
+            Ok(o) => (Ok(o.fit), o.offset),
+            Err(e) => (Err(e), 0.0),
+        }
+    } else if a.nonneg {
+        (pi_least_squares_nonneg(uw, yw, &r, 1), 0.0)
+    } else {
+        (pi_least_squares(uw, yw, &r), 0.0)
+    };
+    pb.finish_and_clear();
+    let fit = fit.context("fitting the P-I weights")?;
+    let off = off + fitted_offset * gain;
+    println!(
+        "fit on t = {:.4} .. {:.4} s ({} samples, offset {off:.6} {} removed): RMSE {:.3} %, max {:.3} % of the output range",
+        rec.time_at_s(win.start),
+        rec.time_at_s(win.end - 1),
+        win.len(),
+        f.mapping.output_unit,
+        fit.rmse_pct_of_range,
+        fit.max_pct_of_range
+    );
+    if win.end < rec.len() {
+        // The model runs on from the window's start; the rest of the record validates it.
+        let pred: Vec<f64> = fit
+            .model
+            .evaluate(&u[win.start..])
+            .iter()
+            .map(|w| w + fitted_offset)
+            .collect();
+        let split = win.len();
+        println!(
+            "validation on t = {:.4} .. {:.4} s ({} samples): RMSE {:.3} % of the output range",
+            rec.time_at_s(win.end),
+            rec.time_at_s(rec.len() - 1),
+            rec.len() - win.end,
+            rmse_pct(&pred[split..], &y[win.end..])
+        );
+    }
+    let input = InputSpec {
+        unit: f.mapping.input_unit.clone(),
+        min: a
+            .input_min
+            .unwrap_or_else(|| u.iter().copied().fold(f64::INFINITY, f64::min)),
+        max: a
+            .input_max
+            .unwrap_or_else(|| u.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+    };
+    let mut file = match &base {
+        Some(m) => {
+            let mut file = m.file().clone();
+            file.input = input;
+            file
+        }
+        None => new_model_file(rec.sample_rate_hz(), input, &f.mapping.output_unit),
+    };
+    file.hysteresis = Some(HysteresisSpec::PrandtlIshlinskii {
+        thresholds: fit.model.thresholds().to_vec(),
+        weights: fit.model.weights().to_vec(),
+    });
+    if fit_offset {
+        file.extensions
+            .retain(|e| !matches!(e, ExtensionSpec::OutputOffset { .. }));
+        file.extensions
+            .push(ExtensionSpec::OutputOffset { value: off });
+    }
+    write_model(file, &f.out_model)?;
+    println!("wrote {}", f.out_model.display());
+    Ok(())
+}
+
+fn inverse(a: &InverseArgs) -> Result<()> {
+    let f = &a.fit;
+    check_operators(f.operators)?;
+    let (rec, v, y_raw) = f.mapping.read(&f.recording)?;
+    let win = f.window.range(&rec)?;
+    let off = offset(&f.output_offset, &y_raw[win.clone()])?;
+    let y: Vec<f64> = y_raw.iter().map(|x| x - off).collect();
+    let (yw, vw) = (&y[win.clone()], &v[win.clone()]);
+    let amplitude = yw.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let r = uniform_thresholds(f.operators, amplitude).context("thresholds")?;
+    let pb = spinner("fitting the modified P-I inverse");
+    let fit = mpi_least_squares(yw, vw, &r);
+    pb.finish_and_clear();
+    let fit = fit.context("fitting the direct inverse")?;
+    println!(
+        "fit on {} samples: RMSE {:.3} %, max {:.3} % of the command range; a1 = {:e}, a2 = {:e}",
+        win.len(),
+        fit.rmse_pct_of_range,
+        fit.max_pct_of_range,
+        fit.model.a1(),
+        fit.model.a2()
+    );
+    // The compensator maps desired displacement to command: its input is the output unit.
+    let input = InputSpec {
+        unit: f.mapping.output_unit.clone(),
+        min: yw.iter().copied().fold(f64::INFINITY, f64::min),
+        max: yw.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    };
+    if range_of(yw) <= 0.0 {
+        bail!("the output does not move in the fit window");
+    }
+    let mut file = new_model_file(rec.sample_rate_hz(), input, &f.mapping.input_unit);
+    file.hysteresis = Some(HysteresisSpec::ModifiedPrandtlIshlinskii {
+        cubic: fit.model.a1(),
+        linear: fit.model.a2(),
+        thresholds: fit.model.thresholds().to_vec(),
+        weights: fit.model.weights().to_vec(),
+    });
+    write_model(file, &f.out_model)?;
+    println!(
+        "wrote {} (a compensator: desired {} in, {} out)",
+        f.out_model.display(),
+        f.mapping.output_unit,
+        f.mapping.input_unit
+    );
+    Ok(())
+}
