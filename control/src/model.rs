@@ -18,7 +18,9 @@ use thiserror::Error;
 use crate::hysteresis::{
     Hysteresis, HysteresisError, ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii,
 };
-use crate::linear::{C2dError, DiscreteSs, SsError, TfError, TransferFunction, c2d_zoh};
+use crate::linear::{
+    C2dError, DiscreteSs, PaddedSs, SsError, TfError, TransferFunction, c2d_zoh,
+};
 
 /// The format tag every model file carries.
 pub const MODEL_FORMAT: &str = "piezolab.model/1";
@@ -400,6 +402,9 @@ impl Model {
         }
         let mut play = self.hysteresis.as_ref().map(HysteresisModel::new_state);
         let mut x = self.dynamics.zero_state();
+        // Up to order 8 the fixed-size kernel runs the same recursion with unrolled loops.
+        let mut padded = PaddedSs::new(&self.dynamics);
+        let d_gain = self.dynamics.d();
         let d = self.input_delay;
         // A ring of the last `d` hysteresis outputs, zero before the first sample.
         let mut ring = vec![0.0; d];
@@ -415,7 +420,15 @@ impl Model {
                 let slot = k % d;
                 std::mem::replace(&mut ring[slot], w)
             };
-            y.push(self.dynamics.step(&mut x, w_in) + self.output_offset);
+            let yk = match &mut padded {
+                Some(p) => {
+                    let yk = p.output_strict() + d_gain * w_in;
+                    p.advance(w_in);
+                    yk
+                }
+                None => self.dynamics.step(&mut x, w_in),
+            };
+            y.push(yk + self.output_offset);
         }
         Ok(y)
     }

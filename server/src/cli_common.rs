@@ -152,3 +152,47 @@ pub fn rmse_pct(a: &[f64], b: &[f64]) -> f64 {
     let e: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
     100.0 * control::metrics::rmse(&e) / range_of(b)
 }
+
+/// Which columns of an input-only recording hold time and the input.
+#[derive(Debug, Clone, Args)]
+pub struct InputMappingArgs {
+    /// Name of the time column (CSV header or MAT variable).
+    #[arg(long, default_value = "t", conflicts_with = "sample_rate_hz")]
+    pub time: String,
+    /// Unit of the time column: s, ms or us.
+    #[arg(long, default_value = "s")]
+    pub time_unit: String,
+    /// The recording has no time column: its samples are this many per second apart.
+    #[arg(long)]
+    pub sample_rate_hz: Option<f64>,
+    /// Name of the input (command) column.
+    #[arg(long, default_value = "u")]
+    pub input_column: String,
+    /// Unit of the input column.
+    #[arg(long, default_value = "V")]
+    pub input_unit: String,
+}
+
+impl InputMappingArgs {
+    /// Reads `path`: `(recording, u)`; the file needs no output column.
+    pub fn read(&self, path: &Path) -> Result<(Recording, Vec<f64>)> {
+        let full = MappingArgs {
+            time: self.time.clone(),
+            time_unit: self.time_unit.clone(),
+            sample_rate_hz: self.sample_rate_hz,
+            input: self.input_column.clone(),
+            output: String::new(),
+            input_unit: self.input_unit.clone(),
+            output_unit: String::new(),
+        };
+        let mut mapping = full.mapping()?;
+        mapping.output = None;
+        let rec = read_recording(path, &mapping)
+            .with_context(|| format!("reading the recording {}", path.display()))?;
+        let u = rec
+            .values(&self.input_column)
+            .context("the recording has no input column")?
+            .to_vec();
+        Ok((rec, u))
+    }
+}

@@ -1,0 +1,50 @@
+//! `piezolab simulate`: a model's output for a recorded input, written as a recording.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use server::recording::{Column, Recording, write_recording};
+use std::path::PathBuf;
+
+use crate::cli_common::{InputMappingArgs, read_model};
+
+/// Arguments of `piezolab simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// The model file.
+    #[arg(long)]
+    model: PathBuf,
+    /// The recording with the input (.csv, .mat or .json).
+    #[arg(long)]
+    input: PathBuf,
+    #[command(flatten)]
+    mapping: InputMappingArgs,
+    /// Where to write `t, u, y` (.csv, .mat or .json).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Runs `simulate`.
+pub fn run(a: &SimulateArgs) -> Result<()> {
+    let model = read_model(&a.model)?;
+    let (rec, u) = a.mapping.read(&a.input)?;
+    let fs = model.sample_rate_hz();
+    if (rec.sample_rate_hz() - fs).abs() > 1e-6 * fs {
+        anyhow::bail!(
+            "the recording is sampled at {} Hz and the model at {fs} Hz (allowed: the same rate)",
+            rec.sample_rate_hz()
+        );
+    }
+    let y = model.simulate(&u).context("simulating the model")?;
+    let out = Recording::new(
+        rec.sample_rate_hz(),
+        rec.t0_s(),
+        vec![
+            Column::new(a.mapping.input_column.as_str(), a.mapping.input_unit.as_str(), u),
+            Column::new("y", model.file().output.unit.as_str(), y),
+        ],
+    )
+    .context("the simulated recording")?;
+    write_recording(&out, &a.out, Some("t"))
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    Ok(())
+}
