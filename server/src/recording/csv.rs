@@ -198,10 +198,7 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, CsvError> {
         return Err(CsvError::Empty);
     }
     if let Err(e) = std::str::from_utf8(bytes) {
-        let newlines = bytes[..e.valid_up_to()]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count();
+        let newlines = memchr::memchr_iter(b'\n', &bytes[..e.valid_up_to()]).count();
         return Err(CsvError::NotUtf8 {
             line: newlines as u64 + 1,
         });
@@ -227,7 +224,7 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, CsvError> {
             })
     };
     // One row per line unless cells are quoted across lines: enough room for all.
-    let rows_max = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
+    let rows_max = memchr::memchr_iter(b'\n', bytes).count() + 1;
     let values = || Vec::with_capacity(rows_max);
     // (index in the row, header name, values): time (if any), input, output.
     let mut wanted: Vec<(usize, &str, Vec<f64>)> = Vec::with_capacity(3);
