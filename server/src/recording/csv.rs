@@ -378,7 +378,7 @@ pub fn write<W: Write>(
     out.flush().map_err(WriteError::Write)
 }
 
-/// Writes `recording` as CSV to the file `path` (see [`write`]).
+/// Writes `recording` as CSV to the file `path` (see [`write()`]).
 pub fn write_file(
     recording: &Recording,
     path: &Path,

@@ -156,7 +156,7 @@ pub fn write<W: Write>(recording: &Recording, out: W) -> Result<(), WriteError> 
     out.flush().map_err(WriteError::Write)
 }
 
-/// Writes `recording` as JSON to the file `path` (see [`write`]).
+/// Writes `recording` as JSON to the file `path` (see [`write()`]).
 pub fn write_file(recording: &Recording, path: &Path) -> Result<(), WriteError> {
     let file = create_file(path)?;
     write(recording, file).map_err(|e| e.at(path))
