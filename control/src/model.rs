@@ -18,9 +18,7 @@ use thiserror::Error;
 use crate::hysteresis::{
     Hysteresis, HysteresisError, ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii,
 };
-use crate::linear::{
-    C2dError, DiscreteSs, PaddedSs, SsError, TfError, TransferFunction, c2d_zoh,
-};
+use crate::linear::{C2dError, DiscreteSs, PaddedSs, SsError, TfError, TransferFunction, c2d_zoh};
 
 /// The format tag every model file carries.
 pub const MODEL_FORMAT: &str = "piezolab.model/1";

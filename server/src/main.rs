@@ -2,12 +2,14 @@
 //!
 //! Subcommands so far: `reproduce ming2018|yang2014` prints a paper's tables with the
 //! simulated values beside the published ones; `identify` fits models to a recording
-//! and writes `piezolab.model/1` files; `bode` plots a model (and a measurement).
+//! and writes `piezolab.model/1` files; `simulate` runs a model on a recorded input;
+//! `bode` plots a model (and a measurement).
 
 mod bode_cmd;
 mod cli_common;
 mod identify_cmd;
 mod reproduce;
+mod simulate_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -29,6 +31,8 @@ enum Command {
     Identify(identify_cmd::Command),
     /// Plot a model's Bode diagram (SVG), optionally with a measured response.
     Bode(bode_cmd::BodeArgs),
+    /// Simulate a model on a recorded input and write t, u, y.
+    Simulate(simulate_cmd::SimulateArgs),
 }
 
 fn main() -> Result<()> {
@@ -37,5 +41,6 @@ fn main() -> Result<()> {
         Command::Reproduce(args) => reproduce::run(&args),
         Command::Identify(cmd) => identify_cmd::run(&cmd),
         Command::Bode(args) => bode_cmd::run(&args),
+        Command::Simulate(args) => simulate_cmd::run(&args),
     }
 }

@@ -39,7 +39,11 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         rec.sample_rate_hz(),
         rec.t0_s(),
         vec![
-            Column::new(a.mapping.input_column.as_str(), a.mapping.input_unit.as_str(), u),
+            Column::new(
+                a.mapping.input_column.as_str(),
+                a.mapping.input_unit.as_str(),
+                u,
+            ),
             Column::new("y", model.file().output.unit.as_str(), y),
         ],
     )

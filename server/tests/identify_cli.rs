@@ -126,3 +126,55 @@ fn bad_options_name_the_option_and_the_range() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("volts"), "{err}");
 }
+
+/// The model that `identify` wrote, read back by `simulate`, gives the y that the model
+/// computes in-process, to 1e-12; the output file is `t, u, y`.
+#[test]
+fn simulate_round_trips_an_identified_model() {
+    let model_path = tmp("sim.json");
+    let o = piezolab(&[
+        "identify",
+        "hysteresis",
+        "--recording",
+        REC,
+        "--fit-from-s",
+        "3.2572",
+        "--fit-to-s",
+        "6.2572",
+        "--output-offset",
+        "fit",
+        "--out-model",
+        model_path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = tmp("sim.csv");
+    let o = piezolab(&[
+        "simulate",
+        "--model",
+        model_path.to_str().unwrap(),
+        "--input",
+        REC,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rec = server::recording::read_recording(
+        &out,
+        &server::recording::Mapping::time_column("t", "u", "y"),
+    )
+    .unwrap();
+    let input = server::recording::read_recording(
+        REC,
+        &server::recording::Mapping::time_column("t", "u", "y"),
+    )
+    .unwrap();
+    assert_eq!(rec.len(), input.len());
+    assert_eq!(rec.values("u").unwrap(), input.values("u").unwrap());
+    let model = Model::from_json(&std::fs::read_to_string(&model_path).unwrap()).unwrap();
+    let expect = model.simulate(input.values("u").unwrap()).unwrap();
+    for (a, b) in rec.values("y").unwrap().iter().zip(&expect) {
+        assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()), "{a} vs {b}");
+    }
+    let header = std::fs::read_to_string(&out).unwrap();
+    assert!(header.starts_with("t,u,y\n"), "{}", &header[..20]);
+}

@@ -236,11 +236,9 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, CsvError> {
         &mapping.input.name,
         values(),
     ));
-    wanted.push((
-        find("output", &mapping.output.name)?,
-        &mapping.output.name,
-        values(),
-    ));
+    if let Some(output) = &mapping.output {
+        wanted.push((find("output", &output.name)?, &output.name, values()));
+    }
 
     let expected = header.len();
     while reader.read_byte_record(&mut record).map_err(parser_error)? {
@@ -323,8 +321,10 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, CsvError> {
             })?
         }
     };
+    let units =
+        std::iter::once(&mapping.input.unit).chain(mapping.output.as_ref().map(|o| &o.unit));
     let columns = wanted
-        .zip([&mapping.input.unit, &mapping.output.unit])
+        .zip(units)
         .map(|((_, name, values), unit)| Column::new(name, unit.as_str(), values))
         .collect();
     Ok(Recording::new(sample_rate_hz, t0_s, columns)?)

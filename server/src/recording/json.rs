@@ -124,10 +124,10 @@ pub fn read_mapped(bytes: &[u8], mapping: &Mapping) -> Result<Recording, JsonErr
                     .collect(),
             })
     };
-    let columns = vec![
-        pick("input", &mapping.input.name)?,
-        pick("output", &mapping.output.name)?,
-    ];
+    let mut columns = vec![pick("input", &mapping.input.name)?];
+    if let Some(output) = &mapping.output {
+        columns.push(pick("output", &output.name)?);
+    }
     Ok(Recording::new(
         whole.sample_rate_hz(),
         whole.t0_s(),

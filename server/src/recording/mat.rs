@@ -315,7 +315,10 @@ fn vector(file: &[Variable], role: &'static str, name: &str) -> Result<Vec<f64>,
 pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, MatError> {
     let file = parse(bytes)?;
     let input = vector(&file, "input", &mapping.input.name)?;
-    let output = vector(&file, "output", &mapping.output.name)?;
+    let output = match &mapping.output {
+        Some(o) => Some((o, vector(&file, "output", &o.name)?)),
+        None => None,
+    };
     let mut lengths = vec![(&mapping.input.name, input.len())];
     let (sample_rate_hz, t0_s) = match &mapping.time {
         TimeBase::SampleRate {
@@ -349,7 +352,9 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, MatError> {
             })?
         }
     };
-    lengths.push((&mapping.output.name, output.len()));
+    if let Some((o, v)) = &output {
+        lengths.push((&o.name, v.len()));
+    }
     let (first, expected) = lengths[0];
     if let Some(&(name, len)) = lengths.iter().find(|(_, len)| *len != expected) {
         return Err(MatError::LengthMismatch {
@@ -362,10 +367,9 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, MatError> {
     Ok(Recording::new(
         sample_rate_hz,
         t0_s,
-        vec![
-            Column::new(&mapping.input.name, &mapping.input.unit, input),
-            Column::new(&mapping.output.name, &mapping.output.unit, output),
-        ],
+        std::iter::once(Column::new(&mapping.input.name, &mapping.input.unit, input))
+            .chain(output.map(|(o, v)| Column::new(&o.name, &o.unit, v)))
+            .collect(),
     )?)
 }
 

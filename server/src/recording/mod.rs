@@ -371,8 +371,9 @@ pub struct Mapping {
     pub time: TimeBase,
     /// The stage's input (the command), unit V by default.
     pub input: ColumnSpec,
-    /// The stage's output (the sensor), unit um by default.
-    pub output: ColumnSpec,
+    /// The stage's output (the sensor), unit um by default; `None` for an input-only
+    /// recording (e.g. the input of `piezolab simulate`).
+    pub output: Option<ColumnSpec>,
 }
 
 impl Mapping {
@@ -387,10 +388,10 @@ impl Mapping {
                 name: input.to_owned(),
                 unit: "V".to_owned(),
             },
-            output: ColumnSpec {
+            output: Some(ColumnSpec {
                 name: output.to_owned(),
                 unit: "um".to_owned(),
-            },
+            }),
         }
     }
 
@@ -409,7 +410,9 @@ impl Mapping {
     /// The same mapping with other units for input and output.
     pub fn with_units(mut self, input_unit: &str, output_unit: &str) -> Self {
         input_unit.clone_into(&mut self.input.unit);
-        output_unit.clone_into(&mut self.output.unit);
+        if let Some(o) = &mut self.output {
+            output_unit.clone_into(&mut o.unit);
+        }
         self
     }
 
