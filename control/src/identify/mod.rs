@@ -10,6 +10,19 @@
 //! The same machinery fits the modified P-I model of 001 (eq. 3), whose
 //! polynomial terms are two more linear columns.
 
+mod delay;
+mod dynamics;
+mod fit_percent;
+mod frequency_fit;
+
+pub use delay::{DelayEstimate, estimate_delay};
+pub use dynamics::{DynamicsIdentification, IdentifyDynamicsError, identify_dynamics};
+pub use fit_percent::{Comparison, FitPercentError, InitialState, compare, fit_percent};
+pub use frequency_fit::{
+    COHERENCE_CAP, DynamicsFit, DynamicsFitConfig, DynamicsFitError, MAX_DELAY_SAMPLES, MAX_ORDER,
+    fit_frequency_response, with_input_delay,
+};
+
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 

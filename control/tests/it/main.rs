@@ -1,6 +1,7 @@
 //! Integration tests of the `control` crate, one module per area.
 
 mod controllers;
+mod dynamics;
 mod hysteresis;
 mod identify;
 mod linear;
