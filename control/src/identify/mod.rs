@@ -7,6 +7,13 @@
 //! followed by an SVD of the small triangular factor, which also exposes
 //! collinear operators instead of returning meaningless weights.
 //!
+//! For the classical P-I fit a faster path comes first: the column-scaled normal
+//! equations are accumulated block by block while the play operators run (`Φ` is
+//! never stored), solved by Cholesky and refined once with the residual of a second
+//! pass (semi-normal equations). It is taken only when the scaled Gram matrix is
+//! well conditioned (`cond(Φ) ≤ 10⁴`, so the error stays near the QR's); otherwise,
+//! and for every rank-deficient problem, the QR path runs and reports as before.
+//!
 //! The same machinery fits the modified P-I model of 001 (eq. 3), whose
 //! polynomial terms are two more linear columns.
 
@@ -27,7 +34,8 @@ use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
 use crate::hysteresis::{
-    HysteresisError, ModifiedPrandtlIshlinskii, PrandtlIshlinskii, operator_matrix,
+    HysteresisError, ModifiedPrandtlIshlinskii, PrandtlIshlinskii, operator_matrix, play,
+    validate_thresholds,
 };
 
 /// Why a least-squares identification failed.
@@ -236,6 +244,143 @@ fn solve_columns(
     Ok((0..cols).map(|j| x[j] / scale[j]).collect())
 }
 
+/// Rows per block of the blocked normal equations: a block of ten columns stays in L1/L2.
+const BLOCK_ROWS: usize = 1024;
+
+/// The normal equations are used only up to this condition number of the scaled
+/// regressor: their error grows as `cond² ε` (1e-8 here, and one refinement step
+/// brings it back near the QR's `cond ε`).
+const NORMAL_EQUATIONS_MAX_COND: f64 = 1e4;
+
+/// The play-operator columns `F_{r_j}[u]`, produced block by block in order.
+struct PlayColumns<'a> {
+    u: &'a [f64],
+    thresholds: &'a [f64],
+    w: Vec<f64>,
+}
+
+impl<'a> PlayColumns<'a> {
+    fn new(u: &'a [f64], thresholds: &'a [f64]) -> Self {
+        Self {
+            u,
+            thresholds,
+            w: vec![0.0; thresholds.len()],
+        }
+    }
+
+    /// Back to the zero state at `u[0]`.
+    fn reset(&mut self) {
+        self.w.iter_mut().for_each(|w| *w = 0.0);
+    }
+
+    /// Rows `start..start + len` (the next rows after the last call), column-major
+    /// into `out` with column stride `BLOCK_ROWS`.
+    fn fill(&mut self, start: usize, len: usize, out: &mut [f64]) {
+        let u = &self.u[start..start + len];
+        for (j, (&r, w)) in self.thresholds.iter().zip(&mut self.w).enumerate() {
+            let col = &mut out[j * BLOCK_ROWS..j * BLOCK_ROWS + len];
+            let mut wj = *w;
+            for (c, &uk) in col.iter_mut().zip(u) {
+                wj = play(uk, wj, r);
+                *c = wj;
+            }
+            *w = wj;
+        }
+    }
+}
+
+/// `Σ a_i b_i` with eight independent partial sums, so that it vectorises.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    acc.iter().sum::<f64>() + tail
+}
+
+/// `Φᵀ v` (and, with `gram`, `ΦᵀΦ`) accumulated over blocks of rows; `v(k)` is
+/// computed from the row's regressors by `rhs`.
+fn accumulate(
+    cols: &mut PlayColumns<'_>,
+    mut gram: Option<&mut DMatrix<f64>>,
+    mut rhs: impl FnMut(usize, &[f64], &mut [f64]),
+) -> DVector<f64> {
+    let p = cols.thresholds.len();
+    let rows = cols.u.len();
+    let mut buf = vec![0.0; p * BLOCK_ROWS];
+    let mut v = vec![0.0; BLOCK_ROWS];
+    let mut g = DVector::zeros(p);
+    cols.reset();
+    let mut start = 0;
+    while start < rows {
+        let len = BLOCK_ROWS.min(rows - start);
+        cols.fill(start, len, &mut buf);
+        rhs(start, &buf, &mut v[..len]);
+        for j in 0..p {
+            let cj = &buf[j * BLOCK_ROWS..j * BLOCK_ROWS + len];
+            // Block sums are added to the totals: the rounding grows with the number
+            // of blocks plus the block length, not with the record length.
+            g[j] += dot(cj, &v[..len]);
+            if let Some(gram) = gram.as_deref_mut() {
+                for l in j..p {
+                    gram[(j, l)] += dot(cj, &buf[l * BLOCK_ROWS..l * BLOCK_ROWS + len]);
+                }
+            }
+        }
+        start += len;
+    }
+    g
+}
+
+/// The fast path: column-scaled normal equations accumulated blockwise, solved by
+/// Cholesky, one step of refinement with the true residual. `None` when a column
+/// is zero or `cond(Φ_s) > NORMAL_EQUATIONS_MAX_COND` (the QR path decides then).
+fn solve_normal_equations(cols: &mut PlayColumns<'_>, target: &[f64]) -> Option<Vec<f64>> {
+    let p = cols.thresholds.len();
+    let mut gram = DMatrix::zeros(p, p);
+    let g = accumulate(cols, Some(&mut gram), |start, _, v| {
+        v.copy_from_slice(&target[start..start + v.len()]);
+    });
+    for j in 0..p {
+        for l in 0..j {
+            gram[(j, l)] = gram[(l, j)];
+        }
+    }
+    let scale: Vec<f64> = (0..p).map(|j| gram[(j, j)].sqrt()).collect();
+    if scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return None;
+    }
+    let scaled = DMatrix::from_fn(p, p, |j, l| gram[(j, l)] / (scale[j] * scale[l]));
+    let eig = scaled.clone().symmetric_eigen();
+    let (lo, hi) = eig
+        .eigenvalues
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &e| {
+            (lo.min(e), hi.max(e))
+        });
+    if !(lo > 0.0 && hi / lo <= NORMAL_EQUATIONS_MAX_COND * NORMAL_EQUATIONS_MAX_COND) {
+        return None;
+    }
+    let chol = scaled.cholesky()?;
+    let mut xs = chol.solve(&DVector::from_fn(p, |j, _| g[j] / scale[j]));
+    // Refinement: the residual e = y − Φ x of the whole record, then Φ_sᵀ e.
+    let x: Vec<f64> = (0..p).map(|j| xs[j] / scale[j]).collect();
+    let ge = accumulate(cols, None, |start, buf, v| {
+        for (i, vi) in v.iter_mut().enumerate() {
+            let fitted: f64 = (0..p).map(|j| buf[j * BLOCK_ROWS + i] * x[j]).sum();
+            *vi = target[start + i] - fitted;
+        }
+    });
+    xs += chol.solve(&DVector::from_fn(p, |j, _| ge[j] / scale[j]));
+    let q: Vec<f64> = (0..p).map(|j| xs[j] / scale[j]).collect();
+    q.iter().all(|v| v.is_finite()).then_some(q)
+}
+
 fn operator_names(thresholds: &[f64]) -> Vec<String> {
     thresholds
         .iter()
@@ -262,9 +407,17 @@ fn error_stats(target: &[f64], fitted: &[f64], range: f64) -> (f64, f64, f64, f6
 /// The model starts from the zero state at `u[0]`, as in eq. (1) of 000; pass a
 /// record that starts at rest (or trim it) and remove any sensor bias first.
 pub fn pi_least_squares(u: &[f64], y: &[f64], thresholds: &[f64]) -> Result<PiFit, IdentifyError> {
-    let phi = operator_matrix(thresholds, u)?;
+    validate_thresholds(thresholds)?;
     let range = check_records(u, y, thresholds.len(), ("u", "y"))?;
-    let q = solve_columns(phi, y, &operator_names(thresholds), 0)?;
+    let q = match solve_normal_equations(&mut PlayColumns::new(u, thresholds), y) {
+        Some(q) => q,
+        None => solve_columns(
+            operator_matrix(thresholds, u)?,
+            y,
+            &operator_names(thresholds),
+            0,
+        )?,
+    };
     let model = PrandtlIshlinskii::new(thresholds.to_vec(), q)?;
     let fitted = model.evaluate(u);
     let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(y, &fitted, range);

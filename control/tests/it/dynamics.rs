@@ -5,14 +5,15 @@
 
 use std::f64::consts::PI;
 
+use control::hysteresis::{PrandtlIshlinskii, operator_matrix};
 use control::identify::{
     DynamicsFitConfig, DynamicsFitError, FitPercentError, InitialState, compare, estimate_delay,
-    fit_frequency_response, fit_percent, identify_dynamics, with_input_delay,
+    fit_frequency_response, fit_percent, identify_dynamics, pi_least_squares, with_input_delay,
 };
 use control::metrics::{FrfEstimate, h1_estimate};
 use control::plants::{ming2018_repaired, yang2014_pm_discrete};
 use control::reference::{BandLimitedNoise, Reference, Sweep, SweepLaw};
-use nalgebra::Complex;
+use nalgebra::{Complex, DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -503,4 +504,41 @@ fn errors_name_their_fields() {
         .unwrap_err()
         .to_string();
     assert!(text.contains("field `u`"), "{text}");
+}
+
+/// The fast normal-equation path of `pi_least_squares` agrees with a Householder QR
+/// of the explicit operator matrix (nalgebra) on a noisy 200 000-sample record.
+#[test]
+fn pi_least_squares_matches_householder_qr() {
+    let truth = PrandtlIshlinskii::ming2018_table1();
+    let n = 200_000;
+    let u: Vec<f64> = (0..n)
+        .map(|k| {
+            let t = k as f64 / 5000.0;
+            5.0 * (0.2 * PI * t).sin() * (1.0 - 0.5 * (0.05 * PI * t).cos().abs())
+        })
+        .collect();
+    let noise = gaussian(n, 0.02, 14);
+    let y: Vec<f64> = truth
+        .evaluate(&u)
+        .iter()
+        .zip(&noise)
+        .map(|(a, b)| a + b)
+        .collect();
+    let fit = pi_least_squares(&u, &y, truth.thresholds()).unwrap();
+    let phi: DMatrix<f64> = operator_matrix(truth.thresholds(), &u).unwrap();
+    let qr = phi.clone().qr();
+    let mut rhs = DVector::from_column_slice(&y);
+    qr.q_tr_mul(&mut rhs);
+    let cols = phi.ncols();
+    let reference = qr
+        .r()
+        .solve_upper_triangular(&rhs.rows(0, cols).into_owned())
+        .unwrap();
+    for (q, q_ref) in fit.model.weights().iter().zip(reference.iter()) {
+        assert!(
+            (q - q_ref).abs() < 1e-9 * q_ref.abs().max(1.0),
+            "{q} vs {q_ref}"
+        );
+    }
 }
