@@ -5,9 +5,11 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use control::hysteresis::uniform_thresholds;
 use control::identify::{
+    DynamicsFitConfig, InitialState, compare, estimate_delay, fit_frequency_response,
     mpi_least_squares, pi_least_squares, pi_least_squares_nonneg, pi_least_squares_offset,
 };
-use control::model::{ExtensionSpec, HysteresisSpec, InputSpec};
+use control::metrics::h1_estimate;
+use control::model::{DynamicsSpec, ExtensionSpec, HysteresisSpec, InputSpec};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -23,6 +25,51 @@ pub enum Command {
     Hysteresis(HysteresisArgs),
     /// The modified P-I direct inverse v = a1 y³ + a2 y + Σ p_i F_ri[y] (001 eq 3, §3.2).
     Inverse(InverseArgs),
+    /// Linear dynamics from a small-amplitude sweep or noise: H1 estimate, then a
+    /// discrete model of the chosen order fitted to it (000 §2.3.1, 001 §3.3).
+    Dynamics(DynamicsArgs),
+}
+
+/// `identify dynamics`.
+#[derive(Debug, Args)]
+pub struct DynamicsArgs {
+    /// The recording (.csv, .mat or .json).
+    #[arg(long)]
+    recording: PathBuf,
+    #[command(flatten)]
+    mapping: MappingArgs,
+    #[command(flatten)]
+    window: WindowArgs,
+    /// Number of poles of the discrete model.
+    #[arg(long, default_value_t = 6)]
+    order: usize,
+    /// Poles minus zeros: 0 biproper, 1 strictly proper.
+    #[arg(long, default_value_t = 1)]
+    relative_degree: usize,
+    /// Input delay in samples; default: estimated over 0..=--max-delay-samples.
+    #[arg(long)]
+    delay_samples: Option<usize>,
+    /// Largest delay the estimate tries.
+    #[arg(long, default_value_t = 20)]
+    max_delay_samples: usize,
+    /// Samples per H1 segment (Hann, 50 % overlap); default: a power of two giving at least 8 segments.
+    #[arg(long)]
+    segment: Option<usize>,
+    /// Lowest frequency of the fit, Hz (default: two H1 bins).
+    #[arg(long)]
+    fmin_hz: Option<f64>,
+    /// Highest frequency of the fit, Hz (default: 0.4 × the sample rate).
+    #[arg(long)]
+    fmax_hz: Option<f64>,
+    /// Frequency points with lower coherence are left out of the fit.
+    #[arg(long, default_value_t = 0.9)]
+    min_coherence: f64,
+    /// Start from this model file: keep its hysteresis, replace its dynamics.
+    #[arg(long)]
+    model_in: Option<PathBuf>,
+    /// Where to write the model file.
+    #[arg(long)]
+    out_model: PathBuf,
 }
 
 /// Arguments shared by the hysteresis fits.
@@ -107,6 +154,7 @@ pub fn run(cmd: &Command) -> Result<()> {
     match cmd {
         Command::Hysteresis(a) => hysteresis(a),
         Command::Inverse(a) => inverse(a),
+        Command::Dynamics(a) => dynamics(a),
     }
 }
 
@@ -265,5 +313,114 @@ fn inverse(a: &InverseArgs) -> Result<()> {
         f.mapping.output_unit,
         f.mapping.input_unit
     );
+    Ok(())
+}
+
+fn dynamics(a: &DynamicsArgs) -> Result<()> {
+    let (rec, u, y) = a.mapping.read(&a.recording)?;
+    let win = a.window.range(&rec)?;
+    let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
+    let fs = rec.sample_rate_hz();
+    let seg = match a.segment {
+        Some(s) => s,
+        None => {
+            let mut s = 64usize;
+            while s * 2 <= 1 << 18 && s * 2 * 9 / 2 <= uw.len() {
+                s *= 2;
+            }
+            s.min(uw.len())
+        }
+    };
+    let f_min = a.fmin_hz.unwrap_or(2.0 * fs / seg as f64);
+    let f_max = a.fmax_hz.unwrap_or(0.4 * fs);
+    let config = |delay: usize| {
+        DynamicsFitConfig::new(
+            1.0 / fs,
+            a.order,
+            a.relative_degree,
+            delay,
+            f_min,
+            f_max,
+            a.min_coherence,
+        )
+        .map_err(|e| anyhow::anyhow!("{e}").context("the fit's options"))
+    };
+    let pb = spinner("estimating the frequency response and fitting");
+    let frf = h1_estimate(uw, yw, fs, seg).context("estimating the frequency response (H1)");
+    let frf = match frf {
+        Ok(f) => f,
+        Err(e) => {
+            pb.finish_and_clear();
+            return Err(e);
+        }
+    };
+    let delay = match a.delay_samples {
+        Some(d) => d,
+        None => match estimate_delay(&frf, &config(0)?, a.max_delay_samples) {
+            Ok(d) => d.samples,
+            Err(e) => {
+                pb.finish_and_clear();
+                return Err(anyhow::anyhow!("{e}").context("estimating the input delay"));
+            }
+        },
+    };
+    let fit = fit_frequency_response(&frf, &config(delay)?);
+    pb.finish_and_clear();
+    let fit = fit.map_err(|e| anyhow::anyhow!("{e}").context("fitting the model"))?;
+    let min_coh = frf
+        .freqs_hz
+        .iter()
+        .zip(&frf.coherence)
+        .filter(|(f, _)| (f_min..=f_max).contains(*f))
+        .map(|(_, &c)| c)
+        .fold(f64::INFINITY, f64::min);
+    println!(
+        "H1: {seg}-sample segments, band {f_min:.3} .. {f_max:.1} Hz, min coherence {min_coh:.4}; {} points used",
+        fit.points_used
+    );
+    println!(
+        "fit: order {}, input delay {delay} samples, max error {:.3} dB / {:.2} deg over the points used, {} poles reflected",
+        a.order, fit.max_mag_error_db, fit.max_phase_error_deg, fit.reflected_poles
+    );
+    let with_delay = fit.model_with_delay().context("the model with its delay")?;
+    for policy in [InitialState::Zero, InitialState::Estimated] {
+        if let Ok(c) = compare(&with_delay, uw, yw, policy) {
+            println!(
+                "fit % (NRMSE, MATLAB compare) on the window, initial state {policy:?}: {:.2} %",
+                c.fit_percent
+            );
+        }
+    }
+    let g = &fit.model;
+    let n = g.order();
+    let a_flat = g.a_flat();
+    let dyn_spec = DynamicsSpec::DiscreteStateSpace {
+        a: a_flat.chunks_exact(n).map(<[f64]>::to_vec).collect(),
+        b: g.b_flat().to_vec(),
+        c: g.c_flat().to_vec(),
+        d: g.d(),
+    };
+    let mut file = match &a.model_in {
+        Some(p) => read_model(p)?.file().clone(),
+        None => new_model_file(
+            fs,
+            InputSpec {
+                unit: a.mapping.input_unit.clone(),
+                min: u.iter().copied().fold(f64::INFINITY, f64::min),
+                max: u.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            },
+            &a.mapping.output_unit,
+        ),
+    };
+    file.sample_rate_hz = fs;
+    file.dynamics = dyn_spec;
+    file.extensions
+        .retain(|e| !matches!(e, ExtensionSpec::InputDelay { .. }));
+    if delay > 0 {
+        file.extensions
+            .push(ExtensionSpec::InputDelay { samples: delay });
+    }
+    write_model(file, &a.out_model)?;
+    println!("wrote {}", a.out_model.display());
     Ok(())
 }

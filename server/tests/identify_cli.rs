@@ -178,3 +178,66 @@ fn simulate_round_trips_an_identified_model() {
     let header = std::fs::read_to_string(&out).unwrap();
     assert!(header.starts_with("t,u,y\n"), "{}", &header[..20]);
 }
+
+/// `identify dynamics` on a simulated sweep of 000's repaired plant: the model file's
+/// frequency response matches the plant's.
+#[test]
+fn identify_dynamics_from_a_sweep_recording() {
+    use control::reference::{Reference, Sweep, SweepLaw};
+    use server::recording::{Column, Recording, csv};
+    let g = control::plants::ming2018_repaired();
+    let ts = g.ts_s();
+    let s = Sweep::new(1.0, 500.0, 40.0, 0.2, 0.0, SweepLaw::Logarithmic).unwrap();
+    let u = Reference::Sweep(s).samples(ts, (40.0 / ts) as usize + 16384);
+    let y = g.dlsim(&u);
+    let rec = Recording::new(
+        1.0 / ts,
+        0.0,
+        vec![Column::new("u", "V", u), Column::new("y", "V", y)],
+    )
+    .unwrap();
+    let path = tmp("sweep.csv");
+    csv::write_file(&rec, &path, Some("t")).unwrap();
+    let out = tmp("dyn.json");
+    let o = piezolab(&[
+        "identify",
+        "dynamics",
+        "--recording",
+        path.to_str().unwrap(),
+        "--output-unit",
+        "V",
+        "--segment",
+        "16384",
+        "--fmin-hz",
+        "1",
+        "--fmax-hz",
+        "500",
+        "--min-coherence",
+        "0.5",
+        "--out-model",
+        out.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("fit % (NRMSE"), "{stdout}");
+    let model = Model::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(model.dynamics().order(), 6);
+    // The fit may describe part of the plant's lag as a one-sample input delay in front
+    // of a strictly proper 6th-order model; compare with the delay included.
+    let d = model.input_delay_samples() as f64;
+    assert!(d <= 1.0, "{stdout}");
+    for k in 0..100 {
+        let f = 2.0 * (250.0f64).powf(k as f64 / 99.0);
+        let delay = nalgebra::Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f * ts * d);
+        let (a, b) = (
+            model.dynamics().freq_response(f) * delay,
+            g.freq_response(f),
+        );
+        let db = 20.0 * (a.norm() / b.norm()).log10();
+        let deg = (a / b).arg().to_degrees();
+        assert!(
+            db.abs() < 0.5 && deg.abs() < 3.0,
+            "{f} Hz: {db} dB, {deg} deg"
+        );
+    }
+}
