@@ -32,13 +32,15 @@ pub fn pi_least_squares_nonneg(
             operators: n,
         });
     }
+    // The unconstrained fit also checks the records and detects collinear operators;
+    // where it meets the bounds it is the answer.
+    let plain = super::pi_least_squares(u, y, thresholds)?;
+    if plain.model.weights()[free..].iter().all(|&v| v >= 0.0) {
+        return Ok(plain);
+    }
     let phi = operator_matrix(thresholds, u)?;
     let range = check_records(u, y, n, ("u", "y"))?;
-    // The unconstrained solve also detects collinear operators.
-    let mut q = solve_columns(phi.clone(), y, &operator_names(thresholds), 0)?;
-    if q[free..].iter().any(|&v| v < 0.0) {
-        q = solve_qp(&phi, y, free)?;
-    }
+    let q = solve_qp(&phi, y, free)?;
     let model = PrandtlIshlinskii::new(thresholds.to_vec(), q)?;
     let fitted = model.evaluate(u);
     let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(y, &fitted, range);
