@@ -46,6 +46,14 @@
 //! plot shows, and points with poor coherence count less; points below
 //! `min_coherence` are left out altogether.
 //!
+//! Accuracy limit: the poles and zeros are the roots of the fitted polynomials in
+//! `w̃`, and roots of high-degree polynomials are sensitive to rounding. Exact data
+//! are reproduced to about 1e-12 up to order 10 with distinct roots; a root of
+//! multiplicity `m` is found only to about `ε^(1/m)`, at order 16 over a band with
+//! modes from 100 Hz to 3 kHz (10 kHz sampling) the error grows to about 1e-4, and
+//! near order 20 the linearised problem can become numerically singular (reported
+//! as [`DynamicsFitError::Singular`]).
+//!
 //! The poles and zeros are mapped back to `z` and the model is realised as a cascade
 //! of first- and second-order sections (each in controllable canonical form). Unlike
 //! one companion matrix of order `n`, whose roots are hypersensitive to rounding of
@@ -334,15 +342,25 @@ impl DynamicsFit {
 
     /// The model with its delay as `d` extra states (a shift register at the input):
     /// order `n + d`, the same transfer function `z^{-d} G(z)`.
-    pub fn model_with_delay(&self) -> Result<DiscreteSs, SsError> {
+    pub fn model_with_delay(&self) -> Result<DiscreteSs, DynamicsFitError> {
         with_input_delay(&self.model, self.delay_samples)
     }
 }
 
 /// `z^{-d} G(z)` as a state-space model of order `n + d`: the delay line comes first
 /// in the state vector, `x_delay(k+1) = [u(k), x_delay,1(k), …]`, and its last entry
-/// drives `G`.
-pub fn with_input_delay(g: &DiscreteSs, delay_samples: usize) -> Result<DiscreteSs, SsError> {
+/// drives `G`; `delay_samples` at most 1000.
+pub fn with_input_delay(
+    g: &DiscreteSs,
+    delay_samples: usize,
+) -> Result<DiscreteSs, DynamicsFitError> {
+    if delay_samples > MAX_DELAY_SAMPLES {
+        return Err(out_of_range(
+            "delay_samples",
+            delay_samples,
+            format!("0..={MAX_DELAY_SAMPLES}"),
+        ));
+    }
     if delay_samples == 0 {
         return Ok(g.clone());
     }
@@ -364,7 +382,7 @@ pub fn with_input_delay(g: &DiscreteSs, delay_samples: usize) -> Result<Discrete
         c[d + i] = gc[i];
     }
     c[d - 1] = g.d();
-    DiscreteSs::from_flat(big, a, b, c, 0.0, g.ts_s())
+    Ok(DiscreteSs::from_flat(big, a, b, c, 0.0, g.ts_s())?)
 }
 
 /// The frequency points a fit uses, in the scaled bilinear variable.

@@ -215,6 +215,29 @@ fn exact_responses_are_reproduced() {
             assert!((a - b).norm() < 1e-6, "pole {a} vs {b}");
         }
     }
+    // Order 10: five modes from 100 Hz to 3 kHz (ζ = 0.05..0.13) at 10 kHz, each
+    // (z − q)/((z − p)(z − p̄)) with its own zero q = −0.8..0.4 and unit DC gain;
+    // relative degree 5. (Distinct zeros: a 5-fold zero is found only to about
+    // ε^(1/5), and the response then to about 1e-4.)
+    let ts = 1e-4;
+    let truth = |f: f64| {
+        let z = Complex::from_polar(1.0, 2.0 * PI * f * ts);
+        (0..5)
+            .map(|i| {
+                let wn = 2.0 * PI * 100.0 * 30f64.powf(i as f64 / 4.0);
+                let zeta = 0.05 + 0.02 * i as f64;
+                let p = (Complex::new(-zeta * wn, wn * (1.0 - zeta * zeta).sqrt()) * ts).exp();
+                let q = -0.8 + 0.3 * i as f64;
+                (z - q) * (1.0 - p).norm_sqr() / ((1.0 - q) * (z - p) * (z - p.conj()))
+            })
+            .product::<Complex<f64>>()
+    };
+    let frf = exact_frf(truth, ts, 4096, 0.0);
+    let config = DynamicsFitConfig::new(ts, 10, 5, 0, 0.0, 4500.0, 0.5).unwrap();
+    let fit = fit_frequency_response(&frf, &config).unwrap();
+    let (db, deg) = worst_deviation(|f| fit.freq_response(f), truth, 10.0, 4500.0, 300);
+    assert!(db < 1e-8 && deg < 1e-7, "order 10: {db} dB, {deg} deg");
+
     // 0.05 (z − 0.5)(z + 0.3) / ((z² − 1.6 z + 0.8)(z² − 0.9 z + 0.3)): relative degree 2.
     let ts = 1e-3;
     let truth = |f: f64| {
@@ -471,6 +494,12 @@ fn errors_name_their_fields() {
     let text = msg(fit_frequency_response(&incoherent, &config).unwrap_err());
     assert!(
         text.contains("field `min_coherence`") && text.contains("only 0 of the"),
+        "{text}"
+    );
+
+    let text = msg(with_input_delay(&g, 1001).unwrap_err());
+    assert!(
+        text.contains("field `delay_samples`") && text.contains("0..=1000"),
         "{text}"
     );
 
