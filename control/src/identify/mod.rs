@@ -9,10 +9,11 @@
 //!
 //! For the classical P-I fit a faster path comes first: the column-scaled normal
 //! equations are accumulated block by block while the play operators run (`Φ` is
-//! never stored), solved by Cholesky and refined once with the residual of a second
-//! pass (semi-normal equations). It is taken only when the scaled Gram matrix is
-//! well conditioned (`cond(Φ) ≤ 10⁴`, so the error stays near the QR's); otherwise,
-//! and for every rank-deficient problem, the QR path runs and reports as before.
+//! never stored), solved by Cholesky and, when `cond(Φ) > 10³`, refined once with
+//! the residual of a second pass (semi-normal equations). It is taken only when the
+//! scaled Gram matrix is well conditioned (`cond(Φ) ≤ 10⁴`, so the error stays near
+//! the QR's); otherwise, and for every rank-deficient problem, the QR path runs and
+//! reports as before.
 //!
 //! The same machinery fits the modified P-I model of 001 (eq. 3), whose
 //! polynomial terms are two more linear columns.
@@ -252,6 +253,11 @@ const BLOCK_ROWS: usize = 1024;
 /// brings it back near the QR's `cond ε`).
 const NORMAL_EQUATIONS_MAX_COND: f64 = 1e4;
 
+/// Above this condition number (`cond² ε > 1e-10`) the solution is refined with a
+/// second pass; below it the refinement would change the weights by less than
+/// 1e-10 relative and is skipped.
+const REFINE_ABOVE_COND: f64 = 1e3;
+
 /// The play-operator columns `F_{r_j}[u]`, produced block by block in order.
 struct PlayColumns<'a> {
     u: &'a [f64],
@@ -368,6 +374,10 @@ fn solve_normal_equations(cols: &mut PlayColumns<'_>, target: &[f64]) -> Option<
     }
     let chol = scaled.cholesky()?;
     let mut xs = chol.solve(&DVector::from_fn(p, |j, _| g[j] / scale[j]));
+    if hi / lo <= REFINE_ABOVE_COND * REFINE_ABOVE_COND {
+        let q: Vec<f64> = (0..p).map(|j| xs[j] / scale[j]).collect();
+        return q.iter().all(|v| v.is_finite()).then_some(q);
+    }
     // Refinement: the residual e = y − Φ x of the whole record, then Φ_sᵀ e.
     let x: Vec<f64> = (0..p).map(|j| xs[j] / scale[j]).collect();
     let ge = accumulate(cols, None, |start, buf, v| {

@@ -5,7 +5,7 @@
 
 use std::f64::consts::PI;
 
-use control::hysteresis::{PrandtlIshlinskii, operator_matrix};
+use control::hysteresis::{PrandtlIshlinskii, operator_matrix, uniform_thresholds};
 use control::identify::{
     DynamicsFitConfig, DynamicsFitError, FitPercentError, InitialState, compare, estimate_delay,
     fit_frequency_response, fit_percent, identify_dynamics, pi_least_squares, with_input_delay,
@@ -536,10 +536,11 @@ fn errors_name_their_fields() {
 }
 
 /// The fast normal-equation path of `pi_least_squares` agrees with a Householder QR
-/// of the explicit operator matrix (nalgebra) on a noisy 200 000-sample record.
+/// of the explicit operator matrix (nalgebra) on a noisy 200 000-sample record:
+/// Table 1's ten thresholds (scaled regressor condition number about 400, solved
+/// directly) and twenty uniform ones (about 1800, refined once).
 #[test]
 fn pi_least_squares_matches_householder_qr() {
-    let truth = PrandtlIshlinskii::ming2018_table1();
     let n = 200_000;
     let u: Vec<f64> = (0..n)
         .map(|k| {
@@ -548,26 +549,34 @@ fn pi_least_squares_matches_householder_qr() {
         })
         .collect();
     let noise = gaussian(n, 0.02, 14);
-    let y: Vec<f64> = truth
-        .evaluate(&u)
-        .iter()
-        .zip(&noise)
-        .map(|(a, b)| a + b)
-        .collect();
-    let fit = pi_least_squares(&u, &y, truth.thresholds()).unwrap();
-    let phi: DMatrix<f64> = operator_matrix(truth.thresholds(), &u).unwrap();
-    let qr = phi.clone().qr();
-    let mut rhs = DVector::from_column_slice(&y);
-    qr.q_tr_mul(&mut rhs);
-    let cols = phi.ncols();
-    let reference = qr
-        .r()
-        .solve_upper_triangular(&rhs.rows(0, cols).into_owned())
-        .unwrap();
-    for (q, q_ref) in fit.model.weights().iter().zip(reference.iter()) {
-        assert!(
-            (q - q_ref).abs() < 1e-9 * q_ref.abs().max(1.0),
-            "{q} vs {q_ref}"
-        );
+    let table1 = PrandtlIshlinskii::ming2018_table1();
+    for thresholds in [
+        table1.thresholds().to_vec(),
+        uniform_thresholds(20, 5.0).unwrap(),
+    ] {
+        let y: Vec<f64> = table1
+            .evaluate(&u)
+            .iter()
+            .zip(&noise)
+            .map(|(a, b)| a + b)
+            .collect();
+        let fit = pi_least_squares(&u, &y, &thresholds).unwrap();
+        let phi: DMatrix<f64> = operator_matrix(&thresholds, &u).unwrap();
+        let qr = phi.clone().qr();
+        let mut rhs = DVector::from_column_slice(&y);
+        qr.q_tr_mul(&mut rhs);
+        let cols = phi.ncols();
+        let reference = qr
+            .r()
+            .solve_upper_triangular(&rhs.rows(0, cols).into_owned())
+            .unwrap();
+        let scale = reference.amax();
+        for (q, q_ref) in fit.model.weights().iter().zip(reference.iter()) {
+            assert!(
+                (q - q_ref).abs() < 1e-9 * scale,
+                "{} thresholds: {q} vs {q_ref}",
+                cols
+            );
+        }
     }
 }
