@@ -5,7 +5,7 @@
 
 use std::f64::consts::PI;
 
-use control::hysteresis::{PrandtlIshlinskii, operator_matrix};
+use control::hysteresis::{PrandtlIshlinskii, operator_matrix, uniform_thresholds};
 use control::identify::{
     DynamicsFitConfig, DynamicsFitError, FitPercentError, InitialState, compare, estimate_delay,
     fit_frequency_response, fit_percent, identify_dynamics, pi_least_squares, with_input_delay,
@@ -215,6 +215,29 @@ fn exact_responses_are_reproduced() {
             assert!((a - b).norm() < 1e-6, "pole {a} vs {b}");
         }
     }
+    // Order 10: five modes from 100 Hz to 3 kHz (ζ = 0.05..0.13) at 10 kHz, each
+    // (z − q)/((z − p)(z − p̄)) with its own zero q = −0.8..0.4 and unit DC gain;
+    // relative degree 5. (Distinct zeros: a 5-fold zero is found only to about
+    // ε^(1/5), and the response then to about 1e-4.)
+    let ts = 1e-4;
+    let truth = |f: f64| {
+        let z = Complex::from_polar(1.0, 2.0 * PI * f * ts);
+        (0..5)
+            .map(|i| {
+                let wn = 2.0 * PI * 100.0 * 30f64.powf(i as f64 / 4.0);
+                let zeta = 0.05 + 0.02 * i as f64;
+                let p = (Complex::new(-zeta * wn, wn * (1.0 - zeta * zeta).sqrt()) * ts).exp();
+                let q = -0.8 + 0.3 * i as f64;
+                (z - q) * (1.0 - p).norm_sqr() / ((1.0 - q) * (z - p) * (z - p.conj()))
+            })
+            .product::<Complex<f64>>()
+    };
+    let frf = exact_frf(truth, ts, 4096, 0.0);
+    let config = DynamicsFitConfig::new(ts, 10, 5, 0, 0.0, 4500.0, 0.5).unwrap();
+    let fit = fit_frequency_response(&frf, &config).unwrap();
+    let (db, deg) = worst_deviation(|f| fit.freq_response(f), truth, 10.0, 4500.0, 300);
+    assert!(db < 1e-8 && deg < 1e-7, "order 10: {db} dB, {deg} deg");
+
     // 0.05 (z − 0.5)(z + 0.3) / ((z² − 1.6 z + 0.8)(z² − 0.9 z + 0.3)): relative degree 2.
     let ts = 1e-3;
     let truth = |f: f64| {
@@ -474,6 +497,12 @@ fn errors_name_their_fields() {
         "{text}"
     );
 
+    let text = msg(with_input_delay(&g, 1001).unwrap_err());
+    assert!(
+        text.contains("field `delay_samples`") && text.contains("0..=1000"),
+        "{text}"
+    );
+
     let text = msg(estimate_delay(&good, &config, 1001).unwrap_err());
     assert!(
         text.contains("field `max_delay_samples`") && text.contains("0..=1000"),
@@ -507,10 +536,11 @@ fn errors_name_their_fields() {
 }
 
 /// The fast normal-equation path of `pi_least_squares` agrees with a Householder QR
-/// of the explicit operator matrix (nalgebra) on a noisy 200 000-sample record.
+/// of the explicit operator matrix (nalgebra) on a noisy 200 000-sample record:
+/// Table 1's ten thresholds (scaled regressor condition number about 400, solved
+/// directly) and twenty uniform ones (about 1800, refined once).
 #[test]
 fn pi_least_squares_matches_householder_qr() {
-    let truth = PrandtlIshlinskii::ming2018_table1();
     let n = 200_000;
     let u: Vec<f64> = (0..n)
         .map(|k| {
@@ -519,26 +549,34 @@ fn pi_least_squares_matches_householder_qr() {
         })
         .collect();
     let noise = gaussian(n, 0.02, 14);
-    let y: Vec<f64> = truth
-        .evaluate(&u)
-        .iter()
-        .zip(&noise)
-        .map(|(a, b)| a + b)
-        .collect();
-    let fit = pi_least_squares(&u, &y, truth.thresholds()).unwrap();
-    let phi: DMatrix<f64> = operator_matrix(truth.thresholds(), &u).unwrap();
-    let qr = phi.clone().qr();
-    let mut rhs = DVector::from_column_slice(&y);
-    qr.q_tr_mul(&mut rhs);
-    let cols = phi.ncols();
-    let reference = qr
-        .r()
-        .solve_upper_triangular(&rhs.rows(0, cols).into_owned())
-        .unwrap();
-    for (q, q_ref) in fit.model.weights().iter().zip(reference.iter()) {
-        assert!(
-            (q - q_ref).abs() < 1e-9 * q_ref.abs().max(1.0),
-            "{q} vs {q_ref}"
-        );
+    let table1 = PrandtlIshlinskii::ming2018_table1();
+    for thresholds in [
+        table1.thresholds().to_vec(),
+        uniform_thresholds(20, 5.0).unwrap(),
+    ] {
+        let y: Vec<f64> = table1
+            .evaluate(&u)
+            .iter()
+            .zip(&noise)
+            .map(|(a, b)| a + b)
+            .collect();
+        let fit = pi_least_squares(&u, &y, &thresholds).unwrap();
+        let phi: DMatrix<f64> = operator_matrix(&thresholds, &u).unwrap();
+        let qr = phi.clone().qr();
+        let mut rhs = DVector::from_column_slice(&y);
+        qr.q_tr_mul(&mut rhs);
+        let cols = phi.ncols();
+        let reference = qr
+            .r()
+            .solve_upper_triangular(&rhs.rows(0, cols).into_owned())
+            .unwrap();
+        let scale = reference.amax();
+        for (q, q_ref) in fit.model.weights().iter().zip(reference.iter()) {
+            assert!(
+                (q - q_ref).abs() < 1e-9 * scale,
+                "{} thresholds: {q} vs {q_ref}",
+                cols
+            );
+        }
     }
 }
