@@ -1,4 +1,6 @@
-//! Identification of Prandtl-Ishlinskii weights by linear least squares (000 §2.3.2).
+//! Identification from recordings: Prandtl-Ishlinskii weights by linear least squares
+//! (000 §2.3.2), the modified P-I direct inverse (001 §3.2), and the linear dynamics
+//! (submodules: frequency-response fit, input delay, fit %).
 //!
 //! With the thresholds fixed (e.g. by [`crate::hysteresis::uniform_thresholds`]),
 //! eq. (3) of 000 is linear in the weights, so they solve `min ‖Φ q − y‖₂` where
