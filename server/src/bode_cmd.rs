@@ -90,7 +90,7 @@ pub fn run(a: &BodeArgs) -> Result<()> {
             .filter(|((f, _), c)| **f > 0.0 && **c >= min_coh)
             .map(|((f, h), _)| (*f, *h));
         let measured = unwrap_deg(pts);
-        println!(
+        say!(
             "H1: {} segments of {seg} samples, {} of {} bins with coherence >= {min_coh}",
             u.len().saturating_sub(seg) / (seg / 2) + 1,
             measured.len(),
@@ -127,6 +127,6 @@ pub fn run(a: &BodeArgs) -> Result<()> {
     let title = format!("Bode: {}", a.model.display());
     let svg = bode_svg(&title, &curves)?;
     std::fs::write(&a.out, svg).with_context(|| format!("writing {}", a.out.display()))?;
-    println!("wrote {}", a.out.display());
+    say!("wrote {}", a.out.display());
     Ok(())
 }

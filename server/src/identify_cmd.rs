@@ -210,7 +210,7 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
     pb.finish_and_clear();
     let fit = fit.context("fitting the P-I weights")?;
     let off = off + fitted_offset * gain;
-    println!(
+    say!(
         "fit on t = {:.4} .. {:.4} s ({} samples, offset {off:.6} {} removed): RMSE {:.3} %, max {:.3} % of the output range",
         rec.time_at_s(win.start),
         rec.time_at_s(win.end - 1),
@@ -228,7 +228,7 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
             .map(|w| w + fitted_offset)
             .collect();
         let split = win.len();
-        println!(
+        say!(
             "validation on t = {:.4} .. {:.4} s ({} samples): RMSE {:.3} % of the output range",
             rec.time_at_s(win.end),
             rec.time_at_s(rec.len() - 1),
@@ -264,7 +264,7 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
             .push(ExtensionSpec::OutputOffset { value: off });
     }
     write_model(file, &f.out_model)?;
-    println!("wrote {}", f.out_model.display());
+    say!("wrote {}", f.out_model.display());
     Ok(())
 }
 
@@ -282,7 +282,7 @@ fn inverse(a: &InverseArgs) -> Result<()> {
     let fit = mpi_least_squares(yw, vw, &r);
     pb.finish_and_clear();
     let fit = fit.context("fitting the direct inverse")?;
-    println!(
+    say!(
         "fit on {} samples: RMSE {:.3} %, max {:.3} % of the command range; a1 = {:e}, a2 = {:e}",
         win.len(),
         fit.rmse_pct_of_range,
@@ -307,7 +307,7 @@ fn inverse(a: &InverseArgs) -> Result<()> {
         weights: fit.model.weights().to_vec(),
     });
     write_model(file, &f.out_model)?;
-    println!(
+    say!(
         "wrote {} (a compensator: desired {} in, {} out)",
         f.out_model.display(),
         f.mapping.output_unit,
@@ -374,18 +374,21 @@ fn dynamics(a: &DynamicsArgs) -> Result<()> {
         .filter(|(f, _)| (f_min..=f_max).contains(*f))
         .map(|(_, &c)| c)
         .fold(f64::INFINITY, f64::min);
-    println!(
+    say!(
         "H1: {seg}-sample segments, band {f_min:.3} .. {f_max:.1} Hz, min coherence {min_coh:.4}; {} points used",
         fit.points_used
     );
-    println!(
+    say!(
         "fit: order {}, input delay {delay} samples, max error {:.3} dB / {:.2} deg over the points used, {} poles reflected",
-        a.order, fit.max_mag_error_db, fit.max_phase_error_deg, fit.reflected_poles
+        a.order,
+        fit.max_mag_error_db,
+        fit.max_phase_error_deg,
+        fit.reflected_poles
     );
     let with_delay = fit.model_with_delay().context("the model with its delay")?;
     for policy in [InitialState::Zero, InitialState::Estimated] {
         if let Ok(c) = compare(&with_delay, uw, yw, policy) {
-            println!(
+            say!(
                 "fit % (NRMSE, MATLAB compare) on the window, initial state {policy:?}: {:.2} %",
                 c.fit_percent
             );
@@ -421,6 +424,6 @@ fn dynamics(a: &DynamicsArgs) -> Result<()> {
             .push(ExtensionSpec::InputDelay { samples: delay });
     }
     write_model(file, &a.out_model)?;
-    println!("wrote {}", a.out_model.display());
+    say!("wrote {}", a.out_model.display());
     Ok(())
 }

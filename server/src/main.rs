@@ -5,6 +5,15 @@
 //! and writes `piezolab.model/1` files; `simulate` runs a model on a recorded input;
 //! `bode` plots a model (and a measurement).
 
+/// Prints a progress or result line to stdout; a closed stdout (e.g. `| head`) is not
+/// an error: the command's work (the files it writes) goes on.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 mod bode_cmd;
 mod cli_common;
 mod identify_cmd;
