@@ -9,7 +9,7 @@ use nalgebra::Complex;
 use server::bode_plot::{Curve, bode_svg};
 use std::path::PathBuf;
 
-use crate::cli_common::{MappingArgs, read_model};
+use crate::cli_common::{MappingArgs, default_segment, read_model};
 
 /// Arguments of `piezolab bode`.
 #[derive(Debug, Args)]
@@ -70,16 +70,9 @@ pub fn run(a: &BodeArgs) -> Result<()> {
                 rec.sample_rate_hz()
             );
         }
-        let seg = match a.segment {
-            Some(s) => s,
-            None => {
-                let mut s = 64usize;
-                while s * 2 <= 65536 && s * 2 * 9 / 2 <= u.len() {
-                    s *= 2;
-                }
-                s.min(u.len())
-            }
-        };
+        let seg = a
+            .segment
+            .unwrap_or_else(|| default_segment(u.len(), 1 << 16));
         let frf = h1_estimate(&u, &y, fs, seg).context("estimating the frequency response (H1)")?;
         let min_coh = 0.8;
         let pts = frf

@@ -7,9 +7,9 @@ use control::model::{DynamicsSpec, InputSpec, MODEL_FORMAT, Model, ModelFile, Ou
 use server::recording::{Mapping, Recording, TimeUnit, read_recording};
 use std::path::{Path, PathBuf};
 
-/// Which columns of the recording hold time, input and output, and their units.
+/// Where a recording's sampling instants come from.
 #[derive(Debug, Clone, Args)]
-pub struct MappingArgs {
+pub struct TimeArgs {
     /// Name of the time column (CSV header or MAT variable).
     #[arg(long, default_value = "t", conflicts_with = "sample_rate_hz")]
     pub time: String,
@@ -19,6 +19,13 @@ pub struct MappingArgs {
     /// The recording has no time column: its samples are this many per second apart.
     #[arg(long)]
     pub sample_rate_hz: Option<f64>,
+}
+
+/// Which columns of the recording hold time, input and output, and their units.
+#[derive(Debug, Clone, Args)]
+pub struct MappingArgs {
+    #[command(flatten)]
+    pub time: TimeArgs,
     /// Name of the input (command) column.
     #[arg(long, default_value = "u")]
     pub input: String,
@@ -36,14 +43,16 @@ pub struct MappingArgs {
 impl MappingArgs {
     /// The recording mapping these arguments describe.
     pub fn mapping(&self) -> Result<Mapping> {
-        let m = match self.sample_rate_hz {
+        let m = match self.time.sample_rate_hz {
             Some(fs) => Mapping::sample_rate(fs, &self.input, &self.output),
             None => {
                 let unit: TimeUnit = self
+                    .time
                     .time_unit
                     .parse()
                     .map_err(|e| anyhow::anyhow!("option `--time-unit`: {e}"))?;
-                Mapping::time_column(&self.time, &self.input, &self.output).with_time_unit(unit)
+                Mapping::time_column(&self.time.time, &self.input, &self.output)
+                    .with_time_unit(unit)
             }
         };
         Ok(m.with_units(&self.input_unit, &self.output_unit))
@@ -156,15 +165,8 @@ pub fn rmse_pct(a: &[f64], b: &[f64]) -> f64 {
 /// Which columns of an input-only recording hold time and the input.
 #[derive(Debug, Clone, Args)]
 pub struct InputMappingArgs {
-    /// Name of the time column (CSV header or MAT variable).
-    #[arg(long, default_value = "t", conflicts_with = "sample_rate_hz")]
-    pub time: String,
-    /// Unit of the time column: s, ms or us.
-    #[arg(long, default_value = "s")]
-    pub time_unit: String,
-    /// The recording has no time column: its samples are this many per second apart.
-    #[arg(long)]
-    pub sample_rate_hz: Option<f64>,
+    #[command(flatten)]
+    pub time: TimeArgs,
     /// Name of the input (command) column.
     #[arg(long, default_value = "u")]
     pub input_column: String,
@@ -178,8 +180,6 @@ impl InputMappingArgs {
     pub fn read(&self, path: &Path) -> Result<(Recording, Vec<f64>)> {
         let full = MappingArgs {
             time: self.time.clone(),
-            time_unit: self.time_unit.clone(),
-            sample_rate_hz: self.sample_rate_hz,
             input: self.input_column.clone(),
             output: String::new(),
             input_unit: self.input_unit.clone(),
@@ -195,4 +195,14 @@ impl InputMappingArgs {
             .to_vec();
         Ok((rec, u))
     }
+}
+
+/// The default H1 segment: the largest power of two (64 ..= `max_len`) that leaves at
+/// least 8 half-overlapped segments in `len` samples, or `len` if that is shorter.
+pub fn default_segment(len: usize, max_len: usize) -> usize {
+    let mut s = 64usize;
+    while s * 2 <= max_len && s * 2 * 9 / 2 <= len {
+        s *= 2;
+    }
+    s.min(len)
 }

@@ -15,7 +15,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::cli_common::{
-    MappingArgs, WindowArgs, new_model_file, range_of, read_model, rmse_pct, write_model,
+    MappingArgs, WindowArgs, default_segment, new_model_file, range_of, read_model, rmse_pct,
+    write_model,
 };
 
 /// What to identify.
@@ -321,16 +322,9 @@ fn dynamics(a: &DynamicsArgs) -> Result<()> {
     let win = a.window.range(&rec)?;
     let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
     let fs = rec.sample_rate_hz();
-    let seg = match a.segment {
-        Some(s) => s,
-        None => {
-            let mut s = 64usize;
-            while s * 2 <= 1 << 18 && s * 2 * 9 / 2 <= uw.len() {
-                s *= 2;
-            }
-            s.min(uw.len())
-        }
-    };
+    let seg = a
+        .segment
+        .unwrap_or_else(|| default_segment(uw.len(), 1 << 18));
     let f_min = a.fmin_hz.unwrap_or(2.0 * fs / seg as f64);
     let f_max = a.fmax_hz.unwrap_or(0.4 * fs);
     let config = |delay: usize| {
