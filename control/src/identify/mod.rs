@@ -450,14 +450,22 @@ pub fn pi_least_squares(u: &[f64], y: &[f64], thresholds: &[f64]) -> Result<PiFi
     };
     let model = PrandtlIshlinskii::new(thresholds.to_vec(), q)?;
     let fitted = model.evaluate(u);
-    let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(y, &fitted, range);
-    Ok(PiFit {
-        model,
-        rmse,
-        max_abs_error,
-        rmse_pct_of_range,
-        max_pct_of_range,
-    })
+    Ok(PiFit::new(model, y, &fitted, range))
+}
+
+impl PiFit {
+    /// The fit of `model`, whose output on the record is `fitted`, to `y` of range `range`.
+    pub(crate) fn new(model: PrandtlIshlinskii, y: &[f64], fitted: &[f64], range: f64) -> Self {
+        let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) =
+            error_stats(y, fitted, range);
+        Self {
+            model,
+            rmse,
+            max_abs_error,
+            rmse_pct_of_range,
+            max_pct_of_range,
+        }
+    }
 }
 
 /// Fits `a1`, `a2` and the weights `p_i` of the modified P-I model (001 eq. 3),

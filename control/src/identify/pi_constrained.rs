@@ -11,7 +11,7 @@
 
 use nalgebra::DMatrix;
 
-use super::{IdentifyError, PiFit, check_records, error_stats, operator_names, solve_columns};
+use super::{IdentifyError, PiFit, check_records, operator_names, solve_columns};
 use crate::hysteresis::{PrandtlIshlinskii, operator_matrix};
 use crate::qp::{QpProblem, solve_clarabel};
 
@@ -43,14 +43,7 @@ pub fn pi_least_squares_nonneg(
     let q = solve_qp(&phi, y, free)?;
     let model = PrandtlIshlinskii::new(thresholds.to_vec(), q)?;
     let fitted = model.evaluate(u);
-    let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(y, &fitted, range);
-    Ok(PiFit {
-        model,
-        rmse,
-        max_abs_error,
-        rmse_pct_of_range,
-        max_pct_of_range,
-    })
+    Ok(PiFit::new(model, y, &fitted, range))
 }
 
 /// `min ½ q̃ᵀ (SΦᵀΦS) q̃ − (SΦᵀy)ᵀ q̃` s.t. `−q̃_i ≤ 0 (i ≥ free)`, with `S` the
@@ -123,15 +116,8 @@ pub fn pi_least_squares_offset(
     let offset = x[0];
     let model = PrandtlIshlinskii::new(thresholds.to_vec(), x[1..].to_vec())?;
     let fitted: Vec<f64> = model.evaluate(u).iter().map(|w| w + offset).collect();
-    let (rmse, max_abs_error, rmse_pct_of_range, max_pct_of_range) = error_stats(y, &fitted, range);
     Ok(PiOffsetFit {
-        fit: PiFit {
-            model,
-            rmse,
-            max_abs_error,
-            rmse_pct_of_range,
-            max_pct_of_range,
-        },
+        fit: PiFit::new(model, y, &fitted, range),
         offset,
     })
 }
