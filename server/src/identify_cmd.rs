@@ -166,11 +166,27 @@ fn check_operators(n: usize) -> Result<()> {
     Ok(())
 }
 
+/// What both hysteresis fits start from: the recording, its input and output, the window.
+type Loaded = (
+    server::recording::Recording,
+    Vec<f64>,
+    Vec<f64>,
+    std::ops::Range<usize>,
+);
+
+impl FitArgs {
+    /// Checks the operator count, reads the recording and resolves the fit window.
+    fn load(&self) -> Result<Loaded> {
+        check_operators(self.operators)?;
+        let (rec, u, y) = self.mapping.read(&self.recording)?;
+        let win = self.window.range(&rec)?;
+        Ok((rec, u, y, win))
+    }
+}
+
 fn hysteresis(a: &HysteresisArgs) -> Result<()> {
     let f = &a.fit;
-    check_operators(f.operators)?;
-    let (rec, u, y_raw) = f.mapping.read(&f.recording)?;
-    let win = f.window.range(&rec)?;
+    let (rec, u, y_raw, win) = f.load()?;
     let fit_offset = f.output_offset == "fit";
     if fit_offset && a.nonneg {
         bail!(
@@ -271,9 +287,7 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
 
 fn inverse(a: &InverseArgs) -> Result<()> {
     let f = &a.fit;
-    check_operators(f.operators)?;
-    let (rec, v, y_raw) = f.mapping.read(&f.recording)?;
-    let win = f.window.range(&rec)?;
+    let (rec, v, y_raw, win) = f.load()?;
     let off = offset(&f.output_offset, &y_raw[win.clone()])?;
     let y: Vec<f64> = y_raw.iter().map(|x| x - off).collect();
     let (yw, vw) = (&y[win.clone()], &v[win.clone()]);
