@@ -26,10 +26,10 @@ impl Clock for CostlyClock {
     }
 }
 
-fn engine() -> (
-    Engine<SimBackend<control::scenario::HammersteinPlant>, Plain<control::controller::MpcLoop>>,
-    realtime::EngineLinks<Plain<control::controller::MpcLoop>>,
-) {
+type Loop = Plain<control::controller::MpcLoop>;
+type SimEngine = Engine<SimBackend<control::scenario::HammersteinPlant>, Loop>;
+
+fn engine() -> (SimEngine, realtime::EngineLinks<Loop>) {
     let limits = SafetyLimits::new(0.0, 10.0, 1e4, 0.0).expect("limits");
     Engine::new(
         SimBackend::new(stage_000()),
