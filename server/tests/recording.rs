@@ -1042,3 +1042,36 @@ proptest! {
         let _ = mat::read(&bytes, &tuy());
     }
 }
+
+#[test]
+fn row_writer_rows_read_back_bit_for_bit_with_the_default_mapping() {
+    let mut text = Vec::new();
+    let fs = 20_000.0;
+    let n = 500;
+    let values: Vec<[f64; 4]> = (0..n)
+        .map(|k| {
+            let t = k as f64 / fs;
+            [
+                t,
+                (t * 7.3).sin() * 25.0,
+                1.0 / 3.0 + k as f64,
+                -(t * 1e-3).exp(),
+            ]
+        })
+        .collect();
+    {
+        let mut w = csv::RowWriter::new(&mut text, &["t", "r", "u", "y"]).expect("header");
+        for row in &values {
+            w.write_row(row).expect("row");
+        }
+        assert!(w.write_row(&[1.0, 2.0]).is_err(), "a short row is refused");
+        assert_eq!(w.rows(), n as u64);
+        w.flush().expect("flush");
+    }
+    let rec = csv::read(&text, &tuy()).expect("reads back");
+    let u: Vec<f64> = values.iter().map(|v| v[2]).collect();
+    let y: Vec<f64> = values.iter().map(|v| v[3]).collect();
+    assert_eq!(bits(rec.values("u").expect("u")), bits(&u));
+    assert_eq!(bits(rec.values("y").expect("y")), bits(&y));
+    assert!((rec.sample_rate_hz() - fs).abs() < 1e-6);
+}

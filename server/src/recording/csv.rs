@@ -387,3 +387,68 @@ pub fn write_file(
     let file = create_file(path)?;
     write(recording, file, time_column).map_err(|e| e.at(path))
 }
+
+/// Writes CSV rows one at a time as they arrive (a recorder), each value as the
+/// shortest decimal that reads back to the same `f64`. What was written survives a
+/// crash up to the last [`RowWriter::flush`].
+pub struct RowWriter<W: Write> {
+    out: BufWriter<W>,
+    columns: usize,
+    float: zmij::Buffer,
+    rows: u64,
+}
+
+impl<W: Write> RowWriter<W> {
+    /// Starts the file with the header `names`.
+    pub fn new(out: W, names: &[&str]) -> Result<Self, WriteError> {
+        let mut out = BufWriter::with_capacity(1 << 16, out);
+        {
+            let mut header = ::csv::Writer::from_writer(&mut out);
+            header
+                .write_record(names)
+                .map_err(|e| WriteError::Write(e.into()))?;
+            header.flush().map_err(WriteError::Write)?;
+        }
+        Ok(Self {
+            out,
+            columns: names.len(),
+            float: zmij::Buffer::new(),
+            rows: 0,
+        })
+    }
+
+    /// Appends one row; it must have as many values as the header has names.
+    pub fn write_row(&mut self, values: &[f64]) -> Result<(), WriteError> {
+        if values.len() != self.columns {
+            return Err(WriteError::Write(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "a row of {} values for {} columns",
+                    values.len(),
+                    self.columns
+                ),
+            )));
+        }
+        for (i, v) in values.iter().enumerate() {
+            if i > 0 {
+                self.out.write_all(b",").map_err(WriteError::Write)?;
+            }
+            self.out
+                .write_all(self.float.format(*v).as_bytes())
+                .map_err(WriteError::Write)?;
+        }
+        self.out.write_all(b"\n").map_err(WriteError::Write)?;
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Hands everything written so far to the file.
+    pub fn flush(&mut self) -> Result<(), WriteError> {
+        self.out.flush().map_err(WriteError::Write)
+    }
+}
