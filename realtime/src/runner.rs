@@ -17,18 +17,20 @@ use crate::safety::EndReason;
 pub struct LoopOptions {
     /// Consecutive missed deadlines that abort the run.
     pub max_consecutive_overruns: u32,
-    /// Spin this long before each deadline instead of sleeping, ns.
+    /// Spin this long before each deadline instead of sleeping, ns; at most half the
+    /// period is spun, so the thread sleeps in every period (a SCHED_FIFO thread that
+    /// never sleeps is throttled by the kernel for 50 ms each second).
     pub spin_ns: u64,
     /// Priority, affinity and memory locking to ask for.
     pub rt: RtRequest,
 }
 
 impl Default for LoopOptions {
-    /// 10 consecutive overruns abort; spin the last 100 µs; no OS requests.
+    /// 10 consecutive overruns abort; spin the last 30 µs; no OS requests.
     fn default() -> Self {
         Self {
             max_consecutive_overruns: 10,
-            spin_ns: 100_000,
+            spin_ns: 30_000,
             rt: RtRequest::default(),
         }
     }
@@ -122,7 +124,8 @@ impl<B: Backend + 'static, C: LoopController + 'static> LoopThread<B, C> {
             .spawn(move || {
                 let report = crate::os::apply(&options.rt);
                 let _ = report_tx.send(report);
-                let mut clock = MonotonicClock::new(options.spin_ns);
+                let period_ns = (engine.config().ts_s * 1e9) as u64;
+                let mut clock = MonotonicClock::new(options.spin_ns.min(period_ns / 2));
                 let reason = run_on(&mut engine, &mut clock, options.max_consecutive_overruns);
                 RunOutcome { reason, engine }
             })
