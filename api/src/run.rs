@@ -1,0 +1,132 @@
+//! The report of one closed-loop run (`piezolab.run-report/1`): how it ended, the
+//! papers' metrics of the tracking, and the loop's timing telemetry.
+
+use serde::{Deserialize, Serialize};
+
+/// The `format` value of a run report.
+pub const RUN_REPORT_FORMAT: &str = "piezolab.run-report/1";
+
+/// One run, as `piezolab run --json` prints it and the server stores it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    /// Always [`RUN_REPORT_FORMAT`].
+    pub format: String,
+    /// The backend, e.g. `sim` or `udp://127.0.0.1:9000`.
+    pub backend: String,
+    /// The controller, as its configuration names it.
+    pub controller: String,
+    /// The reference in its text form.
+    pub reference: String,
+    /// Loop rate, Hz.
+    pub sample_rate_hz: f64,
+    /// Samples recorded (including the ramp to the safe output at the end).
+    pub samples: u64,
+    /// Samples that followed the reference (the metrics use these).
+    pub tracked_samples: u64,
+    /// How the run ended, in words (`completed`, `aborted: DAQ timeout (...)`).
+    pub end: String,
+    /// Whether the run ended abnormally (anything but completed or stopped).
+    pub aborted: bool,
+    /// RMSE and MAXE of the tracking, if any sample was tracked.
+    pub tracking: Option<Tracking>,
+    /// 001 eqs 21-23 for a periodic reference with enough periods.
+    pub delay_shifted: Option<DelayShifted>,
+    /// Step metrics for a step reference.
+    pub step: Option<Step>,
+    /// Timing and counters of the loop.
+    pub telemetry: LoopTelemetry,
+    /// What the OS granted the loop thread.
+    pub os: OsGrants,
+    /// The recording written, if any.
+    pub recording: Option<String>,
+}
+
+/// 000 eqs 30-31 over the tracked samples.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Tracking {
+    /// RMSE of r − y, output unit.
+    pub rmse: f64,
+    /// MAXE of r − y, output unit.
+    pub maxe: f64,
+    /// Peak-to-peak of the reference, output unit (the % base).
+    pub reference_range: f64,
+    /// RMSE as % of the reference range.
+    pub rmse_pct: f64,
+    /// MAXE as % of the reference range.
+    pub maxe_pct: f64,
+}
+
+/// 001's delay-shifted errors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DelayShifted {
+    /// The shift k* in samples.
+    pub k_star: usize,
+    /// Eq. (21): J_m, output unit.
+    pub j_m: f64,
+    /// Eq. (22): J_e, output unit.
+    pub j_e: f64,
+}
+
+/// 001's step metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Step {
+    /// t_r, s.
+    pub rise_time_s: Option<f64>,
+    /// t_s (±2 %), s.
+    pub settling_time_s: Option<f64>,
+    /// M_p, %.
+    pub overshoot_pct: f64,
+    /// N_v.
+    pub n_v: f64,
+}
+
+/// Quantiles of a duration, µs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Quantiles {
+    /// Median.
+    pub p50_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+    /// 99.9th percentile.
+    pub p999_us: f64,
+    /// Maximum.
+    pub max_us: f64,
+}
+
+/// The loop's timing and counters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LoopTelemetry {
+    /// Wake-up lateness after each deadline.
+    pub lateness: Quantiles,
+    /// Work per tick.
+    pub compute: Quantiles,
+    /// Ticks whose work ended after the next deadline.
+    pub missed_deadlines: u64,
+    /// Commands cut to the range.
+    pub clamped: u64,
+    /// Commands cut to the slew limit.
+    pub slew_limited: u64,
+    /// Ticks without a reading.
+    pub missing_readings: u64,
+    /// Constrained-MPC fallbacks to the clamped unconstrained law.
+    pub qp_fallbacks: u64,
+    /// Samples the recorder ring had no room for.
+    pub samples_dropped: u64,
+    /// Replies that never arrived (device links).
+    pub link_lost: u64,
+    /// Replies for an older sequence number (device links).
+    pub link_stale: u64,
+    /// Datagrams that did not decode (device links).
+    pub link_malformed: u64,
+}
+
+/// What the OS granted the loop thread, in words.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OsGrants {
+    /// Real-time priority.
+    pub priority: String,
+    /// CPU affinity.
+    pub affinity: String,
+    /// Memory locking.
+    pub memory_lock: String,
+}
