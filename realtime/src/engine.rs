@@ -147,10 +147,11 @@ const COMMANDS_PER_TICK: usize = 4;
 pub struct Engine<B: Backend, C: LoopController> {
     backend: B,
     controller: Box<C>,
-    /// The reference followed by `preview` copies of its last value.
+    /// The reference followed by `pad` copies of its last value.
     reference: Vec<f64>,
     n: usize,
-    preview: usize,
+    /// The longest preview a controller (also one swapped in later) may read.
+    pad: usize,
     guard: OutputGuard,
     cfg: EngineConfig,
     k: u64,
@@ -183,10 +184,12 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             return Err(EngineError::NonFiniteReference(i));
         }
         let guard = OutputGuard::new(cfg.limits, cfg.ts_s, cfg.limits.safe_output_v())?;
-        let preview = controller.preview();
-        let mut padded = Vec::with_capacity(reference.len() + preview);
+        // Room for the longest MPC preview, so a swap to a longer horizon needs no
+        // new buffer.
+        let pad = controller.preview().max(control::controller::MAX_NP);
+        let mut padded = Vec::with_capacity(reference.len() + pad);
         padded.extend_from_slice(reference);
-        padded.resize(reference.len() + preview, last);
+        padded.resize(reference.len() + pad, last);
         let (samples_tx, samples_rx) = RingBuffer::new(cfg.sample_ring);
         let (buckets_tx, buckets_rx) = RingBuffer::new(cfg.bucket_ring);
         let (commands_tx, commands_rx) = RingBuffer::new(cfg.command_ring);
@@ -197,7 +200,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             controller: Box::new(controller),
             reference: padded,
             n: reference.len(),
-            preview,
+            pad,
             guard,
             cfg,
             k: 0,
@@ -373,9 +376,8 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             return self.ramp(y, fl);
         }
         let k = self.k as usize;
-        let raw = self
-            .controller
-            .step(&self.reference[k..=k + self.preview], y);
+        let preview = self.controller.preview().min(self.pad);
+        let raw = self.controller.step(&self.reference[k..=k + preview], y);
         if !raw.is_finite() {
             let reason = EndReason::NonFiniteCommand { tick: self.k };
             self.phase = Phase::Ending(reason);

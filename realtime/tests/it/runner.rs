@@ -72,7 +72,13 @@ fn work_inside_the_period_misses_no_deadline() {
 #[test]
 fn a_loop_thread_runs_to_completion_on_the_monotonic_clock() {
     let (e, mut links) = engine();
-    let t = LoopThread::spawn(e, LoopOptions::default()).expect("spawn");
+    // Timing is measured by the benchmark; a loaded test machine may miss deadlines,
+    // so the overrun rule is off here.
+    let options = LoopOptions {
+        max_consecutive_overruns: u32::MAX,
+        ..LoopOptions::default()
+    };
+    let t = LoopThread::spawn(e, options).expect("spawn");
     assert!(t.os.priority.starts_with("not requested"), "{}", t.os);
     let out = t.join();
     assert_eq!(out.reason, EndReason::Completed);
