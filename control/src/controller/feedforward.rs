@@ -6,6 +6,7 @@
 
 use thiserror::Error;
 
+use super::loops::Handover;
 use crate::hysteresis::{ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii, play};
 
 /// Why an [`InverseMultiplicativeFf`] was refused.
@@ -109,6 +110,35 @@ impl InverseMultiplicativeFf {
         u
     }
 
+    /// Takes over `old`'s last input `u(k−1)` and operator outputs for a parameter swap; returns whether the thresholds matched.
+    ///
+    /// With the same thresholds the operator outputs are valid as they are and
+    /// `H[u](k−1)` is summed again with this model's weights. With other thresholds the
+    /// operators are set on the initial loading curve at `u(k−1)` (as if the input had
+    /// risen to it from rest), which keeps the next `u` near `u(k−1)`; their memory of
+    /// earlier reversals is lost. No allocation.
+    pub fn adopt_state(&mut self, old: &InverseMultiplicativeFf) -> bool {
+        self.u_prev = old.u_prev;
+        let same = self.ops.len() == old.ops.len()
+            && self.ops.iter().zip(&old.ops).all(|(a, b)| a.r == b.r);
+        if same {
+            for (a, b) in self.ops.iter_mut().zip(&old.ops) {
+                a.w = b.w;
+            }
+            if self.ops.iter().zip(&old.ops).all(|(a, b)| a.q == b.q) {
+                self.h_prev = old.h_prev;
+                return true;
+            }
+        } else {
+            let u = self.u_prev;
+            for o in &mut self.ops {
+                o.w = play(u, 0.0, o.r);
+            }
+        }
+        self.h_prev = self.ops.iter().map(|o| o.q * o.w).sum();
+        same
+    }
+
     /// Returns to `u(−1) = 0`, `H[u](−1) = 0` and zero operator outputs.
     pub fn reset(&mut self) {
         for o in &mut self.ops {
@@ -144,6 +174,21 @@ impl DirectInverse {
         self.model.step(&mut self.state, y_d)
     }
 
+    /// Takes over `old`'s operator outputs if the thresholds match (returns whether they did); else returns to rest.
+    ///
+    /// The operator outputs depend on the thresholds and the input history only, so
+    /// new `a1`, `a2` or weights keep them. At rest, the next input loads the
+    /// operators from zero (the initial loading curve). No allocation.
+    pub fn adopt_state(&mut self, old: &DirectInverse) -> bool {
+        if self.model.thresholds() == old.model.thresholds()
+            && self.state.copy_from(&old.state).is_ok()
+        {
+            return true;
+        }
+        self.state.reset();
+        false
+    }
+
     /// Returns the play operators to zero.
     pub fn reset(&mut self) {
         self.state.reset();
@@ -174,6 +219,46 @@ impl HysteresisCompensator {
         match self {
             Self::InverseMultiplicative(f) => f.reset(),
             Self::DirectInverse(f) => f.reset(),
+        }
+    }
+
+    /// Whether `other` is the same kind of compensator (so its input has the same meaning).
+    pub fn same_kind(&self, other: &HysteresisCompensator) -> bool {
+        matches!(
+            (self, other),
+            (
+                Self::InverseMultiplicative(_),
+                Self::InverseMultiplicative(_)
+            ) | (Self::DirectInverse(_), Self::DirectInverse(_))
+        )
+    }
+
+    /// Takes over the operator states of `old` for a parameter swap (no allocation).
+    ///
+    /// [`Handover::Adopted`] with the same thresholds; with others the inverse
+    /// multiplicative FF restarts on its loading curve at the last input
+    /// ([`Handover::Partial`]) and the direct inverse from rest; another kind of
+    /// compensator leaves this one at rest ([`Handover::Reset`]).
+    pub fn adopt_state(&mut self, old: &HysteresisCompensator) -> Handover {
+        match (self, old) {
+            (Self::InverseMultiplicative(f), Self::InverseMultiplicative(o)) => {
+                if f.adopt_state(o) {
+                    Handover::Adopted
+                } else {
+                    Handover::Partial
+                }
+            }
+            (Self::DirectInverse(f), Self::DirectInverse(o)) => {
+                if f.adopt_state(o) {
+                    Handover::Adopted
+                } else {
+                    Handover::Reset
+                }
+            }
+            (me, _) => {
+                me.reset();
+                Handover::Reset
+            }
         }
     }
 }

@@ -85,6 +85,11 @@ impl IntegralCompensator {
         self.ui
     }
 
+    /// Sets `u_i(k−1)`, e.g. to take over a running compensator's value in a parameter swap.
+    pub fn set_value(&mut self, ui: f64) {
+        self.ui = ui;
+    }
+
     /// Returns to `u_i = 0`.
     pub fn reset(&mut self) {
         self.ui = 0.0;

@@ -14,6 +14,13 @@
 //!
 //! Any other combination (MPC with the direct inverse, PI with the
 //! multiplicative FF, a shaper without a Smith predictor, …) is built the same way.
+//!
+//! Parameter swaps: each loop's `adopt_state` lets a loop built with new gains take
+//! over a running loop's dynamic state at a sample boundary, without allocating, and
+//! reports per part what it took over ([`Adoption`]). The state is taken over only
+//! where it means the same in both loops: a loop with another compensator kind (or
+//! one with and one without) feeds its parts in other units (voltage or desired
+//! displacement), so it starts from rest.
 
 use thiserror::Error;
 
@@ -24,6 +31,103 @@ use super::mpc::Mpc;
 use super::pi::Pi;
 use super::shaper::ZvShaper;
 use super::smith::SmithPredictor;
+
+/// What happened to one part of a loop in a parameter swap (`adopt_state`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Handover {
+    /// The new loop has no such part.
+    Absent,
+    /// The part took over the running loop's state.
+    Adopted,
+    /// The part took over what the running loop's state could give; the rest was set as if the input had been steady.
+    Partial,
+    /// The part starts from rest: the running loop had no state that fits it.
+    Reset,
+}
+
+/// Per-part result of a parameter swap: which state the new loop took over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Adoption {
+    /// The MPC's previous output `u(k−1)` and applied command `v(k−1)` (000 eq 27).
+    pub mpc_command: Handover,
+    /// The MPC's model copy `Δx̂` (000 eq 19), kept only with the same `Ad`, `Bd`.
+    pub mpc_model: Handover,
+    /// The integral `u_i` of 000 eqs 28-29.
+    pub integral: Handover,
+    /// The PI integrator (001), set for a bumpless transfer.
+    pub pi: Handover,
+    /// The ZV shaper's delay line (001 eq 20).
+    pub shaper: Handover,
+    /// The Smith predictor's two model copies (001 eq 10).
+    pub smith: Handover,
+    /// The hysteresis compensator's play operators (000 eq 6, 001 eq 3).
+    pub compensator: Handover,
+}
+
+impl Adoption {
+    /// Every part absent.
+    pub const NONE: Adoption = Adoption {
+        mpc_command: Handover::Absent,
+        mpc_model: Handover::Absent,
+        integral: Handover::Absent,
+        pi: Handover::Absent,
+        shaper: Handover::Absent,
+        smith: Handover::Absent,
+        compensator: Handover::Absent,
+    };
+
+    /// The parts by name, in declaration order.
+    pub fn parts(&self) -> [(&'static str, Handover); 7] {
+        [
+            ("mpc_command", self.mpc_command),
+            ("mpc_model", self.mpc_model),
+            ("integral", self.integral),
+            ("pi", self.pi),
+            ("shaper", self.shaper),
+            ("smith", self.smith),
+            ("compensator", self.compensator),
+        ]
+    }
+
+    /// Whether every part of the new loop took over its whole state.
+    pub fn is_complete(&self) -> bool {
+        self.parts()
+            .iter()
+            .all(|(_, h)| matches!(h, Handover::Absent | Handover::Adopted))
+    }
+}
+
+/// Why a loop refused another loop's state.
+#[derive(Debug, Error, Clone, Copy, PartialEq)]
+pub enum AdoptError {
+    /// The two loops run at different sample times, so their states do not correspond.
+    #[error(
+        "field `ts_s`: {new_ts_s} is not allowed (allowed: the running controller's ts_s = {old_ts_s})"
+    )]
+    SampleTime {
+        /// The new loop's sample time.
+        new_ts_s: f64,
+        /// The running loop's sample time.
+        old_ts_s: f64,
+    },
+}
+
+fn present(part: bool) -> Handover {
+    if part {
+        Handover::Reset
+    } else {
+        Handover::Absent
+    }
+}
+
+/// Both without a compensator, or both with one of the same kind.
+fn same_compensator(a: &Option<HysteresisCompensator>, b: &Option<HysteresisCompensator>) -> bool {
+    match (a, b) {
+        (None, None) => true,
+        (Some(a), Some(b)) => a.same_kind(b),
+        _ => false,
+    }
+}
 
 /// Relative tolerance on sample times that must agree between the parts of a loop.
 const TS_REL_TOL: f64 = 1e-9;
@@ -62,6 +166,21 @@ impl OpenLoop {
     /// The hysteresis compensator, if any.
     pub fn compensator(&self) -> Option<&HysteresisCompensator> {
         self.comp.as_ref()
+    }
+
+    /// Takes over `old`'s compensator state for a parameter swap (no allocation).
+    pub fn adopt_state(&mut self, old: &OpenLoop) -> Adoption {
+        let mut a = Adoption::NONE;
+        if let Some(c) = &mut self.comp {
+            a.compensator = match &old.comp {
+                Some(o) => c.adopt_state(o),
+                None => {
+                    c.reset();
+                    Handover::Reset
+                }
+            };
+        }
+        a
     }
 }
 
@@ -159,6 +278,60 @@ impl MpcLoop {
     /// `v(k)` of the last step: the command before the hysteresis compensator.
     pub fn last_command(&self) -> f64 {
         self.v
+    }
+
+    /// Takes over `old`'s dynamic state for a parameter swap at a sample boundary (no allocation).
+    ///
+    /// With the same kind of compensator (or none in both): the MPC's state as
+    /// [`Mpc::adopt_state`] describes, the integral `u_i` (so its contribution to `v`
+    /// is continuous; a new integral starts at 0, and a removed one is folded into
+    /// the MPC's `u(k−1)`), and the compensator's operators. Otherwise `v` means
+    /// something else in the two loops and everything starts from rest.
+    pub fn adopt_state(&mut self, old: &MpcLoop) -> Result<Adoption, AdoptError> {
+        if !same_ts(self.mpc.ts_s(), old.mpc.ts_s()) {
+            return Err(AdoptError::SampleTime {
+                new_ts_s: self.mpc.ts_s(),
+                old_ts_s: old.mpc.ts_s(),
+            });
+        }
+        if !same_compensator(&self.comp, &old.comp) {
+            self.reset();
+            return Ok(Adoption {
+                mpc_command: Handover::Reset,
+                mpc_model: Handover::Reset,
+                integral: present(self.integral.is_some()),
+                compensator: present(self.comp.is_some()),
+                ..Adoption::NONE
+            });
+        }
+        let mut a = Adoption {
+            mpc_command: Handover::Adopted,
+            mpc_model: if self.mpc.adopt_state(&old.mpc) {
+                Handover::Adopted
+            } else {
+                Handover::Reset
+            },
+            ..Adoption::NONE
+        };
+        match (&mut self.integral, &old.integral) {
+            (Some(i), Some(o)) => {
+                i.set_value(o.value());
+                a.integral = Handover::Adopted;
+            }
+            (Some(i), None) => {
+                i.reset();
+                a.integral = Handover::Reset;
+            }
+            (None, Some(o)) => self
+                .mpc
+                .set_previous_output(old.mpc.previous_output() + o.value()),
+            (None, None) => {}
+        }
+        if let (Some(c), Some(o)) = (&mut self.comp, &old.comp) {
+            a.compensator = c.adopt_state(o);
+        }
+        self.v = old.v;
+        Ok(a)
     }
 }
 
@@ -282,6 +455,72 @@ impl PiLoop {
     /// The hysteresis compensator, if any.
     pub fn compensator(&self) -> Option<&HysteresisCompensator> {
         self.comp.as_ref()
+    }
+
+    /// Takes over `old`'s dynamic state for a parameter swap at a sample boundary (no allocation).
+    ///
+    /// With the same kind of compensator (or none in both): the PI integrator by
+    /// bumpless transfer ([`Pi::adopt_state`]), the shaper's past inputs
+    /// ([`ZvShaper::adopt_history`]; a shaper new to the loop is filled with the
+    /// last PI output), the Smith predictor's model copies if the nominal model is
+    /// the same, and the compensator's operators. Otherwise the PI output means
+    /// something else in the two loops (voltage or desired displacement) and
+    /// everything starts from rest.
+    pub fn adopt_state(&mut self, old: &PiLoop) -> Result<Adoption, AdoptError> {
+        let (new_ts_s, old_ts_s) = (self.pi.config().ts_s(), old.pi.config().ts_s());
+        if !same_ts(new_ts_s, old_ts_s) {
+            return Err(AdoptError::SampleTime { new_ts_s, old_ts_s });
+        }
+        if !same_compensator(&self.comp, &old.comp) {
+            self.reset();
+            return Ok(Adoption {
+                pi: Handover::Reset,
+                shaper: present(self.shaper.is_some()),
+                smith: present(self.smith.is_some()),
+                compensator: present(self.comp.is_some()),
+                ..Adoption::NONE
+            });
+        }
+        self.pi.adopt_state(&old.pi);
+        let mut a = Adoption {
+            pi: Handover::Adopted,
+            ..Adoption::NONE
+        };
+        if let Some(s) = &mut self.shaper {
+            a.shaper = match &old.shaper {
+                Some(o) => {
+                    if s.adopt_history(o) {
+                        Handover::Adopted
+                    } else {
+                        Handover::Partial
+                    }
+                }
+                None => {
+                    s.fill_history(old.pi.last_output());
+                    Handover::Partial
+                }
+            };
+        }
+        if let Some(s) = &mut self.smith {
+            a.smith = match &old.smith {
+                // With another nominal model `adopt_state` leaves the copies at rest.
+                Some(o) => {
+                    if s.adopt_state(o) {
+                        Handover::Adopted
+                    } else {
+                        Handover::Reset
+                    }
+                }
+                None => {
+                    s.reset();
+                    Handover::Reset
+                }
+            };
+        }
+        if let (Some(c), Some(o)) = (&mut self.comp, &old.comp) {
+            a.compensator = c.adopt_state(o);
+        }
+        Ok(a)
     }
 }
 

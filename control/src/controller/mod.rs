@@ -26,7 +26,10 @@ pub use feedforward::{
     DirectInverse, HysteresisCompensator, InverseMultiplicativeFf, InverseMultiplicativeFfError,
 };
 pub use integral::{IntegralCompensator, IntegralConfig, IntegralConfigError};
-pub use loops::{MpcLoop, MpcLoopError, OpenLoop, OpenLoopError, PiLoop, PiLoopError};
+pub use loops::{
+    AdoptError, Adoption, Handover, MpcLoop, MpcLoopError, OpenLoop, OpenLoopError, PiLoop,
+    PiLoopError,
+};
 pub use mpc::{
     MAX_NP, Mpc, MpcConfig, MpcConfigError, MpcConstraints, MpcConstraintsError, MpcError,
     MpcStepOutcome, QpBackend,

@@ -411,6 +411,42 @@ impl Mpc {
         self.qp.as_ref().map_or(0, |q| q.active_rows())
     }
 
+    /// Sets the previous output `u(k−1)`, e.g. to fold a removed integral term into it in a parameter swap.
+    pub fn set_previous_output(&mut self, u: f64) {
+        self.u_prev = u;
+    }
+
+    /// Takes over `old`'s dynamic state for a parameter swap at a sample boundary; returns whether the model copy was taken over.
+    ///
+    /// `u(k−1)` and the applied `v(k−1)` are always taken over (they do not depend on
+    /// the gains, horizons or bounds). `Δx̂` is taken over when both hold the same `Ad`
+    /// and `Bd` (then the horizons and weights may differ freely: the state is the
+    /// model's, not the controller's); with another model it restarts at zero, a
+    /// transient of the increments only. The QP's next solve starts cold and the
+    /// fallback count continues from `old`'s. No allocation.
+    pub fn adopt_state(&mut self, old: &Mpc) -> bool {
+        self.u_prev = old.u_prev;
+        self.v_prev = old.v_prev;
+        let same_model = self.ad_row == old.ad_row && self.ad_nz == old.ad_nz && self.bd == old.bd;
+        if same_model {
+            self.dx.copy_from_slice(&old.dx);
+            // s = Ψ F_1 Δx̂(k): the same bits as `old`'s when the gains are too.
+            self.s = if self.psi_f1_ad == old.psi_f1_ad && self.psi_f1_bd == old.psi_f1_bd {
+                old.s
+            } else {
+                dot(&self.psi_f1, &self.dx)
+            };
+        } else {
+            self.dx.fill(0.0);
+            self.s = 0.0;
+        }
+        if let Some(qp) = &mut self.qp {
+            qp.take_over(old.fallbacks());
+            self.outcome = MpcStepOutcome::Qp(QpStatus::Solved);
+        }
+        same_model
+    }
+
     /// Returns the model copy, the previous move and the counters to their initial values.
     pub fn reset(&mut self) {
         self.dx.fill(0.0);

@@ -324,6 +324,12 @@ impl ConstrainedQp {
             .count()
     }
 
+    /// For a parameter swap: the next solve starts cold and the count continues from `fallbacks`.
+    pub(crate) fn take_over(&mut self, fallbacks: u64) {
+        self.solver.reset_warm_start();
+        self.fallbacks = fallbacks;
+    }
+
     pub(crate) fn reset(&mut self) {
         self.solver.reset_warm_start();
         self.x.fill(0.0);

@@ -66,6 +66,8 @@ pub struct Pi {
     cfg: PiConfig,
     ki_ts: f64,
     integral: f64,
+    /// `e(k−1)`, kept for the bumpless transfer of [`Pi::adopt_state`].
+    e_prev: f64,
 }
 
 impl Pi {
@@ -75,6 +77,7 @@ impl Pi {
             cfg,
             ki_ts: cfg.ki * cfg.ts_s,
             integral: 0.0,
+            e_prev: 0.0,
         }
     }
 
@@ -87,6 +90,7 @@ impl Pi {
     #[inline]
     pub fn update(&mut self, e: f64) -> f64 {
         self.integral += self.ki_ts * e;
+        self.e_prev = e;
         self.cfg.kp * e + self.integral
     }
 
@@ -95,8 +99,29 @@ impl Pi {
         self.integral
     }
 
-    /// Clears the integral.
+    /// The error `e(k−1)` of the last update (0 before the first).
+    pub fn last_error(&self) -> f64 {
+        self.e_prev
+    }
+
+    /// The output `u(k−1) = kp·e(k−1) + ki·Ts·Σ_{j≤k−1} e(j)` of the last update.
+    pub fn last_output(&self) -> f64 {
+        self.cfg.kp * self.e_prev + self.integral
+    }
+
+    /// Bumpless transfer from a running controller `old` with other gains.
+    ///
+    /// Takes over `e(k−1)` and sets the integral to `I_old + (kp_old − kp)·e(k−1)`,
+    /// so that [`Pi::last_output`] equals `old`'s: the next output is
+    /// `u(k−1) + kp·(e(k) − e(k−1)) + ki·Ts·e(k)`, with no jump from the change of `kp`.
+    pub fn adopt_state(&mut self, old: &Pi) {
+        self.e_prev = old.e_prev;
+        self.integral = old.integral + (old.cfg.kp - self.cfg.kp) * old.e_prev;
+    }
+
+    /// Clears the integral and the last error.
     pub fn reset(&mut self) {
         self.integral = 0.0;
+        self.e_prev = 0.0;
     }
 }

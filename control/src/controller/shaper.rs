@@ -219,6 +219,37 @@ impl ZvShaper {
         w
     }
 
+    /// The input `u(k−j)` held in the delay line after sample `k − 1`, `1 <= j <= len`.
+    #[inline]
+    fn past(&self, j: usize) -> f64 {
+        let len = self.buf.len();
+        self.buf[(self.pos + len - j) % len]
+    }
+
+    /// Takes over `old`'s past inputs for a parameter swap; returns whether they cover this delay line.
+    ///
+    /// The past inputs are the same signal whatever the design, so `old` (another
+    /// design, same sample time) gives as many of them as its own delay line holds;
+    /// older ones are set to the oldest it holds, as if the input had been steady
+    /// before. No allocation.
+    pub fn adopt_history(&mut self, old: &ZvShaper) -> bool {
+        let (len, old_len) = (self.buf.len(), old.buf.len());
+        for j in 1..=len {
+            self.buf[len - j] = old.past(j.min(old_len));
+        }
+        self.pos = 0;
+        old_len >= len
+    }
+
+    /// Fills the delay line as if the input had been `u` for ever (the output is then `u`).
+    ///
+    /// For a shaper added to a running loop: its unit DC gain then leaves a steady
+    /// command unchanged instead of dropping it to `a1·u`.
+    pub fn fill_history(&mut self, u: f64) {
+        self.buf.fill(u);
+        self.pos = 0;
+    }
+
     /// Clears the delay line (all past inputs zero).
     pub fn reset(&mut self) {
         self.buf.fill(0.0);

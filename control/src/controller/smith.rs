@@ -57,6 +57,22 @@ impl SmithPredictor {
         self.us_prev = u_s;
     }
 
+    /// Takes over `old`'s two model copies if it holds the same nominal model; returns whether it did.
+    ///
+    /// With another model the copies are set to rest: both equal, so the correction
+    /// starts at zero and by linearity grows only with `P_m[u_c − u_s]`. No allocation.
+    pub fn adopt_state(&mut self, old: &SmithPredictor) -> bool {
+        if self.model != old.model {
+            self.reset();
+            return false;
+        }
+        self.direct.x.copy_from_slice(&old.direct.x);
+        self.shaped.x.copy_from_slice(&old.shaped.x);
+        self.uc_prev = old.uc_prev;
+        self.us_prev = old.us_prev;
+        true
+    }
+
     /// Returns both model copies to rest.
     pub fn reset(&mut self) {
         self.direct.x.fill(0.0);
