@@ -17,6 +17,7 @@
 //! ```
 
 pub mod controller;
+pub mod controller_config;
 pub mod hysteresis;
 pub mod identify;
 pub mod linear;

@@ -1,7 +1,9 @@
 //! Integration tests of the `control` crate, one module per area.
 
+mod controller_config;
 mod controllers;
 mod dynamics;
+mod examples;
 mod hysteresis;
 mod identify;
 mod linear;

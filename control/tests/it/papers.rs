@@ -3,12 +3,12 @@
 use control::papers::{ming2018, yang2014};
 use std::sync::OnceLock;
 
-fn ming() -> &'static ming2018::Ming2018 {
+pub(crate) fn ming() -> &'static ming2018::Ming2018 {
     static M: OnceLock<ming2018::Ming2018> = OnceLock::new();
     M.get_or_init(|| ming2018::reproduce().expect("000 reproduces"))
 }
 
-fn yang() -> &'static yang2014::Yang2014 {
+pub(crate) fn yang() -> &'static yang2014::Yang2014 {
     static Y: OnceLock<yang2014::Yang2014> = OnceLock::new();
     Y.get_or_init(|| yang2014::reproduce().expect("001 reproduces"))
 }
