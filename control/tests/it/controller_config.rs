@@ -939,3 +939,65 @@ fn a_controller_for_another_sample_rate_refuses_the_state() {
     );
     assert!(build(&pi(json!({})), &fast).adopt_state(&old).is_err());
 }
+
+#[test]
+fn a_longer_shaper_line_takes_the_known_past_and_holds_the_oldest() {
+    // 001's mode (7-sample line at 20 kHz) handing over to a 900 Hz design (13 samples).
+    let ts_s = 1.0 / 20_000.0;
+    let short = ZvShaperDesign::from_mode(1878.4, 0.0426).unwrap();
+    let long = ZvShaperDesign::from_mode(900.0, 0.05).unwrap();
+    let mut old = ZvShaper::new(short, ts_s, DelayMode::Interpolate).unwrap();
+    let u: Vec<f64> = (0..40)
+        .map(|k| (k as f64 * 0.37).sin() + 0.1 * k as f64)
+        .collect();
+    for &x in &u {
+        old.apply(x);
+    }
+    let mut new = ZvShaper::new(long, ts_s, DelayMode::Interpolate).unwrap();
+    let h = new.impulse_response();
+    assert_eq!((old.impulse_response().len(), h.len()), (7, 13));
+    assert!(!new.adopt_history(&old));
+    // u(k−j) for j ≤ 7 is known; older samples are taken as u(k−7).
+    let past = |j: usize| u[u.len() - j.min(7)];
+    let x = 2.0;
+    let want: f64 = h[0] * x + (1..h.len()).map(|j| h[j] * past(j)).sum::<f64>();
+    let got = new.apply(x);
+    assert!((got - want).abs() <= 1e-14 * want.abs(), "{got} vs {want}");
+    // The other way round the whole (shorter) line is known, and the output exact.
+    let mut back = ZvShaper::new(short, ts_s, DelayMode::Interpolate).unwrap();
+    assert!(back.adopt_history(&new));
+    let h = back.impulse_response();
+    let mut all = u.clone();
+    all.push(x);
+    let want: f64 = h[0] * 3.0 + (1..h.len()).map(|j| h[j] * all[all.len() - j]).sum::<f64>();
+    assert!((back.apply(3.0) - want).abs() <= 1e-14 * want.abs());
+}
+
+#[test]
+fn the_feedforward_keeps_its_operators_under_new_weights() {
+    // Operator outputs depend on the thresholds and the input history alone: with new
+    // weights the adopted FF's H[u](k−1) is the new P-I evaluated on the same history.
+    use control::hysteresis::PrandtlIshlinskii;
+    let table1 = PrandtlIshlinskii::ming2018_table1();
+    let reweighted = PrandtlIshlinskii::new(
+        table1.thresholds().to_vec(),
+        table1.weights().iter().map(|q| 0.9 * q).collect(),
+    )
+    .unwrap();
+    let mut old = InverseMultiplicativeFf::new(table1.clone()).unwrap();
+    let mut u = Vec::new();
+    for k in 0..500 {
+        u.push(old.apply(3.0 + 2.0 * (k as f64 * 0.03).sin()));
+    }
+    let mut new = InverseMultiplicativeFf::new(reweighted.clone()).unwrap();
+    assert!(new.adopt_state(&old));
+    let want = *reweighted.evaluate(&u).last().unwrap();
+    assert!((new.model_output() - want).abs() <= 1e-13 * want.abs());
+    // Other thresholds: the initial loading curve at u(k−1), H = Σ q_i max(u − r_i, 0).
+    let coarse = PrandtlIshlinskii::new(vec![0.0, 1.0, 2.5], vec![0.7, 0.2, 0.1]).unwrap();
+    let mut new = InverseMultiplicativeFf::new(coarse).unwrap();
+    assert!(!new.adopt_state(&old));
+    let last = *u.last().unwrap();
+    let want = 0.7 * last + 0.2 * (last - 1.0).max(0.0) + 0.1 * (last - 2.5).max(0.0);
+    assert!((new.model_output() - want).abs() <= 1e-13 * want.abs());
+}
