@@ -27,3 +27,4 @@ pub mod plants;
 pub mod qp;
 pub mod reference;
 pub mod scenario;
+pub mod stage;

@@ -8,6 +8,14 @@
 //! `y(k) = C x(k) + D w(k)` and `x(k+1) = A x(k) + B w(k)`. A continuous transfer
 //! function is discretised by ZOH at `sample_rate_hz` (through a balanced realisation).
 //!
+//! Extensions ([`ExtensionSpec`]) add the physics the Hammerstein structure lacks, each
+//! at a fixed place in the chain: amplifier saturation and slew rate before the
+//! hysteresis, an input delay, creep and extra modes in parallel with the dynamics, a
+//! gain error, and the sensor's offset, drift and noise last. [`Model::with_extra`]
+//! forms a "true stage" (a model plus physics it lacks); [`crate::stage::SimulatedStage`]
+//! runs any model sample by sample, and [`Model::simulate`] is that stage in batch.
+//! [`extra`] holds the one-line text form of extensions for command lines.
+//!
 //! Reading is strict: unknown keys, unknown `kind`s, a wrong `format` and every
 //! inconsistent value are errors that name the field's path (`hysteresis.weights[3]`).
 //! This module parses and formats text only; reading and writing files is the caller's.
@@ -18,7 +26,10 @@ use thiserror::Error;
 use crate::hysteresis::{
     Hysteresis, HysteresisError, ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii,
 };
-use crate::linear::{C2dError, DiscreteSs, PaddedSs, SsError, TfError, TransferFunction, c2d_zoh};
+use crate::linear::{C2dError, DiscreteSs, SsError, TfError, TransferFunction, c2d_zoh};
+use crate::stage::SimulatedStage;
+
+pub mod extra;
 
 /// The format tag every model file carries.
 pub const MODEL_FORMAT: &str = "piezolab.model/1";
@@ -116,6 +127,11 @@ pub enum DynamicsSpec {
 }
 
 /// An effect beyond the Hammerstein structure.
+///
+/// Each acts at a fixed place in the signal chain, whatever the order of the entries
+/// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis →
+/// input_delay → dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset,
+/// sensor_drift, sensor_noise → y`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ExtensionSpec {
@@ -129,6 +145,56 @@ pub enum ExtensionSpec {
     OutputOffset {
         /// The constant, in the output's unit.
         value: f64,
+    },
+    /// One first-order creep term in parallel with the dynamics: `gain/(tau_s·s + 1)`
+    /// from the delayed hysteresis output to the output, ZOH-discretised.
+    Creep {
+        /// Time constant `τ`, s, `0.1..=100`.
+        tau_s: f64,
+        /// Gain `g`, output unit per unit of `w` (finite, either sign).
+        gain: f64,
+    },
+    /// A lightly damped mode in parallel with the dynamics:
+    /// `gain·ω²/(s² + 2ζω s + ω²)`, `ω = 2π·freq_hz`, ZOH-discretised.
+    UnmodeledResonance {
+        /// Natural frequency, Hz, `0 < freq_hz < sample_rate_hz/2`.
+        freq_hz: f64,
+        /// Damping ratio, `0 < zeta < 1`.
+        zeta: f64,
+        /// DC gain of the mode, output unit per unit of `w` (finite).
+        gain: f64,
+    },
+    /// The amplifier clips the command to `[min, max]`, inside the input range.
+    InputSaturation {
+        /// Lower rail, input unit, `input.min <= min < max`.
+        min: f64,
+        /// Upper rail, input unit, `min < max <= input.max`.
+        max: f64,
+    },
+    /// The amplifier's output moves by at most `v_per_s · T_s` per sample.
+    SlewRateLimit {
+        /// Largest rate of change, input unit per second, finite and > 0.
+        v_per_s: f64,
+    },
+    /// The sensor's offset drifts linearly: `initial_um + um_per_s · k T_s`.
+    SensorDrift {
+        /// Drift rate, output unit per second (finite).
+        um_per_s: f64,
+        /// Offset at sample 0, output unit (finite; absent: 0).
+        #[serde(default)]
+        initial_um: f64,
+    },
+    /// White Gaussian sensor noise, one ChaCha8 draw per sample.
+    SensorNoise {
+        /// Standard deviation, output unit, finite and >= 0.
+        rms: f64,
+        /// Seed of the ChaCha8 generator: the same seed gives the same noise.
+        seed: u64,
+    },
+    /// A static factor on the output of the linear part (sensor or stroke calibration).
+    GainError {
+        /// The factor, finite and > 0.
+        factor: f64,
     },
 }
 
@@ -144,7 +210,7 @@ pub enum ModelError {
         line: usize,
         /// 1-based column of the text.
         column: usize,
-        /// What serde found wrong, e.g. ``unknown variant `creep`, expected `input_delay` ``.
+        /// What serde found wrong, e.g. ``unknown variant `thermal`, expected one of `input_delay`, … ``.
         message: String,
     },
     /// `format` is not [`MODEL_FORMAT`].
@@ -190,14 +256,17 @@ pub enum HysteresisModel {
 }
 
 impl HysteresisModel {
-    fn new_state(&self) -> PlayState {
+    /// A zero state for this model's operators.
+    pub fn new_state(&self) -> PlayState {
         match self {
             Self::Classical(h) => h.new_state(),
             Self::Modified(h) => h.new_state(),
         }
     }
 
-    fn step(&self, s: &mut PlayState, u: f64) -> f64 {
+    /// One sample: advances the operators in `s` and returns `w(k)`.
+    #[inline]
+    pub fn step(&self, s: &mut PlayState, u: f64) -> f64 {
         match self {
             Self::Classical(h) => Hysteresis::step(h, s, u),
             Self::Modified(h) => Hysteresis::step(h, s, u),
@@ -211,8 +280,270 @@ pub struct Model {
     file: ModelFile,
     hysteresis: Option<HysteresisModel>,
     dynamics: DiscreteSs,
-    input_delay: usize,
-    output_offset: f64,
+    extensions: Extensions,
+}
+
+/// Largest number of `creep` terms a model may carry in all.
+pub const MAX_CREEP_TERMS: usize = 8;
+
+/// Largest number of `unmodeled_resonance` modes a model may carry in all.
+pub const MAX_RESONANCES: usize = 4;
+
+/// One validated creep term: `gain/(tau_s·s + 1)` acting on `w`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CreepTerm {
+    /// Time constant, s.
+    pub tau_s: f64,
+    /// Gain, output unit per unit of `w`.
+    pub gain: f64,
+}
+
+/// One validated extra mode: `gain·ω²/(s² + 2ζω s + ω²)` acting on `w`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Resonance {
+    /// Natural frequency, Hz.
+    pub freq_hz: f64,
+    /// Damping ratio.
+    pub zeta: f64,
+    /// DC gain, output unit per unit of `w`.
+    pub gain: f64,
+}
+
+/// A validated linear sensor drift: `initial_um + um_per_s · t`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drift {
+    /// Rate, output unit per second.
+    pub um_per_s: f64,
+    /// Offset at sample 0, output unit.
+    pub initial_um: f64,
+}
+
+/// Validated white Gaussian sensor noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    /// Standard deviation, output unit.
+    pub rms: f64,
+    /// ChaCha8 seed.
+    pub seed: u64,
+}
+
+/// A model's extensions, validated and grouped by where they act (in signal order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Extensions {
+    /// Amplifier rails `(min, max)`, input unit.
+    pub saturation: Option<(f64, f64)>,
+    /// Amplifier slew-rate bound, input unit per second.
+    pub slew_v_per_s: Option<f64>,
+    /// Delay between hysteresis and dynamics, samples (the sum of the entries).
+    pub input_delay: usize,
+    /// Extra modes in parallel with the dynamics.
+    pub resonances: Vec<Resonance>,
+    /// Creep terms in parallel with the dynamics.
+    pub creep: Vec<CreepTerm>,
+    /// Output gain factor (the product of the entries; 1 without).
+    pub gain: f64,
+    /// Constant added to the output (the sum of the `output_offset` entries).
+    pub output_offset: f64,
+    /// Linear drift of the sensor's offset (the entries summed).
+    pub drift: Option<Drift>,
+    /// Sensor noise.
+    pub noise: Option<Noise>,
+}
+
+impl Extensions {
+    /// True if no extension is present (the plain Hammerstein model).
+    pub fn is_empty(&self) -> bool {
+        self.saturation.is_none()
+            && self.slew_v_per_s.is_none()
+            && self.input_delay == 0
+            && self.resonances.is_empty()
+            && self.creep.is_empty()
+            && self.gain == 1.0
+            && self.output_offset == 0.0
+            && self.drift.is_none()
+            && self.noise.is_none()
+    }
+
+    /// Validates `specs` (each with the path used in errors, e.g. `extensions[2]`) for a
+    /// model sampled at `sample_rate_hz` with the input range `input`.
+    fn collect<'a>(
+        specs: impl IntoIterator<Item = (String, &'a ExtensionSpec)>,
+        sample_rate_hz: f64,
+        input: (f64, f64),
+    ) -> Result<Self, ModelError> {
+        let mut x = Self {
+            saturation: None,
+            slew_v_per_s: None,
+            input_delay: 0,
+            resonances: Vec::new(),
+            creep: Vec::new(),
+            gain: 1.0,
+            output_offset: 0.0,
+            drift: None,
+            noise: None,
+        };
+        let once = |at: &str, kind: &'static str| ModelError::Value {
+            field: at.to_string(),
+            value: format!("a second `{kind}`"),
+            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise",
+        };
+        for (at, e) in specs {
+            match e {
+                ExtensionSpec::InputDelay { samples } => {
+                    if *samples > MAX_INPUT_DELAY_SAMPLES {
+                        return Err(ModelError::Value {
+                            field: format!("{at}.samples"),
+                            value: samples.to_string(),
+                            allowed: "0..=20000",
+                        });
+                    }
+                    x.input_delay += samples;
+                    if x.input_delay > MAX_INPUT_DELAY_SAMPLES {
+                        return Err(ModelError::Value {
+                            field: format!("{at}.samples"),
+                            value: format!("{} samples of input delay in all", x.input_delay),
+                            allowed: "at most 20000 in all",
+                        });
+                    }
+                }
+                ExtensionSpec::OutputOffset { value } => {
+                    finite(&at, "value", *value)?;
+                    x.output_offset += value;
+                }
+                ExtensionSpec::Creep { tau_s, gain } => {
+                    if !(0.1..=100.0).contains(tau_s) {
+                        return Err(value_error(format!("{at}.tau_s"), *tau_s, "0.1..=100"));
+                    }
+                    finite(&at, "gain", *gain)?;
+                    if x.creep.len() == MAX_CREEP_TERMS {
+                        return Err(ModelError::Value {
+                            field: at,
+                            value: "a 9th creep term".into(),
+                            allowed: "at most 8 creep terms in all",
+                        });
+                    }
+                    x.creep.push(CreepTerm {
+                        tau_s: *tau_s,
+                        gain: *gain,
+                    });
+                }
+                ExtensionSpec::UnmodeledResonance {
+                    freq_hz,
+                    zeta,
+                    gain,
+                } => {
+                    if !(freq_hz.is_finite() && *freq_hz > 0.0 && *freq_hz < sample_rate_hz / 2.0) {
+                        return Err(value_error(
+                            format!("{at}.freq_hz"),
+                            *freq_hz,
+                            "0 < freq_hz < sample_rate_hz / 2",
+                        ));
+                    }
+                    if !(*zeta > 0.0 && *zeta < 1.0) {
+                        return Err(value_error(format!("{at}.zeta"), *zeta, "0 < zeta < 1"));
+                    }
+                    finite(&at, "gain", *gain)?;
+                    let r = Resonance {
+                        freq_hz: *freq_hz,
+                        zeta: *zeta,
+                        gain: *gain,
+                    };
+                    if crate::stage::mode_zoh(&r, 1.0 / sample_rate_hz).is_none() {
+                        return Err(value_error(
+                            format!("{at}.gain"),
+                            *gain,
+                            "finite, with gain·2π·freq_hz finite and a finite ZOH discretisation",
+                        ));
+                    }
+                    if x.resonances.len() == MAX_RESONANCES {
+                        return Err(ModelError::Value {
+                            field: at,
+                            value: "a 5th mode".into(),
+                            allowed: "at most 4 unmodeled_resonance modes in all",
+                        });
+                    }
+                    x.resonances.push(r);
+                }
+                ExtensionSpec::InputSaturation { min, max } => {
+                    if !(min.is_finite() && *min >= input.0 && *min < input.1) {
+                        return Err(value_error(
+                            format!("{at}.min"),
+                            *min,
+                            "input.min <= min < input.max",
+                        ));
+                    }
+                    if !(max.is_finite() && *max > *min && *max <= input.1) {
+                        return Err(value_error(
+                            format!("{at}.max"),
+                            *max,
+                            "min < max <= input.max",
+                        ));
+                    }
+                    if x.saturation.is_some() {
+                        return Err(once(&at, "input_saturation"));
+                    }
+                    x.saturation = Some((*min, *max));
+                }
+                ExtensionSpec::SlewRateLimit { v_per_s } => {
+                    if !(v_per_s.is_finite() && *v_per_s > 0.0) {
+                        return Err(value_error(
+                            format!("{at}.v_per_s"),
+                            *v_per_s,
+                            "finite and > 0",
+                        ));
+                    }
+                    if x.slew_v_per_s.is_some() {
+                        return Err(once(&at, "slew_rate_limit"));
+                    }
+                    x.slew_v_per_s = Some(*v_per_s);
+                }
+                ExtensionSpec::SensorDrift {
+                    um_per_s,
+                    initial_um,
+                } => {
+                    finite(&at, "um_per_s", *um_per_s)?;
+                    finite(&at, "initial_um", *initial_um)?;
+                    let d = x.drift.get_or_insert(Drift {
+                        um_per_s: 0.0,
+                        initial_um: 0.0,
+                    });
+                    d.um_per_s += um_per_s;
+                    d.initial_um += initial_um;
+                }
+                ExtensionSpec::SensorNoise { rms, seed } => {
+                    if !(rms.is_finite() && *rms >= 0.0) {
+                        return Err(value_error(format!("{at}.rms"), *rms, "finite and >= 0"));
+                    }
+                    if x.noise.is_some() {
+                        return Err(once(&at, "sensor_noise"));
+                    }
+                    x.noise = Some(Noise {
+                        rms: *rms,
+                        seed: *seed,
+                    });
+                }
+                ExtensionSpec::GainError { factor } => {
+                    if !(factor.is_finite() && *factor > 0.0) {
+                        return Err(value_error(
+                            format!("{at}.factor"),
+                            *factor,
+                            "finite and > 0",
+                        ));
+                    }
+                    x.gain *= factor;
+                }
+            }
+        }
+        Ok(x)
+    }
+}
+
+fn finite(at: &str, key: &str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(value_error(format!("{at}.{key}"), v, "finite"))
+    }
 }
 
 fn value_error(field: impl Into<String>, value: f64, allowed: &'static str) -> ModelError {
@@ -304,45 +635,44 @@ impl Model {
                 c2d_zoh(&tf.to_state_space()?.balanced(), ts_s)?
             }
         };
-        let mut input_delay = 0;
-        let mut output_offset = 0.0;
-        for (i, e) in file.extensions.iter().enumerate() {
-            match e {
-                ExtensionSpec::InputDelay { samples } => {
-                    if *samples > MAX_INPUT_DELAY_SAMPLES {
-                        return Err(ModelError::Value {
-                            field: format!("extensions[{i}].samples"),
-                            value: samples.to_string(),
-                            allowed: "0..=20000",
-                        });
-                    }
-                    input_delay += samples;
-                }
-                ExtensionSpec::OutputOffset { value } => {
-                    if !value.is_finite() {
-                        return Err(value_error(
-                            format!("extensions[{i}].value"),
-                            *value,
-                            "finite",
-                        ));
-                    }
-                    output_offset += value;
-                }
-            }
-        }
-        if input_delay > MAX_INPUT_DELAY_SAMPLES {
-            return Err(ModelError::Value {
-                field: "extensions".into(),
-                value: format!("{input_delay} samples of input delay in all"),
-                allowed: "at most 20000 in all",
-            });
-        }
+        let extensions = Extensions::collect(
+            file.extensions
+                .iter()
+                .enumerate()
+                .map(|(i, e)| (format!("extensions[{i}]"), e)),
+            fs,
+            (lo, hi),
+        )?;
         Ok(Self {
             file,
             hysteresis,
             dynamics,
-            input_delay,
-            output_offset,
+            extensions,
+        })
+    }
+
+    /// The "true stage": this model with the entries of `extra` appended to its
+    /// extensions (errors in them name `extra[j]`).
+    pub fn with_extra(&self, extra: &[ExtensionSpec]) -> Result<Model, ModelError> {
+        let own = self
+            .file
+            .extensions
+            .iter()
+            .enumerate()
+            .map(|(i, e)| (format!("extensions[{i}]"), e));
+        let added = extra
+            .iter()
+            .enumerate()
+            .map(|(j, e)| (format!("extra[{j}]"), e));
+        let extensions =
+            Extensions::collect(own.chain(added), self.sample_rate_hz(), self.input_range())?;
+        let mut file = self.file.clone();
+        file.extensions.extend_from_slice(extra);
+        Ok(Self {
+            file,
+            hysteresis: self.hysteresis.clone(),
+            dynamics: self.dynamics.clone(),
+            extensions,
         })
     }
 
@@ -371,14 +701,19 @@ impl Model {
         &self.dynamics
     }
 
+    /// The validated extensions, grouped by where they act.
+    pub fn extensions(&self) -> &Extensions {
+        &self.extensions
+    }
+
     /// Input delay in samples (sum of the `input_delay` extensions).
     pub fn input_delay_samples(&self) -> usize {
-        self.input_delay
+        self.extensions.input_delay
     }
 
     /// The constant added to the output (sum of the `output_offset` extensions).
     pub fn output_offset(&self) -> f64 {
-        self.output_offset
+        self.extensions.output_offset
     }
 
     /// Sample rate, Hz.
@@ -391,43 +726,16 @@ impl Model {
         (self.file.input.min, self.file.input.max)
     }
 
-    /// The model's response `y` to the input `u` from the zero state.
+    /// The model's response `y` to the input `u` from the zero state, extensions
+    /// included: `y(k) = C x(k) + D w(k)` and the rest of the chain.
     ///
     /// The input is not clamped to the safe range: this is the model, not the stage.
+    /// Runs [`SimulatedStage::respond`], so it gives the per-sample stage's bits.
     pub fn simulate(&self, u: &[f64]) -> Result<Vec<f64>, ModelError> {
         if let Some(index) = u.iter().position(|v| !v.is_finite()) {
             return Err(ModelError::InputNotFinite { index });
         }
-        let mut play = self.hysteresis.as_ref().map(HysteresisModel::new_state);
-        let mut x = self.dynamics.zero_state();
-        // Up to order 8 the fixed-size kernel runs the same recursion with unrolled loops.
-        let mut padded = PaddedSs::new(&self.dynamics);
-        let d_gain = self.dynamics.d();
-        let d = self.input_delay;
-        // A ring of the last `d` hysteresis outputs, zero before the first sample.
-        let mut ring = vec![0.0; d];
-        let mut y = Vec::with_capacity(u.len());
-        for (k, &uk) in u.iter().enumerate() {
-            let w = match (&self.hysteresis, &mut play) {
-                (Some(h), Some(s)) => h.step(s, uk),
-                _ => uk,
-            };
-            let w_in = if d == 0 {
-                w
-            } else {
-                let slot = k % d;
-                std::mem::replace(&mut ring[slot], w)
-            };
-            let yk = match &mut padded {
-                Some(p) => {
-                    let yk = p.output_strict() + d_gain * w_in;
-                    p.advance(w_in);
-                    yk
-                }
-                None => self.dynamics.step(&mut x, w_in),
-            };
-            y.push(yk + self.output_offset);
-        }
-        Ok(y)
+        let mut stage = SimulatedStage::new(self);
+        Ok(u.iter().map(|&uk| stage.respond(uk)).collect())
     }
 }

@@ -2,6 +2,7 @@
 
 mod controllers;
 mod dynamics;
+mod extra;
 mod hysteresis;
 mod identify;
 mod linear;
@@ -13,3 +14,4 @@ mod plants;
 mod qp;
 mod reference;
 mod scenario;
+mod stage;

@@ -186,9 +186,9 @@ fn bad_files_name_the_field() {
         (
             with(
                 &["extensions"],
-                serde_json::json!([{"kind": "creep", "tau_s": 1.0}]),
+                serde_json::json!([{"kind": "thermal", "tau_s": 1.0}]),
             ),
-            "unknown variant `creep`",
+            "unknown variant `thermal`",
         ),
         (
             with(
@@ -326,4 +326,86 @@ fn output_offset_adds_a_constant() {
     }
     let v = schema();
     assert!(v.is_valid(&serde_json::from_str(&text).unwrap()));
+}
+
+/// One entry of each extension kind, valid for the example (5 kHz, input 0..10 V).
+fn every_kind() -> serde_json::Value {
+    serde_json::json!([
+        {"kind": "input_delay", "samples": 2},
+        {"kind": "output_offset", "value": -0.5},
+        {"kind": "creep", "tau_s": 2.0, "gain": 0.05},
+        {"kind": "unmodeled_resonance", "freq_hz": 1200.0, "zeta": 0.02, "gain": 0.1},
+        {"kind": "input_saturation", "min": 0.5, "max": 9.5},
+        {"kind": "slew_rate_limit", "v_per_s": 5000.0},
+        {"kind": "sensor_drift", "um_per_s": 0.01, "initial_um": 0.2},
+        {"kind": "sensor_drift", "um_per_s": -0.002},
+        {"kind": "sensor_noise", "rms": 0.01, "seed": 18446744073709551615u64},
+        {"kind": "gain_error", "factor": 1.02}
+    ])
+}
+
+#[test]
+fn the_schema_and_the_reader_agree_on_every_extension() {
+    let v = schema();
+    let text = with(&["extensions"], every_kind());
+    assert!(v.is_valid(&serde_json::from_str(&text).unwrap()));
+    let m = Model::from_json(&text).unwrap();
+    let x = m.extensions();
+    assert_eq!(x.input_delay, 2);
+    assert_eq!(x.saturation, Some((0.5, 9.5)));
+    assert_eq!(x.slew_v_per_s, Some(5000.0));
+    assert_eq!(x.creep.len(), 1);
+    assert_eq!(x.resonances.len(), 1);
+    assert_eq!(x.noise.unwrap().seed, u64::MAX);
+    let d = x.drift.unwrap();
+    assert_eq!((d.um_per_s, d.initial_um), (0.01 - 0.002, 0.2));
+    // Written and read back: the same file, and the same simulation to the bit.
+    let back = Model::from_json(&m.to_json()).unwrap();
+    assert_eq!(back.file(), m.file());
+    let u = input();
+    assert_eq!(back.simulate(&u).unwrap(), m.simulate(&u).unwrap());
+    // Out of the ranges the schema can state: both refuse.
+    let bad = [
+        serde_json::json!({"kind": "creep", "tau_s": 0.05, "gain": 0.1}),
+        serde_json::json!({"kind": "creep", "tau_s": 150.0, "gain": 0.1}),
+        serde_json::json!({"kind": "creep", "tau_s": 1.0}),
+        serde_json::json!({"kind": "unmodeled_resonance", "freq_hz": 0.0, "zeta": 0.1, "gain": 1.0}),
+        serde_json::json!({"kind": "unmodeled_resonance", "freq_hz": 100.0, "zeta": 1.0, "gain": 1.0}),
+        serde_json::json!({"kind": "unmodeled_resonance", "freq_hz": 100.0, "zeta": 0.0, "gain": 1.0}),
+        serde_json::json!({"kind": "slew_rate_limit", "v_per_s": 0.0}),
+        serde_json::json!({"kind": "sensor_noise", "rms": -0.1, "seed": 1}),
+        serde_json::json!({"kind": "sensor_noise", "rms": 0.1}),
+        serde_json::json!({"kind": "sensor_noise", "rms": 0.1, "seed": -1}),
+        serde_json::json!({"kind": "gain_error", "factor": 0.0}),
+        serde_json::json!({"kind": "sensor_drift", "initial_um": 1.0}),
+        serde_json::json!({"kind": "input_saturation", "min": 1.0}),
+        serde_json::json!({"kind": "gain_error", "factor": 1.0, "offset": 1.0}),
+    ];
+    for e in bad {
+        let text = with(&["extensions"], serde_json::json!([e]));
+        assert!(
+            !v.is_valid(&serde_json::from_str(&text).unwrap()),
+            "schema accepts {e}"
+        );
+        assert!(Model::from_json(&text).is_err(), "reader accepts {e}");
+    }
+    // Ranges that depend on other fields only the reader checks (documented).
+    for (e, field) in [
+        (
+            serde_json::json!({"kind": "unmodeled_resonance", "freq_hz": 2500.0, "zeta": 0.1, "gain": 1.0}),
+            "extensions[0].freq_hz",
+        ),
+        (
+            serde_json::json!({"kind": "input_saturation", "min": -1.0, "max": 5.0}),
+            "extensions[0].min",
+        ),
+        (
+            serde_json::json!({"kind": "input_saturation", "min": 5.0, "max": 4.0}),
+            "extensions[0].max",
+        ),
+    ] {
+        let text = with(&["extensions"], serde_json::json!([e]));
+        assert!(v.is_valid(&serde_json::from_str(&text).unwrap()));
+        assert!(error_of(&text).contains(&format!("field `{field}`")), "{e}");
+    }
 }

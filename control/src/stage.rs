@@ -1,0 +1,366 @@
+//! The simulated stage: a [`Model`] with all its extensions, run one sample at a time.
+//!
+//! [`SimulatedStage`] is the "true stage" of simulations and of the emulator: the
+//! model's hysteresis and dynamics plus every extension of its file, in the order of
+//! `docs/model-format.md`:
+//!
+//! ```text
+//! u → saturation → slew limit → v → hysteresis → w → input delay → w_d
+//! w_d → [dynamics + Σ modes + Σ creep terms] → y_lin     (parallel branches, one sum)
+//! y = gain · y_lin + offset + drift(k) + noise(k)
+//! ```
+//!
+//! It has two views of one recursion. As a [`Plant`] it follows the closed loop's
+//! timing: [`Plant::measure`] reads `y(k)` with `C x(k) + D w_d(k−1)`, before the new
+//! command, and [`Plant::apply`] advances one sample. [`SimulatedStage::respond`] is
+//! the model's own convention, `y(k)` with `C x(k) + D w_d(k)` (what
+//! [`Model::simulate`] returns); it advances the state exactly as `apply` does. With
+//! `D = 0` both views give the same bits. Everything is allocated in
+//! [`SimulatedStage::new`]; `apply`, `measure`, `respond` and `reset` never allocate.
+//!
+//! ```
+//! use control::model::Model;
+//! use control::scenario::Plant;
+//! use control::stage::SimulatedStage;
+//! let m = Model::from_json(r#"{"format": "piezolab.model/1", "sample_rate_hz": 1000.0,
+//!   "input": {"unit": "V", "min": 0.0, "max": 10.0}, "output": {"unit": "um"},
+//!   "dynamics": {"kind": "discrete_state_space", "a": [[0.5]], "b": [0.5], "c": [1.0], "d": 0.0},
+//!   "extensions": [{"kind": "output_offset", "value": 0.25}]}"#).unwrap();
+//! let mut stage = SimulatedStage::new(&m);
+//! assert_eq!(stage.measure(), 0.25); // y(0): the offset alone
+//! stage.apply(2.0);
+//! assert_eq!(stage.measure(), 0.5 * 2.0 + 0.25);
+//! ```
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::hysteresis::PlayState;
+use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
+use crate::model::{HysteresisModel, Model, Resonance};
+use crate::scenario::Plant;
+
+/// The linear part's state: fixed-size and unrolled up to order 8, general above.
+///
+/// Kept inline rather than boxed so that a sample does not chase a pointer.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
+enum Linear {
+    Padded(PaddedSs),
+    General(SsState),
+}
+
+/// One extra mode, ZOH-discretised: `x(k+1) = A x(k) + B w_d(k)`, output `C x(k)`.
+#[derive(Debug, Clone)]
+pub(crate) struct Mode {
+    a: [[f64; 2]; 2],
+    b: [f64; 2],
+    c: [f64; 2],
+    x: [f64; 2],
+}
+
+/// The ZOH discretisation `(A, B, C)` of `gain·ω²/(s² + 2ζω s + ω²)` at `ts_s`, or
+/// `None` if it is not finite (a gain or rate so large that `A·T_s` overflows).
+///
+/// The realisation `x1' = ω x2`, `x2' = −ω x1 − 2ζω x2 + gain·ω w`, `y = x1` keeps
+/// every entry of `A·T_s` near `ω T_s`, so the matrix exponential is well scaled.
+pub(crate) fn mode_zoh(r: &Resonance, ts_s: f64) -> Option<Mode> {
+    let w = 2.0 * std::f64::consts::PI * r.freq_hz;
+    let a = nalgebra::DMatrix::from_row_slice(2, 2, &[0.0, w, -w, -2.0 * r.zeta * w]);
+    let b = nalgebra::DVector::from_column_slice(&[0.0, r.gain * w]);
+    let c = nalgebra::DVector::from_column_slice(&[1.0, 0.0]);
+    let cont = ContinuousSs::new(a, b, c, 0.0).ok()?;
+    let d = c2d_zoh(&cont, ts_s).ok()?;
+    let (ad, bd, cd) = (d.a_flat(), d.b_flat(), d.c_flat());
+    Some(Mode {
+        a: [[ad[0], ad[1]], [ad[2], ad[3]]],
+        b: [bd[0], bd[1]],
+        c: [cd[0], cd[1]],
+        x: [0.0; 2],
+    })
+}
+
+impl Mode {
+    #[inline]
+    fn output(&self) -> f64 {
+        self.c[0] * self.x[0] + self.c[1] * self.x[1]
+    }
+
+    #[inline]
+    fn advance(&mut self, w: f64) {
+        let x = self.x;
+        self.x = [
+            self.a[0][0] * x[0] + self.a[0][1] * x[1] + self.b[0] * w,
+            self.a[1][0] * x[0] + self.a[1][1] * x[1] + self.b[1] * w,
+        ];
+    }
+}
+
+/// One creep term, ZOH-discretised: `s(k+1) = a s(k) + (1 − a) w_d(k)`, output `g s(k)`.
+#[derive(Debug, Clone)]
+struct Creep {
+    a: f64,
+    one_minus_a: f64,
+    gain: f64,
+    s: f64,
+}
+
+/// The sensor noise generator and the draw for the current sample's reading.
+#[derive(Debug, Clone)]
+struct NoiseGen {
+    rng: ChaCha8Rng,
+    seed: u64,
+    rms: f64,
+    /// `n(k)`, the noise of the reading at the current sample.
+    current: f64,
+}
+
+impl NoiseGen {
+    fn draw(&mut self) {
+        let z: f64 = StandardNormal.sample(&mut self.rng);
+        self.current = self.rms * z;
+    }
+}
+
+/// A [`Model`] with all its extensions as a per-sample stage (see the module docs).
+#[derive(Debug, Clone)]
+pub struct SimulatedStage {
+    ts_s: f64,
+    saturation: Option<(f64, f64)>,
+    /// Largest change of the amplifier output per sample, input unit.
+    slew_step: Option<f64>,
+    /// `v(k−1)`, the amplifier's last output (0 before the first sample).
+    v_last: f64,
+    hysteresis: Option<HysteresisModel>,
+    play: Option<PlayState>,
+    /// The last `d` hysteresis outputs, oldest at `pos`.
+    ring: Vec<f64>,
+    pos: usize,
+    dynamics: DiscreteSs,
+    linear: Linear,
+    d: f64,
+    modes: Vec<Mode>,
+    creep: Vec<Creep>,
+    /// `w_d(k−1)`, the last input of the linear part (0 before the first sample).
+    w_last: f64,
+    gain: f64,
+    offset: f64,
+    /// `(um_per_s, initial_um)`.
+    drift: Option<(f64, f64)>,
+    noise: Option<NoiseGen>,
+    /// The current sample index k.
+    k: u64,
+}
+
+impl SimulatedStage {
+    /// The stage of `model` (hysteresis, dynamics and every extension) at rest.
+    pub fn new(model: &Model) -> Self {
+        let ts_s = 1.0 / model.sample_rate_hz();
+        let x = model.extensions();
+        let dynamics = model.dynamics().clone();
+        let linear = match PaddedSs::new(&dynamics) {
+            Some(p) => Linear::Padded(p),
+            None => Linear::General(dynamics.zero_state()),
+        };
+        let hysteresis = model.hysteresis().cloned();
+        let play = hysteresis.as_ref().map(HysteresisModel::new_state);
+        let creep = x
+            .creep
+            .iter()
+            .map(|c| Creep {
+                a: (-ts_s / c.tau_s).exp(),
+                one_minus_a: -(-ts_s / c.tau_s).exp_m1(),
+                gain: c.gain,
+                s: 0.0,
+            })
+            .collect();
+        let mut noise = x.noise.map(|n| NoiseGen {
+            rng: ChaCha8Rng::seed_from_u64(n.seed),
+            seed: n.seed,
+            rms: n.rms,
+            current: 0.0,
+        });
+        if let Some(n) = &mut noise {
+            n.draw();
+        }
+        Self {
+            ts_s,
+            saturation: x.saturation,
+            slew_step: x.slew_v_per_s.map(|r| r * ts_s),
+            v_last: 0.0,
+            hysteresis,
+            play,
+            ring: vec![0.0; x.input_delay],
+            pos: 0,
+            d: dynamics.d(),
+            dynamics,
+            linear,
+            // Model::new checked that every mode discretises.
+            modes: x
+                .resonances
+                .iter()
+                .filter_map(|r| mode_zoh(r, ts_s))
+                .collect(),
+            creep,
+            w_last: 0.0,
+            gain: x.gain,
+            offset: x.output_offset,
+            drift: x.drift.map(|d| (d.um_per_s, d.initial_um)),
+            noise,
+            k: 0,
+        }
+    }
+
+    /// The sample time, s.
+    pub fn ts_s(&self) -> f64 {
+        self.ts_s
+    }
+
+    /// The current sample index k (the number of samples applied since rest).
+    pub fn sample_index(&self) -> u64 {
+        self.k
+    }
+
+    /// `v(k−1)`: the amplifier's last output after saturation and slew limit.
+    pub fn amplifier_output_v(&self) -> f64 {
+        self.v_last
+    }
+
+    /// The model's convention: returns `y(k)` for the input `u(k)`, with
+    /// `C x(k) + D w_d(k)`, and advances to k + 1 as [`Plant::apply`] does.
+    ///
+    /// A non-finite `u` holds the amplifier's last output.
+    #[inline]
+    pub fn respond(&mut self, u: f64) -> f64 {
+        let w = self.front(u);
+        let y = self.sensor(self.linear_output(w));
+        self.advance(w);
+        y
+    }
+
+    /// Amplifier, hysteresis and input delay: `u(k) → w_d(k)`.
+    #[inline]
+    fn front(&mut self, u: f64) -> f64 {
+        let mut v = if u.is_finite() { u } else { self.v_last };
+        if let Some((lo, hi)) = self.saturation {
+            v = v.clamp(lo, hi);
+        }
+        if let Some(step) = self.slew_step {
+            // Compared rather than clamped, so an unlimited change keeps v's bits.
+            if v > self.v_last + step {
+                v = self.v_last + step;
+            } else if v < self.v_last - step {
+                v = self.v_last - step;
+            }
+        }
+        self.v_last = v;
+        let w = match (&self.hysteresis, &mut self.play) {
+            (Some(h), Some(s)) => h.step(s, v),
+            _ => v,
+        };
+        if self.ring.is_empty() {
+            w
+        } else {
+            let out = std::mem::replace(&mut self.ring[self.pos], w);
+            self.pos += 1;
+            if self.pos == self.ring.len() {
+                self.pos = 0;
+            }
+            out
+        }
+    }
+
+    /// `C x(k) + D w + Σ modes + Σ creep` at the current state.
+    #[inline]
+    fn linear_output(&self, w: f64) -> f64 {
+        let strict = match &self.linear {
+            Linear::Padded(p) => p.output_strict(),
+            Linear::General(x) => self.dynamics.output_strict(x),
+        };
+        let mut y = strict + self.d * w;
+        for m in &self.modes {
+            y += m.output();
+        }
+        for c in &self.creep {
+            y += c.gain * c.s;
+        }
+        y
+    }
+
+    /// Gain error, offset, drift and noise of the reading at the current sample.
+    #[inline]
+    fn sensor(&self, y_lin: f64) -> f64 {
+        let mut y = self.gain * y_lin + self.offset;
+        if let Some((rate, initial)) = self.drift {
+            y += initial + rate * (self.k as f64 * self.ts_s);
+        }
+        if let Some(n) = &self.noise {
+            y += n.current;
+        }
+        y
+    }
+
+    /// Advances every state by one sample with the linear part's input `w`.
+    #[inline]
+    fn advance(&mut self, w: f64) {
+        match &mut self.linear {
+            Linear::Padded(p) => {
+                p.advance(w);
+            }
+            Linear::General(x) => self.dynamics.advance(x, w),
+        }
+        for m in &mut self.modes {
+            m.advance(w);
+        }
+        for c in &mut self.creep {
+            c.s = c.a * c.s + c.one_minus_a * w;
+        }
+        self.w_last = w;
+        self.k += 1;
+        if let Some(n) = &mut self.noise {
+            n.draw();
+        }
+    }
+}
+
+impl Plant for SimulatedStage {
+    /// `y(k)` with `C x(k) + D w_d(k−1)`: the reading before the new command.
+    #[inline]
+    fn measure(&self) -> f64 {
+        self.sensor(self.linear_output(self.w_last))
+    }
+
+    /// Applies `u(k)` (a non-finite `u` holds the amplifier's last output) and advances.
+    #[inline]
+    fn apply(&mut self, u: f64) {
+        let w = self.front(u);
+        self.advance(w);
+    }
+
+    /// Back to rest: every state zero, sample 0, the noise generator re-seeded.
+    fn reset(&mut self) {
+        self.v_last = 0.0;
+        if let Some(s) = &mut self.play {
+            s.reset();
+        }
+        self.ring.fill(0.0);
+        self.pos = 0;
+        match &mut self.linear {
+            Linear::Padded(p) => p.reset(),
+            Linear::General(x) => x.x.fill(0.0),
+        }
+        for m in &mut self.modes {
+            m.x = [0.0; 2];
+        }
+        for c in &mut self.creep {
+            c.s = 0.0;
+        }
+        self.w_last = 0.0;
+        self.k = 0;
+        if let Some(n) = &mut self.noise {
+            n.rng = ChaCha8Rng::seed_from_u64(n.seed);
+            n.draw();
+        }
+    }
+}
