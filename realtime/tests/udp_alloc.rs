@@ -1,0 +1,147 @@
+//! Proves that `UdpBackend::read` and `write` never allocate, with a counting global
+//! allocator (counting only on the loop's thread; the fake device runs on another).
+//!
+//! A separate test binary because a `#[global_allocator]` replaces the allocator of
+//! the whole binary; `unsafe` is needed only to forward to the system allocator.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use std::net::UdpSocket;
+
+use realtime::Backend;
+use realtime::udp::protocol::{MAX_LEN, Message, decode, encode};
+use realtime::udp::{UdpBackend, UdpOptions};
+
+/// Forwards to [`System`], counting allocations made on threads that opted in.
+struct Counting;
+
+thread_local! {
+    /// Allocations counted on this thread while `COUNTING` is set.
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note_alloc() {
+    // try_with: thread-local storage may already be gone during thread teardown.
+    let _ = COUNTING.try_with(|on| {
+        if on.get() {
+            let _ = ALLOCS.try_with(|n| n.set(n.get() + 1));
+        }
+    });
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note_alloc();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note_alloc();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note_alloc();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Runs `f` and returns how many allocations it made on this thread.
+fn count_allocs(f: impl FnOnce()) -> usize {
+    ALLOCS.with(|n| n.set(0));
+    COUNTING.with(|on| on.set(true));
+    f();
+    COUNTING.with(|on| on.set(false));
+    ALLOCS.with(|n| n.get())
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    let n = count_allocs(|| {
+        let v = std::hint::black_box(vec![1.0_f64; 16]);
+        drop(v);
+    });
+    assert_eq!(n, 1);
+}
+
+#[test]
+fn read_and_write_do_not_allocate() {
+    // A device that answers y = u + 1, drops every 50th reply and sends a malformed
+    // datagram before every 70th, so that every path of `read` runs.
+    let dev = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = dev.local_addr().unwrap();
+    let device = std::thread::spawn(move || {
+        let mut buf = [0u8; 64];
+        let mut out = [0u8; MAX_LEN];
+        let mut session = 0;
+        loop {
+            let (n, from) = dev.recv_from(&mut buf).unwrap();
+            let reply = match decode(&buf[..n]).unwrap() {
+                Message::Start { session: s, .. } => {
+                    session = s;
+                    Message::Ready {
+                        session,
+                        flags: 0,
+                        y: 1.0,
+                        device_time_ns: 0,
+                    }
+                }
+                Message::Command { seq, u_v, .. } => {
+                    if seq % 70 == 0 {
+                        dev.send_to(b"garbage", from).unwrap();
+                    }
+                    if seq % 50 == 49 {
+                        continue;
+                    }
+                    Message::Reply {
+                        session,
+                        flags: 0,
+                        seq,
+                        y: u_v + 1.0,
+                        device_time_ns: seq,
+                    }
+                }
+                _ => return,
+            };
+            let n = encode(&reply, &mut out);
+            dev.send_to(&out[..n], from).unwrap();
+        }
+    });
+    let mut b = UdpBackend::connect(
+        addr,
+        UdpOptions {
+            reply_wait_us: 20_000,
+            start_timeout_ms: 2000,
+        },
+    )
+    .unwrap();
+    b.start(1e-4).unwrap();
+    let mut ys = Vec::with_capacity(2000);
+    let mut missed = 0;
+    let allocs = count_allocs(|| {
+        for k in 0..2000u64 {
+            match b.read(k) {
+                Ok(y) => ys.push(y),
+                Err(_) => missed += 1,
+            }
+            b.write(k, k as f64).unwrap();
+        }
+    });
+    b.stop(0.0);
+    device.join().unwrap();
+    assert_eq!(allocs, 0, "read/write allocated {allocs} times");
+    // Replies 49, 99, ..., 1949 are dropped (1999's is never read).
+    assert_eq!(missed, 39);
+    assert_eq!(ys.len(), 1961);
+    assert_eq!(ys[0], 1.0);
+    assert_eq!(ys[1], 1.0);
+    let c = b.link_counters();
+    assert_eq!((c.lost, c.malformed, c.stale), (39, 29, 0));
+}
