@@ -3,7 +3,8 @@
 //! Subcommands so far: `reproduce ming2018|yang2014` prints a paper's tables with the
 //! simulated values beside the published ones; `identify` fits models to a recording
 //! and writes `piezolab.model/1` files; `simulate` runs a model on a recorded input;
-//! `bode` plots a model (and a measurement).
+//! `bode` plots a model (and a measurement); `emulate` plays a stage over the UDP DAQ
+//! protocol (docs/daq-udp.md).
 
 /// Prints a progress or result line to stdout; a closed stdout (e.g. `| head`) is not
 /// an error: the command's work (the files it writes) goes on.
@@ -16,6 +17,7 @@ macro_rules! say {
 
 mod bode_cmd;
 mod cli_common;
+mod emulate_cmd;
 mod identify_cmd;
 mod reproduce;
 mod simulate_cmd;
@@ -42,6 +44,8 @@ enum Command {
     Bode(bode_cmd::BodeArgs),
     /// Simulate a model on a recorded input and write t, u, y.
     Simulate(simulate_cmd::SimulateArgs),
+    /// Play a stage (a model plus extra physics) over the UDP DAQ protocol.
+    Emulate(emulate_cmd::EmulateArgs),
 }
 
 fn main() -> Result<()> {
@@ -51,5 +55,6 @@ fn main() -> Result<()> {
         Command::Identify(cmd) => identify_cmd::run(&cmd),
         Command::Bode(args) => bode_cmd::run(&args),
         Command::Simulate(args) => simulate_cmd::run(&args),
+        Command::Emulate(args) => emulate_cmd::run(&args),
     }
 }
