@@ -6,6 +6,7 @@
 //! `read`/`write` are the only device I/O of a tick, each with a bounded wait.
 
 pub mod backend;
+pub mod comedi;
 pub mod udp;
 
 pub use backend::{Backend, BackendError, Fault, LinkCounters};
