@@ -49,6 +49,8 @@ pub mod runner;
 pub mod safety;
 pub mod sim;
 pub mod telemetry;
+pub mod comedi;
+pub mod udp;
 
 pub use backend::{Backend, BackendError, Fault, LinkCounters};
 pub use clock::{Clock, MonotonicClock, SimClock};
