@@ -467,3 +467,17 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
         self.backend.stop(self.cfg.limits.safe_output_v());
     }
 }
+
+impl LoopController for control::controller_config::ConfiguredController {
+    /// A swap across kinds or sample times starts the new controller from rest; what
+    /// was kept is the controller's business (`ConfiguredController::adopt_state`).
+    fn adopt_state(&mut self, old: &Self) {
+        if control::controller_config::ConfiguredController::adopt_state(self, old).is_err() {
+            control::controller::Controller::reset(self);
+        }
+    }
+
+    fn qp_fallbacks(&self) -> u64 {
+        control::controller_config::ConfiguredController::qp_fallbacks(self)
+    }
+}

@@ -41,15 +41,16 @@
 
 pub mod backend;
 pub mod clock;
+pub mod comedi;
 pub mod engine;
 pub mod os;
 pub mod replay;
 pub mod rings;
 pub mod runner;
 pub mod safety;
+pub mod select;
 pub mod sim;
 pub mod telemetry;
-pub mod comedi;
 pub mod udp;
 
 pub use backend::{Backend, BackendError, Fault, LinkCounters};

@@ -20,6 +20,7 @@ mod cli_common;
 mod emulate_cmd;
 mod identify_cmd;
 mod reproduce;
+mod run_cmd;
 mod simulate_cmd;
 
 use anyhow::Result;
@@ -46,6 +47,8 @@ enum Command {
     Simulate(simulate_cmd::SimulateArgs),
     /// Play a stage (a model plus extra physics) over the UDP DAQ protocol.
     Emulate(emulate_cmd::EmulateArgs),
+    /// Run a controller in closed loop on the simulator or a device, recording t,r,u,y.
+    Run(run_cmd::RunArgs),
 }
 
 fn main() -> Result<()> {
@@ -56,5 +59,6 @@ fn main() -> Result<()> {
         Command::Bode(args) => bode_cmd::run(&args),
         Command::Simulate(args) => simulate_cmd::run(&args),
         Command::Emulate(args) => emulate_cmd::run(&args),
+        Command::Run(args) => run_cmd::run(&args),
     }
 }

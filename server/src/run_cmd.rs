@@ -1,0 +1,517 @@
+//! `piezolab run`: a headless closed-loop run on the simulator or a device, recorded
+//! to a `t,r,u,y` file as it goes, with the papers' metrics and the loop telemetry
+//! printed at the end.
+
+use std::fs::File;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use api::run::{
+    DelayShifted, LoopTelemetry, OsGrants, Quantiles, RUN_REPORT_FORMAT, RunReport, Step, Tracking,
+};
+use clap::Args;
+use control::controller_config::{ConfiguredController, ControllerConfig};
+use control::reference::Reference;
+use realtime::comedi::{ComediChannel, ComediConfig};
+use realtime::rings::flags;
+use realtime::select::{AnyBackend, BackendSpec};
+use realtime::udp::UdpOptions;
+use realtime::{
+    Backend as _, DurationSummary, Engine, EngineConfig, LoopOptions, LoopThread, RtRequest,
+    SafetyLimits, Sample,
+};
+use server::recording::csv::RowWriter;
+use server::recording::{Mapping, read_recording};
+use std::net::ToSocketAddrs;
+
+use crate::cli_common::read_model;
+use crate::emulate_cmd::read_extra_physics;
+
+/// Arguments of `piezolab run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Where the stage is: `sim` (the model, plus `--extra-physics`), `udp://HOST:PORT`
+    /// (a device speaking docs/daq-udp.md), `replay:FILE.csv` (readings from a
+    /// recording with columns t,u,y), or `comedi:/dev/comediN`.
+    #[arg(long, default_value = "sim")]
+    backend: String,
+    /// The model file (`piezolab.model/1`): the controller's model, the input range and
+    /// the sample rate.
+    #[arg(long)]
+    model: PathBuf,
+    /// The controller file (`piezolab.controller/1`, docs/controller-config.md).
+    #[arg(long)]
+    controller: PathBuf,
+    /// The reference, e.g. `sine:amp_um=25,freq_hz=1` (values in the model's output unit).
+    #[arg(long)]
+    reference: String,
+    /// How long to follow the reference, s.
+    #[arg(long)]
+    duration_s: f64,
+    /// Record `t,r,u,y` (s, output unit, V, output unit) to this CSV file as the run goes.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Physics the simulated stage has beyond the model (sim only), e.g.
+    /// `creep:tau_s=2,gain=0.05;sensor_noise:rms=0.01,seed=1`, or a JSON file.
+    #[arg(long)]
+    extra_physics: Option<String>,
+    /// Slew limit of the output, V/s (default: the input range per millisecond).
+    #[arg(long)]
+    slew_v_per_s: Option<f64>,
+    /// The output a finished or aborted run leaves the stage at, V (default: 0 V if
+    /// inside the input range, else its minimum).
+    #[arg(long)]
+    safe_output_v: Option<f64>,
+    /// Consecutive ticks without a reading that abort the run.
+    #[arg(long, default_value_t = 20)]
+    watchdog_ticks: u32,
+    /// Consecutive missed deadlines that abort the run.
+    #[arg(long, default_value_t = 10)]
+    max_overruns: u32,
+    /// How long a tick waits for a device reply, µs (udp only; default: a third of the period).
+    #[arg(long)]
+    reply_wait_us: Option<u64>,
+    /// Ask for SCHED_FIFO at this priority (1..=99).
+    #[arg(long)]
+    rt_priority: Option<i32>,
+    /// Pin the loop thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Lock the process's memory (no page faults in the loop).
+    #[arg(long)]
+    lock_memory: bool,
+    /// Print the report as JSON (`piezolab.run-report/1`) instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `run`; the process fails (after writing the recording) when the run aborted.
+pub fn run(a: &RunArgs) -> Result<()> {
+    let model = read_model(&a.model)?;
+    let text = std::fs::read_to_string(&a.controller)
+        .with_context(|| format!("reading the controller file {}", a.controller.display()))?;
+    let config = ControllerConfig::from_json(&text)
+        .with_context(|| format!("in the controller file {}", a.controller.display()))?;
+    let controller = config
+        .build(&model)
+        .with_context(|| format!("building the controller of {}", a.controller.display()))?;
+    let label = controller.kind().to_owned();
+
+    let fs_hz = model.sample_rate_hz();
+    let ts_s = 1.0 / fs_hz;
+    if !(a.duration_s.is_finite() && a.duration_s > 0.0 && a.duration_s <= 86_400.0) {
+        bail!(
+            "option `--duration-s`: {} is not allowed (allowed: > 0 and <= 86400)",
+            a.duration_s
+        );
+    }
+    let n = ((a.duration_s * fs_hz).round() as usize).max(1);
+    let reference: Reference = a
+        .reference
+        .parse()
+        .map_err(|e| anyhow::anyhow!("option `--reference`: {e}"))?;
+    let r = reference
+        .try_samples(ts_s, n)
+        .map_err(|e| anyhow::anyhow!("option `--reference`: {e}"))?;
+
+    let (u_min_v, u_max_v) = model.input_range();
+    let slew = a.slew_v_per_s.unwrap_or((u_max_v - u_min_v) * 1000.0);
+    let safe = a
+        .safe_output_v
+        .unwrap_or(if (u_min_v..=u_max_v).contains(&0.0) {
+            0.0
+        } else {
+            u_min_v
+        });
+    let limits = SafetyLimits::new(u_min_v, u_max_v, slew, safe).context("the safety limits")?;
+    let mut cfg = EngineConfig::new(ts_s, limits);
+    cfg.watchdog_ticks = a.watchdog_ticks;
+
+    let spec = backend_spec(a, &model, ts_s)
+        .with_context(|| format!("option `--backend {}`", a.backend))?;
+    let backend = AnyBackend::open(spec).context("opening the backend")?;
+    let backend_name = backend.describe();
+    let (engine, mut links) =
+        Engine::new(backend, controller, &r, cfg).context("setting up the loop")?;
+
+    let mut writer = match &a.out {
+        Some(path) => {
+            let file = File::create(path)
+                .with_context(|| format!("creating the recording {}", path.display()))?;
+            Some(RowWriter::new(file, &["t", "r", "u", "y"])?)
+        }
+        None => None,
+    };
+    let options = LoopOptions {
+        max_consecutive_overruns: a.max_overruns,
+        rt: RtRequest {
+            priority: a.rt_priority,
+            cpu: a.cpu,
+            lock_memory: a.lock_memory,
+        },
+        ..LoopOptions::default()
+    };
+    let thread = LoopThread::spawn(engine, options).context("starting the loop")?;
+    let os = thread.os.clone();
+
+    // The recorder: drain the ring every few milliseconds, append to the file and
+    // flush about twice a second, so a crash loses at most the last half second.
+    let mut samples: Vec<Sample> = Vec::with_capacity(n + 1024);
+    let mut since_flush = 0usize;
+    let flush_every = (fs_hz / 2.0) as usize + 1;
+    let mut record = |links: &mut realtime::EngineLinks<ConfiguredController>,
+                      writer: &mut Option<RowWriter<File>>|
+     -> Result<()> {
+        while let Ok(s) = links.samples.pop() {
+            if let Some(w) = writer.as_mut() {
+                w.write_row(&[s.k as f64 * ts_s, s.r, s.u_v, s.y])?;
+            }
+            samples.push(s);
+            since_flush += 1;
+        }
+        while links.buckets.pop().is_ok() {}
+        while links.retired.pop().is_ok() {}
+        if since_flush >= flush_every {
+            if let Some(w) = writer.as_mut() {
+                w.flush()?;
+            }
+            since_flush = 0;
+        }
+        Ok(())
+    };
+    while !thread.is_finished() {
+        record(&mut links, &mut writer)?;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let outcome = thread.join();
+    record(&mut links, &mut writer)?;
+    if let Some(w) = writer.as_mut() {
+        w.flush()?;
+    }
+    let link = outcome.engine.backend().link_counters();
+
+    let tracked: Vec<&Sample> = samples
+        .iter()
+        .filter(|s| s.flags & flags::ENDING == 0)
+        .collect();
+    let report = RunReport {
+        format: RUN_REPORT_FORMAT.to_owned(),
+        backend: backend_name,
+        controller: label,
+        reference: reference.to_string(),
+        sample_rate_hz: fs_hz,
+        samples: samples.len() as u64,
+        tracked_samples: tracked.len() as u64,
+        end: outcome.reason.to_string(),
+        aborted: !outcome.reason.is_normal(),
+        tracking: tracking(&tracked),
+        delay_shifted: delay_shifted(&reference, &tracked, ts_s),
+        step: step(&reference, &tracked, ts_s),
+        telemetry: telemetry(&links.telemetry, link),
+        os: OsGrants {
+            priority: os.priority,
+            affinity: os.affinity,
+            memory_lock: os.memory_lock,
+        },
+        recording: a.out.as_ref().map(|p| p.display().to_string()),
+    };
+    if a.json {
+        say!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_text(&report, model.file().output.unit.as_str());
+    }
+    if report.aborted {
+        bail!("the run {}", report.end);
+    }
+    Ok(())
+}
+
+/// The backend `--backend` names, with what it needs from the other options.
+fn backend_spec(a: &RunArgs, model: &control::model::Model, ts_s: f64) -> Result<BackendSpec> {
+    let b = a.backend.trim();
+    if a.extra_physics.is_some() && b != "sim" {
+        bail!("option `--extra-physics` applies to `--backend sim` only");
+    }
+    if b == "sim" {
+        let stage = match &a.extra_physics {
+            Some(spec) => model
+                .with_extra(&read_extra_physics(spec)?)
+                .context("adding the extra physics to the model")?,
+            None => model.clone(),
+        };
+        return Ok(BackendSpec::Sim { stage });
+    }
+    if let Some(host) = b.strip_prefix("udp://") {
+        let addr = host
+            .to_socket_addrs()
+            .with_context(|| format!("`{host}` is not an address (allowed: HOST:PORT)"))?
+            .next()
+            .with_context(|| format!("`{host}` resolves to no address"))?;
+        let reply_wait_us = a
+            .reply_wait_us
+            .unwrap_or(((ts_s * 1e6) / 3.0).round().max(1.0) as u64);
+        return Ok(BackendSpec::Udp {
+            addr,
+            options: UdpOptions {
+                reply_wait_us,
+                start_timeout_ms: 2000,
+            },
+        });
+    }
+    if let Some(path) = b.strip_prefix("replay:") {
+        let mapping = Mapping::time_column("t", "u", "y");
+        let rec = read_recording(path, &mapping)
+            .with_context(|| format!("reading the replay recording {path}"))?;
+        let y = rec
+            .values("y")
+            .context("the recording has no column y")?
+            .to_vec();
+        let u_v = rec.values("u").map(<[f64]>::to_vec);
+        return Ok(BackendSpec::Replay { y, u_v });
+    }
+    if let Some(rest) = b.strip_prefix("comedi:") {
+        return comedi_spec(rest);
+    }
+    bail!(
+        "`{b}` is not allowed (allowed: sim, udp://HOST:PORT, replay:FILE.csv, comedi:DEVICE[,ai=S/C/R][,ao=S/C/R][,y_per_v=X][,y_offset=X])"
+    )
+}
+
+/// `DEVICE[,ai=S/C/R][,ao=S/C/R][,y_per_v=X][,y_offset=X]`; defaults: input 0/0/0,
+/// output 1/0/0, 1 output unit per sensor volt, no offset.
+fn comedi_spec(text: &str) -> Result<BackendSpec> {
+    let mut parts = text.split(',');
+    let device = parts.next().unwrap_or_default().trim().to_owned();
+    if device.is_empty() {
+        bail!("no device (allowed: comedi:/dev/comediN)");
+    }
+    let channel = |v: &str, key: &str| -> Result<ComediChannel> {
+        let n: Vec<u32> = v
+            .split('/')
+            .map(|x| x.trim().parse::<u32>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| {
+                anyhow::anyhow!(
+                    "key `{key}`: `{v}` is not allowed (allowed: SUBDEVICE/CHANNEL/RANGE)"
+                )
+            })?;
+        match n[..] {
+            [subdevice, channel, range] => Ok(ComediChannel {
+                subdevice,
+                channel,
+                range,
+            }),
+            _ => bail!("key `{key}`: `{v}` is not allowed (allowed: SUBDEVICE/CHANNEL/RANGE)"),
+        }
+    };
+    let mut config = ComediConfig {
+        ai: ComediChannel {
+            subdevice: 0,
+            channel: 0,
+            range: 0,
+        },
+        ao: ComediChannel {
+            subdevice: 1,
+            channel: 0,
+            range: 0,
+        },
+        y_per_v: 1.0,
+        y_offset: 0.0,
+    };
+    for part in parts {
+        let (key, value) = part
+            .split_once('=')
+            .with_context(|| format!("`{part}` is not allowed (allowed: key=value)"))?;
+        let number = || -> Result<f64> {
+            value
+                .trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .with_context(|| {
+                    format!("key `{key}`: `{value}` is not allowed (allowed: a finite number)")
+                })
+        };
+        match key.trim() {
+            "ai" => config.ai = channel(value, "ai")?,
+            "ao" => config.ao = channel(value, "ao")?,
+            "y_per_v" => config.y_per_v = number()?,
+            "y_offset" => config.y_offset = number()?,
+            other => bail!("key `{other}` is not allowed (allowed: ai, ao, y_per_v, y_offset)"),
+        }
+    }
+    Ok(BackendSpec::Comedi { device, config })
+}
+
+fn tracking(s: &[&Sample]) -> Option<Tracking> {
+    if s.is_empty() {
+        return None;
+    }
+    let e: Vec<f64> = s.iter().map(|s| s.r - s.y).collect();
+    let r: Vec<f64> = s.iter().map(|s| s.r).collect();
+    let rmse = control::metrics::rmse(&e);
+    let maxe = control::metrics::maxe(&e);
+    let range = control::metrics::range(&r);
+    let pct = |v: f64| {
+        if range > 0.0 {
+            100.0 * v / range
+        } else {
+            f64::NAN
+        }
+    };
+    Some(Tracking {
+        rmse,
+        maxe,
+        reference_range: range,
+        rmse_pct: pct(rmse),
+        maxe_pct: pct(maxe),
+    })
+}
+
+/// 001 eqs 21-23 over two periods after the first, for a sine or triangle reference.
+fn delay_shifted(reference: &Reference, s: &[&Sample], ts_s: f64) -> Option<DelayShifted> {
+    let freq_hz = match reference {
+        Reference::Sine(x) => x.freq_hz(),
+        Reference::Triangle(x) => x.freq_hz(),
+        _ => return None,
+    };
+    let period_s = 1.0 / freq_hz;
+    if (s.len() as f64) * ts_s < 3.0 * period_s {
+        return None;
+    }
+    let y: Vec<f64> = s.iter().map(|s| s.y).collect();
+    let r: Vec<f64> = s.iter().map(|s| s.r).collect();
+    control::metrics::delay_shifted_errors(&y, &r, ts_s, period_s, period_s)
+        .ok()
+        .map(|d| DelayShifted {
+            k_star: d.k_star,
+            j_m: d.j_m,
+            j_e: d.j_e,
+        })
+}
+
+fn step(reference: &Reference, s: &[&Sample], ts_s: f64) -> Option<Step> {
+    let Reference::Step(st) = reference else {
+        return None;
+    };
+    let y: Vec<f64> = s.iter().map(|s| s.y).collect();
+    control::metrics::step_metrics(ts_s, &y, st.time_s(), st.initial_um(), Some(st.final_um()))
+        .ok()
+        .map(|m| Step {
+            rise_time_s: m.rise_time_s,
+            settling_time_s: m.settling_time_s,
+            overshoot_pct: m.overshoot_pct,
+            n_v: m.n_v,
+        })
+}
+
+fn quantiles(d: DurationSummary) -> Quantiles {
+    let us = |ns: u64| ns as f64 / 1000.0;
+    Quantiles {
+        p50_us: us(d.p50_ns),
+        p99_us: us(d.p99_ns),
+        p999_us: us(d.p999_ns),
+        max_us: us(d.max_ns),
+    }
+}
+
+fn telemetry(t: &realtime::Telemetry, link: realtime::LinkCounters) -> LoopTelemetry {
+    let c = t.counters();
+    LoopTelemetry {
+        lateness: quantiles(t.lateness.summary()),
+        compute: quantiles(t.compute.summary()),
+        missed_deadlines: c.missed_deadlines,
+        clamped: c.clamped,
+        slew_limited: c.slew_limited,
+        missing_readings: c.missing_readings,
+        qp_fallbacks: c.qp_fallbacks,
+        samples_dropped: c.samples_dropped,
+        link_lost: link.lost,
+        link_stale: link.stale,
+        link_malformed: link.malformed,
+    }
+}
+
+fn print_text(r: &RunReport, unit: &str) {
+    say!(
+        "run: {} on {}, {} at {} Hz: {}",
+        r.controller,
+        r.backend,
+        r.reference,
+        r.sample_rate_hz,
+        r.end
+    );
+    say!(
+        "  samples: {} tracked, {} recorded{}",
+        r.tracked_samples,
+        r.samples,
+        r.recording
+            .as_ref()
+            .map(|p| format!(" (written to {p})"))
+            .unwrap_or_default()
+    );
+    if let Some(t) = &r.tracking {
+        say!(
+            "  RMSE {:.6} {unit} ({:.4} % of the reference range), MAXE {:.6} {unit} ({:.4} %)",
+            t.rmse,
+            t.rmse_pct,
+            t.maxe,
+            t.maxe_pct
+        );
+    }
+    if let Some(d) = &r.delay_shifted {
+        say!(
+            "  delay-shifted (001 eqs 21-23): k* = {}, J_m {:.6} {unit}, J_e {:.6} {unit}",
+            d.k_star,
+            d.j_m,
+            d.j_e
+        );
+    }
+    if let Some(s) = &r.step {
+        let t =
+            |v: Option<f64>| v.map_or("not reached".to_owned(), |v| format!("{:.3} ms", v * 1e3));
+        say!(
+            "  step: rise {}, settling {}, overshoot {:.2} %, N_v {}",
+            t(s.rise_time_s),
+            t(s.settling_time_s),
+            s.overshoot_pct,
+            s.n_v
+        );
+    }
+    let l = &r.telemetry.lateness;
+    let c = &r.telemetry.compute;
+    say!(
+        "  lateness p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; compute p50 {:.2} µs, max {:.1} µs",
+        l.p50_us,
+        l.p99_us,
+        l.p999_us,
+        l.max_us,
+        c.p50_us,
+        c.max_us
+    );
+    let t = &r.telemetry;
+    say!(
+        "  missed deadlines {}, clamped {}, slew-limited {}, missing readings {}, QP fallbacks {}, dropped samples {}",
+        t.missed_deadlines,
+        t.clamped,
+        t.slew_limited,
+        t.missing_readings,
+        t.qp_fallbacks,
+        t.samples_dropped
+    );
+    if t.link_lost + t.link_stale + t.link_malformed > 0 {
+        say!(
+            "  link: {} lost, {} stale, {} malformed replies",
+            t.link_lost,
+            t.link_stale,
+            t.link_malformed
+        );
+    }
+    say!(
+        "  OS: priority {}; affinity {}; memory lock {}",
+        r.os.priority,
+        r.os.affinity,
+        r.os.memory_lock
+    );
+}

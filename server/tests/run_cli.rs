@@ -1,0 +1,191 @@
+//! `piezolab run` as a process: a simulated run with its report and recording, the
+//! same run against `piezolab emulate` over real loopback UDP, and a dead device that
+//! trips the watchdog with the samples so far kept.
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+
+use api::run::RunReport;
+use server::recording::{Mapping, read_recording};
+
+const REFERENCE: &str = "sine:amp_um=2.5,offset_um=2.5,freq_hz=5,phase_rad=-1.5707963267948966";
+
+fn examples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
+}
+
+/// `piezolab run` on 000's stage with FF+MPC+I for `duration_s`, writing `out`.
+fn run(backend: &str, out: &Path, duration_s: &str, extra: &[&str]) -> (Output, Option<RunReport>) {
+    let ex = examples();
+    let output = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+        .arg("run")
+        .args(["--backend", backend])
+        .arg("--model")
+        .arg(ex.join("ming2018-stage.json"))
+        .arg("--controller")
+        .arg(ex.join("ff-mpc-i.json"))
+        .args([
+            "--reference",
+            REFERENCE,
+            "--duration-s",
+            duration_s,
+            "--json",
+        ])
+        // The test machine is shared: timing is the benchmark's business.
+        .args(["--max-overruns", "1000000000"])
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("the piezolab binary runs");
+    let report = serde_json::from_slice(&output.stdout).ok();
+    (output, report)
+}
+
+fn recording(path: &Path) -> (Vec<f64>, Vec<f64>) {
+    let rec = read_recording(path, &Mapping::time_column("t", "u", "y")).expect("t,r,u,y reads");
+    (
+        rec.values("u").expect("u").to_vec(),
+        rec.values("y").expect("y").to_vec(),
+    )
+}
+
+/// A `piezolab emulate` process on a free port; killed when dropped.
+struct Emulator {
+    child: Child,
+    addr: SocketAddr,
+}
+
+impl Emulator {
+    fn spawn(extra: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+            .arg("emulate")
+            .args(["--listen", "127.0.0.1:0", "--model"])
+            .arg(examples().join("ming2018-stage.json"))
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("the piezolab binary runs");
+        let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+        let addr = loop {
+            let mut line = String::new();
+            assert!(
+                stdout.read_line(&mut line).expect("read") > 0,
+                "emulate exited"
+            );
+            if let Some(a) = line.trim().strip_prefix("listening on ") {
+                break a.parse().expect("address");
+            }
+        };
+        // Keep draining its stdout so that it never blocks on a full pipe.
+        std::thread::spawn(move || for _ in stdout.lines() {});
+        Self { child, addr }
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn a_simulated_run_reports_the_metrics_of_its_recording() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("rec.csv");
+    let (output, report) = run("sim", &out, "1", &[]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let report = report.expect("a JSON report");
+    assert_eq!(report.format, "piezolab.run-report/1");
+    assert_eq!(report.end, "completed");
+    assert_eq!(report.tracked_samples, 5000);
+    assert_eq!(report.backend, "sim");
+
+    // The header is t,r,u,y and the report's RMSE is the recording's.
+    let text = std::fs::read_to_string(&out).expect("recording");
+    assert_eq!(text.lines().next(), Some("t,r,u,y"));
+    let rec = read_recording(&out, &Mapping::time_column("t", "r", "y")).expect("reads");
+    let r = rec.values("r").expect("r");
+    let y = rec.values("y").expect("y");
+    assert_eq!(r.len() as u64, report.samples);
+    let e: Vec<f64> = r.iter().zip(y).take(5000).map(|(r, y)| r - y).collect();
+    let t = report.tracking.expect("tracking");
+    assert!((control::metrics::rmse(&e) - t.rmse).abs() <= 1e-12 * t.rmse);
+    // 000's FF+MPC+I tracks a 5 Hz, 50 µm sine to well under 1 % of the range.
+    assert!(t.rmse_pct < 1.0, "{t:?}");
+    // A 5 Hz sine over 1 s has the periods for 001's delay-shifted errors.
+    assert!(report.delay_shifted.is_some());
+}
+
+#[test]
+fn the_same_run_over_udp_against_the_emulator_gives_the_same_samples() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sim = dir.path().join("sim.csv");
+    let (output, _) = run("sim", &sim, "0.5", &[]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+
+    let emu = Emulator::spawn(&[]);
+    let udp = dir.path().join("udp.csv");
+    // A generous reply wait: on a busy machine a late reply must not become a miss.
+    let (output, report) = run(
+        &format!("udp://{}", emu.addr),
+        &udp,
+        "0.5",
+        &["--reply-wait-us", "20000"],
+    );
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let report = report.expect("report");
+    assert_eq!(report.end, "completed");
+    assert_eq!(report.telemetry.missing_readings, 0);
+    assert!(report.backend.starts_with("udp://"), "{}", report.backend);
+
+    let (u_sim, y_sim) = recording(&sim);
+    let (u_udp, y_udp) = recording(&udp);
+    assert_eq!(u_sim.len(), u_udp.len());
+    // The emulator runs the same stage in lockstep: the same bits.
+    assert_eq!(u_sim, u_udp);
+    assert_eq!(y_sim, y_udp);
+}
+
+#[test]
+fn a_dead_device_trips_the_watchdog_and_the_samples_so_far_are_kept() {
+    let emu = Emulator::spawn(&["--drop-from-seq", "1000"]);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("rec.csv");
+    let (output, report) = run(
+        &format!("udp://{}", emu.addr),
+        &out,
+        "2",
+        &["--reply-wait-us", "2000", "--watchdog-ticks", "25"],
+    );
+    assert!(!output.status.success(), "an aborted run fails the process");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("aborted: DAQ timeout"), "{stderr}");
+    let report = report.expect("the report is printed before failing");
+    assert!(report.aborted);
+    assert_eq!(
+        report.end,
+        "aborted: DAQ timeout (25 ticks without a reading)"
+    );
+    // Replies stop after command 1000: readings 0..=1000 arrived, then 25 misses.
+    let (u, _) = recording(&out);
+    assert!(u.len() >= 1000 + 25, "{} samples kept", u.len());
+    assert_eq!(u.len() as u64, report.samples);
+    assert!(report.telemetry.link_lost >= 25, "{:?}", report.telemetry);
+}
