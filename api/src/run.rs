@@ -129,4 +129,6 @@ pub struct OsGrants {
     pub affinity: String,
     /// Memory locking.
     pub memory_lock: String,
+    /// Timer slack of the loop thread's sleeps.
+    pub timer_slack: String,
 }

@@ -23,14 +23,16 @@ pub struct RtReport {
     pub affinity: String,
     /// The memory lock outcome.
     pub memory_lock: String,
+    /// The timer slack outcome (always requested: 1 ns instead of the default 50 µs).
+    pub timer_slack: String,
 }
 
 impl std::fmt::Display for RtReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "priority: {}; affinity: {}; memory lock: {}",
-            self.priority, self.affinity, self.memory_lock
+            "priority: {}; affinity: {}; memory lock: {}; timer slack: {}",
+            self.priority, self.affinity, self.memory_lock, self.timer_slack
         )
     }
 }
@@ -98,10 +100,23 @@ pub fn apply(req: &RtRequest) -> RtReport {
     } else {
         "not requested".to_owned()
     };
+    // A normal thread's sleeps end up to 50 µs late (the default timer slack), which
+    // is a whole 20 kHz period; 1 ns makes the kernel wake it on time.
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument; the rest are ignored.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    let timer_slack = if rc == 0 {
+        "1 ns".to_owned()
+    } else {
+        format!(
+            "refused ({}); sleeps may end up to 50 µs late",
+            last_os_error()
+        )
+    };
     RtReport {
         priority,
         affinity,
         memory_lock,
+        timer_slack,
     }
 }
 
@@ -119,6 +134,7 @@ pub fn apply(req: &RtRequest) -> RtReport {
         priority: say(req.priority.is_some()),
         affinity: say(req.cpu.is_some()),
         memory_lock: say(req.lock_memory),
+        timer_slack: "not supported on this OS".to_owned(),
     }
 }
 

@@ -152,6 +152,15 @@ pub fn run(a: &RunArgs) -> Result<()> {
         },
         ..LoopOptions::default()
     };
+    // Ctrl-C or SIGTERM asks the loop to stop: the output ramps to the safe value and
+    // the samples are kept, instead of the process dying with the stage driven.
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    {
+        let flag = std::sync::Arc::clone(&interrupted);
+        // A second handler cannot be installed (e.g. in tests that call `run` twice);
+        // the loop then simply runs without one.
+        let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
+    }
     let thread = LoopThread::spawn(engine, options).context("starting the loop")?;
     let os = thread.os.clone();
 
@@ -180,7 +189,11 @@ pub fn run(a: &RunArgs) -> Result<()> {
         }
         Ok(())
     };
+    let mut stop_sent = false;
     while !thread.is_finished() {
+        if !stop_sent && interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+            stop_sent = links.commands.push(realtime::Command::Stop).is_ok();
+        }
         record(&mut links, &mut writer)?;
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -213,6 +226,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
             priority: os.priority,
             affinity: os.affinity,
             memory_lock: os.memory_lock,
+            timer_slack: os.timer_slack,
         },
         recording: a.out.as_ref().map(|p| p.display().to_string()),
     };
@@ -222,6 +236,12 @@ pub fn run(a: &RunArgs) -> Result<()> {
         print_text(&report, model.file().output.unit.as_str());
     }
     if report.aborted {
+        if matches!(outcome.reason, realtime::EndReason::Overruns { .. }) {
+            bail!(
+                "the run {}: the loop thread was not scheduled in time (ask for --rt-priority 80 --cpu 1, or allow more with --max-overruns)",
+                report.end
+            );
+        }
         bail!("the run {}", report.end);
     }
     Ok(())
@@ -509,9 +529,10 @@ fn print_text(r: &RunReport, unit: &str) {
         );
     }
     say!(
-        "  OS: priority {}; affinity {}; memory lock {}",
+        "  OS: priority {}; affinity {}; memory lock {}; timer slack {}",
         r.os.priority,
         r.os.affinity,
-        r.os.memory_lock
+        r.os.memory_lock,
+        r.os.timer_slack
     );
 }

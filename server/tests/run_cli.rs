@@ -189,3 +189,42 @@ fn a_dead_device_trips_the_watchdog_and_the_samples_so_far_are_kept() {
     assert_eq!(u.len() as u64, report.samples);
     assert!(report.telemetry.link_lost >= 25, "{:?}", report.telemetry);
 }
+
+#[test]
+fn ctrl_c_stops_the_run_with_the_output_ramped_down_and_the_samples_kept() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("rec.csv");
+    let ex = examples();
+    let child = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+        .arg("run")
+        .arg("--model")
+        .arg(ex.join("ming2018-stage.json"))
+        .arg("--controller")
+        .arg(ex.join("ff-mpc-i.json"))
+        .args(["--reference", REFERENCE, "--duration-s", "60", "--json"])
+        .args(["--max-overruns", "1000000000"])
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("runs");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+    let output = child.wait_with_output().expect("exits");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let report: RunReport = serde_json::from_slice(&output.stdout).expect("report");
+    assert_eq!(report.end, "stopped");
+    assert!(report.tracked_samples > 0 && report.tracked_samples < 300_000);
+    let (u, _) = recording(&out);
+    assert_eq!(u.len() as u64, report.samples);
+    assert_eq!(u.last().copied(), Some(0.0), "ramped to the safe output");
+}
