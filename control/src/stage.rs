@@ -12,7 +12,9 @@
 //!
 //! It has two views of one recursion. As a [`Plant`] it follows the closed loop's
 //! timing: [`Plant::measure`] reads `y(k)` with `C x(k) + D w_d(k−1)`, before the new
-//! command, and [`Plant::apply`] advances one sample. [`SimulatedStage::respond`] is
+//! command, and [`Plant::apply`] advances one sample; that part of the reading is
+//! formed while the state advances (`C A x(k) + (C B + D) w_d(k)`, as
+//! [`crate::scenario::HammersteinPlant`] does), so it gives that plant's bits. [`SimulatedStage::respond`] is
 //! the model's own convention, `y(k)` with `C x(k) + D w_d(k)` (what
 //! [`Model::simulate`] returns); it advances the state exactly as `apply` does. With
 //! `D = 0` both views give the same bits. Everything is allocated in
@@ -144,6 +146,10 @@ pub struct SimulatedStage {
     creep: Vec<Creep>,
     /// `w_d(k−1)`, the last input of the linear part (0 before the first sample).
     w_last: f64,
+    /// `C x(k) + D w_d(k−1)`: the dynamics' part of the loop's reading, formed while
+    /// the state advanced (as `HammersteinPlant` does), so the reading waits on one
+    /// product with `w_d` rather than on the whole state update.
+    y_dyn: f64,
     gain: f64,
     offset: f64,
     /// `(um_per_s, initial_um)`.
@@ -204,6 +210,7 @@ impl SimulatedStage {
                 .collect(),
             creep,
             w_last: 0.0,
+            y_dyn: 0.0,
             gain: x.gain,
             offset: x.output_offset,
             drift: x.drift.map(|d| (d.um_per_s, d.initial_um)),
@@ -274,11 +281,25 @@ impl SimulatedStage {
     /// `C x(k) + D w + Σ modes + Σ creep` at the current state.
     #[inline]
     fn linear_output(&self, w: f64) -> f64 {
-        let strict = match &self.linear {
-            Linear::Padded(p) => p.output_strict(),
-            Linear::General(x) => self.dynamics.output_strict(x),
-        };
-        let mut y = strict + self.d * w;
+        let mut y = self.y_dyn;
+        // y_dyn holds D w_d(k−1); the model's own view wants D w_d(k). Skipped for
+        // D = 0, so that both views have the same bits.
+        if self.d != 0.0 {
+            y += self.d * (w - self.w_last);
+        }
+        for m in &self.modes {
+            y += m.output();
+        }
+        for c in &self.creep {
+            y += c.gain * c.s;
+        }
+        y
+    }
+
+    /// The loop's reading of the linear part: `C x(k) + D w_d(k−1) + Σ modes + Σ creep`.
+    #[inline]
+    fn linear_output_loop(&self) -> f64 {
+        let mut y = self.y_dyn;
         for m in &self.modes {
             y += m.output();
         }
@@ -304,12 +325,13 @@ impl SimulatedStage {
     /// Advances every state by one sample with the linear part's input `w`.
     #[inline]
     fn advance(&mut self, w: f64) {
-        match &mut self.linear {
-            Linear::Padded(p) => {
-                p.advance(w);
+        self.y_dyn = match &mut self.linear {
+            Linear::Padded(p) => p.advance(w),
+            Linear::General(x) => {
+                self.dynamics.advance(x, w);
+                self.dynamics.output_strict(x) + self.d * w
             }
-            Linear::General(x) => self.dynamics.advance(x, w),
-        }
+        };
         for m in &mut self.modes {
             m.advance(w);
         }
@@ -328,7 +350,7 @@ impl Plant for SimulatedStage {
     /// `y(k)` with `C x(k) + D w_d(k−1)`: the reading before the new command.
     #[inline]
     fn measure(&self) -> f64 {
-        self.sensor(self.linear_output(self.w_last))
+        self.sensor(self.linear_output_loop())
     }
 
     /// Applies `u(k)` (a non-finite `u` holds the amplifier's last output) and advances.
@@ -357,6 +379,7 @@ impl Plant for SimulatedStage {
             c.s = 0.0;
         }
         self.w_last = 0.0;
+        self.y_dyn = 0.0;
         self.k = 0;
         if let Some(n) = &mut self.noise {
             n.rng = ChaCha8Rng::seed_from_u64(n.seed);

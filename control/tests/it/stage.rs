@@ -2,7 +2,10 @@
 
 use control::hysteresis::PrandtlIshlinskii;
 use control::model::extra::parse_extra_physics;
-use control::model::{ExtensionSpec, Model};
+use control::model::{
+    DynamicsSpec, ExtensionSpec, HysteresisSpec, InputSpec, MODEL_FORMAT, Model, ModelFile,
+    OutputSpec,
+};
 use control::plants::ming2018_repaired;
 use control::scenario::{HammersteinPlant, Plant};
 use control::stage::SimulatedStage;
@@ -375,29 +378,43 @@ fn the_loop_view_and_the_batch_view_give_the_same_bits() {
 }
 
 #[test]
-fn without_extensions_the_stage_is_the_hammerstein_plant() {
+fn without_extensions_the_stage_is_the_hammerstein_plant_to_the_bit() {
     let dynamics = ming2018_repaired();
+    let h = PrandtlIshlinskii::ming2018_table1();
     let rows: Vec<Vec<f64>> = dynamics
         .a_flat()
         .chunks(dynamics.order())
         .map(<[f64]>::to_vec)
         .collect();
-    let m = model(
-        5000.0,
-        table1(),
-        json!({"kind": "discrete_state_space", "a": rows, "b": dynamics.b_flat(),
-               "c": dynamics.c_flat(), "d": dynamics.d()}),
-        json!([]),
-    );
+    // Built from the values themselves, not from text, so both hold the same bits.
+    let m = Model::new(ModelFile {
+        format: MODEL_FORMAT.into(),
+        sample_rate_hz: 5000.0,
+        input: InputSpec {
+            unit: "V".into(),
+            min: 0.0,
+            max: 10.0,
+        },
+        output: OutputSpec { unit: "V".into() },
+        hysteresis: Some(HysteresisSpec::PrandtlIshlinskii {
+            thresholds: h.thresholds().to_vec(),
+            weights: h.weights().to_vec(),
+        }),
+        dynamics: DynamicsSpec::DiscreteStateSpace {
+            a: rows,
+            b: dynamics.b_flat().to_vec(),
+            c: dynamics.c_flat().to_vec(),
+            d: dynamics.d(),
+        },
+        extensions: vec![],
+    })
+    .unwrap();
     assert!(m.extensions().is_empty());
-    let mut plant = HammersteinPlant::new(Some(PrandtlIshlinskii::ming2018_table1()), dynamics);
+    let mut plant = HammersteinPlant::new(Some(h), dynamics);
     let mut stage = SimulatedStage::new(&m);
     for k in 0..3000 {
         let u = 5.0 + 4.0 * (k as f64 * 0.01).sin();
-        // The Hammerstein plant forms y(k+1) from x(k) (C A x + (C B + D) w); the
-        // stage from x(k+1): the same value up to rounding.
-        let (a, b) = (plant.measure(), stage.measure());
-        assert!((a - b).abs() <= 1e-10 * (1.0 + a.abs()), "{k}: {a} vs {b}");
+        assert_eq!(plant.measure().to_bits(), stage.measure().to_bits(), "{k}");
         plant.apply(u);
         stage.apply(u);
     }
