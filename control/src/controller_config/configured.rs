@@ -134,8 +134,10 @@ impl ConfiguredController {
     }
 }
 
+// The dispatch is a compare and a jump to the loop's own `step`: forced inline so the
+// caller's loop holds one call per sample, as it would with the loop itself.
 impl Controller for ConfiguredController {
-    #[inline]
+    #[inline(always)]
     fn preview(&self) -> usize {
         match self {
             Self::OpenLoop(c) => c.preview(),
@@ -144,7 +146,7 @@ impl Controller for ConfiguredController {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn step(&mut self, r: &[f64], y: f64) -> f64 {
         match self {
             Self::OpenLoop(c) => c.step(r, y),
