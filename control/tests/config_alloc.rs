@@ -3,62 +3,14 @@
 //!
 //! A separate test binary because a `#[global_allocator]` replaces the allocator of
 //! the whole binary; `unsafe` is needed only to forward to the system allocator.
-#![allow(unsafe_code)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+#[path = "../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::count_allocs;
 
 use control::controller::Controller;
 use control::controller_config::{ConfiguredController, ControllerConfig};
 use control::model::Model;
-
-/// Forwards to [`System`], counting allocations made on threads that opted in.
-struct Counting;
-
-thread_local! {
-    /// Allocations counted on this thread while `COUNTING` is set.
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note_alloc() {
-    // try_with: thread-local storage may already be gone during thread teardown.
-    let _ = COUNTING.try_with(|on| {
-        if on.get() {
-            let _ = ALLOCS.try_with(|n| n.set(n.get() + 1));
-        }
-    });
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_alloc();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_alloc();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_alloc();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Runs `f` and returns how many allocations it made on this thread.
-fn count_allocs(f: impl FnOnce()) -> usize {
-    ALLOCS.with(|n| n.set(0));
-    COUNTING.with(|on| on.set(true));
-    f();
-    COUNTING.with(|on| on.set(false));
-    ALLOCS.with(|n| n.get())
-}
 
 fn example(name: &str) -> String {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -72,15 +24,6 @@ fn build(config: &str, model: &Model) -> ConfiguredController {
         .unwrap()
         .build(model)
         .unwrap()
-}
-
-#[test]
-fn the_counter_sees_allocations() {
-    let n = count_allocs(|| {
-        let v = std::hint::black_box(vec![1.0_f64; 16]);
-        drop(v);
-    });
-    assert_eq!(n, 1);
 }
 
 #[test]

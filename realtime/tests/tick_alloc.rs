@@ -2,60 +2,16 @@
 //! both papers (the `examples/` configurations on their stage models), including the
 //! tick that applies a parameter swap.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+#[path = "../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::count_allocs;
+
 use std::path::Path;
 
 use control::controller_config::ControllerConfig;
 use control::model::Model;
 use control::stage::SimulatedStage;
 use realtime::{Command, Engine, EngineConfig, SafetyLimits, SimBackend, TickStatus};
-
-/// Counts allocations made on this thread while counting is on.
-struct Counting;
-
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; the bookkeeping touches thread-locals only.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ON.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if ON.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: `ptr` came from `alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ON.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: as for `alloc`/`dealloc`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations made by `f` on this thread.
-fn allocations(f: impl FnOnce()) -> u64 {
-    COUNT.with(|c| c.set(0));
-    ON.with(|o| o.set(true));
-    f();
-    ON.with(|o| o.set(false));
-    COUNT.with(Cell::get)
-}
 
 fn examples() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
@@ -67,7 +23,7 @@ fn read(name: &str) -> String {
 
 /// Runs `config` on `stage` for 3000 ticks with a swap to a second copy of itself in
 /// the middle; returns the allocations counted inside the ticks.
-fn ticks_allocate(stage: &str, config: &str) -> u64 {
+fn ticks_allocate(stage: &str, config: &str) -> usize {
     let model = Model::from_json(&read(stage)).expect("stage model");
     let cfg = ControllerConfig::from_json(&read(config)).expect("controller config");
     let controller = cfg.build(&model).expect("controller");
@@ -98,7 +54,7 @@ fn ticks_allocate(stage: &str, config: &str) -> u64 {
             links.commands.push(Command::Swap(c)).expect("room");
         }
         let mut status = TickStatus::Running;
-        total += allocations(|| status = engine.tick());
+        total += count_allocs(|| status = engine.tick());
         assert!(
             !matches!(status, TickStatus::Done(_)),
             "{config}: ended at {k}: {status:?}"
@@ -138,11 +94,4 @@ fn a_tick_allocates_nothing_with_any_controller_of_either_paper() {
             "{config} allocated in a tick"
         );
     }
-}
-
-#[test]
-fn the_counter_sees_an_allocation() {
-    // The check above cannot pass by accident: a tick-sized allocation is counted.
-    let n = allocations(|| drop(std::hint::black_box(vec![1u8; 64])));
-    assert_eq!(n, 2);
 }
