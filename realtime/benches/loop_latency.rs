@@ -5,82 +5,40 @@
 //!
 //! `cargo bench -p realtime --bench loop_latency`
 
-use control::controller::{
-    Controller, DelayMode, IntegralCompensator, IntegralConfig, InverseMultiplicativeFf, Mpc,
-    MpcConfig, MpcConstraints, MpcLoop, Pi, PiConfig, PiLoop, SmithPredictor, ZvShaper,
-    ZvShaperDesign,
-};
-use control::hysteresis::PrandtlIshlinskii;
-use control::papers::ming2018::{KI, NC, NP, Q0, R0};
-use control::scenario::HammersteinPlant;
+use std::path::Path;
+
+use control::controller_config::{ConfiguredController, ControllerConfig};
+use control::model::Model;
+use control::stage::SimulatedStage;
 use realtime::{
-    Engine, EngineConfig, LoopController, LoopOptions, LoopThread, RtRequest, SafetyLimits,
-    SimBackend,
+    Engine, EngineConfig, LoopOptions, LoopThread, RtRequest, SafetyLimits, SimBackend,
 };
 
-/// Any controller in the loop (no swap happens here).
-struct Plain<C>(C);
-
-impl<C: Controller> Controller for Plain<C> {
-    fn preview(&self) -> usize {
-        self.0.preview()
-    }
-    fn step(&mut self, r: &[f64], y: f64) -> f64 {
-        self.0.step(r, y)
-    }
-    fn reset(&mut self) {
-        self.0.reset()
-    }
+/// An example stage model and controller, as `piezolab run` builds them.
+fn example(stage: &str, config: &str) -> (SimulatedStage, ConfiguredController, Model) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).expect("example file");
+    let model = Model::from_json(&read(stage)).expect("model");
+    let controller = ControllerConfig::from_json(&read(config))
+        .expect("config")
+        .build(&model)
+        .expect("controller");
+    (SimulatedStage::new(&model), controller, model)
 }
 
-impl<C: Controller + Send> LoopController for Plain<C> {
-    fn adopt_state(&mut self, _old: &Self) {}
-}
-
-fn stage_000() -> HammersteinPlant {
-    HammersteinPlant::new(
-        Some(PrandtlIshlinskii::ming2018_table1()),
-        control::plants::ming2018_repaired(),
-    )
-}
-
-fn ff_mpc_i(ts_s: f64, constrained: bool) -> MpcLoop {
-    let cfg = MpcConfig::new(NP, NC, Q0, R0).expect("gains");
-    let constraints =
-        constrained.then(|| MpcConstraints::new(0.0, 10.0, -0.1, 0.1).expect("bounds"));
-    let mpc = Mpc::new(&control::plants::ming2018_repaired(), cfg, constraints).expect("mpc");
-    let i = IntegralCompensator::new(IntegralConfig::new(KI, ts_s).expect("ki"));
-    let ff = InverseMultiplicativeFf::new(PrandtlIshlinskii::ming2018_table1()).expect("ff");
-    MpcLoop::new(mpc, Some(i), Some(ff.into())).expect("loop")
-}
-
-fn pi_is_sp(ts_s: f64) -> PiLoop {
-    let pm = control::plants::yang2014_pm_discrete();
-    let mode = control::plants::yang2014_pm()
-        .modes()
-        .expect("modes")
-        .into_iter()
-        .min_by(|a, b| a.zeta.total_cmp(&b.zeta))
-        .expect("a mode");
-    let design = ZvShaperDesign::from_mode(mode.freq_hz, mode.zeta).expect("zv");
-    let shaper = ZvShaper::new(design, ts_s, DelayMode::Interpolate).expect("shaper");
-    let pi = Pi::new(PiConfig::new(1.2, 3500.0, ts_s).expect("gains"));
-    PiLoop::new(pi, None, Some(shaper), Some(SmithPredictor::new(pm))).expect("loop")
-}
-
-fn run<C: LoopController + 'static>(
+fn run(
     label: &str,
-    stage: HammersteinPlant,
-    controller: C,
+    (stage, controller, model): (SimulatedStage, ConfiguredController, Model),
     fs_hz: f64,
-    u_max_v: f64,
     reference: f64,
     seconds: f64,
     rt: RtRequest,
 ) {
     let ts_s = 1.0 / fs_hz;
     let n = (seconds * fs_hz) as usize;
-    let limits = SafetyLimits::new(0.0, u_max_v, u_max_v * 1000.0, 0.0).expect("limits");
+    let (u_min_v, u_max_v) = model.input_range();
+    let limits =
+        SafetyLimits::new(u_min_v, u_max_v, (u_max_v - u_min_v) * 1000.0, u_min_v).expect("limits");
     let r: Vec<f64> = (0..n)
         .map(|k| reference * (0.5 - 0.5 * (2.0 * std::f64::consts::PI * k as f64 * ts_s).cos()))
         .collect();
@@ -143,47 +101,40 @@ fn main() {
         "| loop | rate | ticks | lateness p50 µs | p99 µs | p99.9 µs | max µs | compute p50 / max µs | missed deadlines | QP fallbacks |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    let pm_stage = || HammersteinPlant::new(None, control::plants::yang2014_pm_discrete());
-    run(
-        "001 PI+IS+SP (Kp 1.2, Ki 3500)",
-        pm_stage(),
-        Plain(pi_is_sp(1.0 / 20_000.0)),
-        20_000.0,
-        150.0,
-        10.0,
-        seconds,
-        rt,
-    );
-    run(
-        "000 FF+MPC+I, unconstrained",
-        stage_000(),
-        Plain(ff_mpc_i(1.0 / 5_000.0, false)),
-        5_000.0,
-        10.0,
-        5.0,
-        seconds,
-        rt,
-    );
-    // 000's controller is designed at 5 kHz; ticking it at 20 kHz measures the timing
-    // of its work at the faster rate (the tracking is not meaningful).
-    run(
-        "000 FF+MPC+I, the 5 kHz design ticked at 20 kHz (timing only)",
-        stage_000(),
-        Plain(ff_mpc_i(1.0 / 5_000.0, false)),
-        20_000.0,
-        10.0,
-        5.0,
-        seconds,
-        rt,
-    );
-    run(
-        "000 FF+MPC+I, constrained (active set)",
-        stage_000(),
-        Plain(ff_mpc_i(1.0 / 5_000.0, true)),
-        5_000.0,
-        10.0,
-        5.0,
-        seconds,
-        rt,
-    );
+    let y_max = |m: &Model| {
+        let (_, u_max) = m.input_range();
+        m.simulate(&vec![u_max; 20_000]).expect("simulate")[19_999]
+    };
+    let cases = [
+        (
+            "001 PI+HC+IS+SP (examples/pi-hc-is-sp.json)",
+            "yang2014-stage.json",
+            "pi-hc-is-sp.json",
+            None,
+        ),
+        (
+            "000 FF+MPC+I (examples/ff-mpc-i.json)",
+            "ming2018-stage.json",
+            "ff-mpc-i.json",
+            None,
+        ),
+        (
+            "000 FF+MPC+I ticked at 20 kHz (timing only)",
+            "ming2018-stage.json",
+            "ff-mpc-i.json",
+            Some(20_000.0),
+        ),
+        (
+            "000 FF+MPC+I constrained (examples/ff-mpc-i-constrained.json)",
+            "ming2018-stage.json",
+            "ff-mpc-i-constrained.json",
+            None,
+        ),
+    ];
+    for (label, stage, config, rate) in cases {
+        let parts = example(stage, config);
+        let fs_hz = rate.unwrap_or(parts.2.sample_rate_hz());
+        let peak = 0.5 * y_max(&parts.2);
+        run(label, parts, fs_hz, peak, seconds, rt);
+    }
 }
