@@ -554,21 +554,26 @@ fn value_error(field: impl Into<String>, value: f64, allowed: &'static str) -> M
     }
 }
 
+/// Parses JSON text into `T`; an error names the path of the offending value and its
+/// line and column.
+pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ModelError> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        ModelError::Syntax {
+            path,
+            line: inner.line(),
+            column: inner.column(),
+            message: strip_position(&inner.to_string()),
+        }
+    })
+}
+
 impl ModelFile {
     /// Parses the JSON text of a model file (shape only; [`Model::new`] validates values).
     pub fn from_json(text: &str) -> Result<Self, ModelError> {
-        let de = &mut serde_json::Deserializer::from_str(text);
-        let parsed: Result<Self, _> = serde_path_to_error::deserialize(de);
-        parsed.map_err(|e| {
-            let path = e.path().to_string();
-            let inner = e.into_inner();
-            ModelError::Syntax {
-                path,
-                line: inner.line(),
-                column: inner.column(),
-                message: strip_position(&inner.to_string()),
-            }
-        })
+        parse_json(text)
     }
 
     /// The file as pretty-printed JSON.

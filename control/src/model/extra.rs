@@ -21,7 +21,7 @@ use std::str::FromStr;
 
 use thiserror::Error;
 
-use super::{ExtensionSpec, ModelError, strip_position};
+use super::{ExtensionSpec, ModelError};
 
 /// Every kind of the inline form, as listed in errors.
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
@@ -335,18 +335,7 @@ pub fn format_extra_physics(extra: &[ExtensionSpec]) -> String {
 /// Parses a JSON array of extension objects (the model file's `extensions` entries);
 /// errors name the path, e.g. `[1].tau_s`.
 pub fn extra_physics_from_json(text: &str) -> Result<Vec<ExtensionSpec>, ModelError> {
-    let de = &mut serde_json::Deserializer::from_str(text);
-    let parsed: Result<Vec<ExtensionSpec>, _> = serde_path_to_error::deserialize(de);
-    parsed.map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner();
-        ModelError::Syntax {
-            path,
-            line: inner.line(),
-            column: inner.column(),
-            message: strip_position(&inner.to_string()),
-        }
-    })
+    super::parse_json(text)
 }
 
 /// `extra` as a pretty-printed JSON array, as [`extra_physics_from_json`] reads it.

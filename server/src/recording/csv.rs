@@ -330,6 +330,18 @@ pub fn read(bytes: &[u8], mapping: &Mapping) -> Result<Recording, CsvError> {
     Ok(Recording::new(sample_rate_hz, t0_s, columns)?)
 }
 
+/// Writes the header line (the csv crate quotes names that need it).
+fn write_header<'a, W: Write>(
+    out: &mut W,
+    names: impl IntoIterator<Item = &'a str>,
+) -> Result<(), WriteError> {
+    let mut header = ::csv::Writer::from_writer(out);
+    header
+        .write_record(names)
+        .map_err(|e| WriteError::Write(e.into()))?;
+    header.flush().map_err(WriteError::Write)
+}
+
 /// Writes `recording` as CSV: a header of the column names (after `time_column`, if
 /// given, whose values are [`Recording::time_at_s`]), then one row per sample, each
 /// value as the shortest decimal that reads back to the same `f64`.
@@ -340,16 +352,10 @@ pub fn write<W: Write>(
 ) -> Result<(), WriteError> {
     check_time_name(recording, time_column)?;
     let mut out = BufWriter::with_capacity(1 << 16, out);
-    {
-        let mut header = ::csv::Writer::from_writer(&mut out);
-        let names = time_column
-            .into_iter()
-            .chain(recording.columns().iter().map(Column::name));
-        header
-            .write_record(names)
-            .map_err(|e| WriteError::Write(e.into()))?;
-        header.flush().map_err(WriteError::Write)?;
-    }
+    let names = time_column
+        .into_iter()
+        .chain(recording.columns().iter().map(Column::name));
+    write_header(&mut out, names)?;
     let columns: Vec<&[f64]> = recording.columns().iter().map(Column::values).collect();
     let mut float = zmij::Buffer::new();
     // Rows are gathered in a chunk and handed to the BufWriter (which then passes
@@ -402,13 +408,7 @@ impl<W: Write> RowWriter<W> {
     /// Starts the file with the header `names`.
     pub fn new(out: W, names: &[&str]) -> Result<Self, WriteError> {
         let mut out = BufWriter::with_capacity(1 << 16, out);
-        {
-            let mut header = ::csv::Writer::from_writer(&mut out);
-            header
-                .write_record(names)
-                .map_err(|e| WriteError::Write(e.into()))?;
-            header.flush().map_err(WriteError::Write)?;
-        }
+        write_header(&mut out, names.iter().copied())?;
         Ok(Self {
             out,
             columns: names.len(),
