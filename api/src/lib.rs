@@ -1,7 +1,13 @@
 //! Wire types shared by the piezolab server, its command line and the front-end.
 //!
-//! Everything here is plain data with `serde` derives: no logic beyond formatting
-//! helpers that both ends need to agree on.
+//! Everything here is plain data with `serde` derives, plus the few encoders and
+//! renderers both ends need to agree on:
+//!
+//! - [`run`]: the report of one closed-loop run;
+//! - [`reproduce`]: the report of `piezolab reproduce`, the papers' tables beside the
+//!   simulated values;
+//! - [`live`]: the binary frames of the live WebSocket stream of a run, with their
+//!   encoder and decoder (`docs/live-frames.md`).
 //!
 //! ```
 //! use api::reproduce::{Cell, Table};
@@ -9,7 +15,12 @@
 //! assert_eq!(cell.published, Some(0.043));
 //! let t = Table { title: "RMSE".into(), unit: "um".into(), columns: vec![], rows: vec![] };
 //! assert!(t.rows.is_empty());
+//!
+//! use api::live::{LiveFrame, decode, encode};
+//! let end = LiveFrame::End { seq: 7, run_id: 42, status: "completed".into() };
+//! assert_eq!(decode(&encode(&end)), Ok(end));
 //! ```
 
+pub mod live;
 pub mod reproduce;
 pub mod run;
