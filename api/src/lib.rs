@@ -7,7 +7,9 @@
 //! - [`reproduce`]: the report of `piezolab reproduce`, the papers' tables beside the
 //!   simulated values;
 //! - [`live`]: the binary frames of the live WebSocket stream of a run, with their
-//!   encoder and decoder (`docs/live-frames.md`).
+//!   encoder and decoder (`docs/live-frames.md`);
+//! - [`table`]: comparison tables of several runs in the papers' Table 2/3 form, with
+//!   their Markdown and CSV renderings.
 //!
 //! ```
 //! use api::reproduce::{Cell, Table};
@@ -24,3 +26,4 @@
 pub mod live;
 pub mod reproduce;
 pub mod run;
+pub mod table;

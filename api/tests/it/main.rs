@@ -1,4 +1,5 @@
 //! Integration tests of the wire types: the live frame codec against its document and
-//! random input.
+//! random input, and the comparison tables with their renderings.
 
 mod live;
+mod table;
