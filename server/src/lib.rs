@@ -23,3 +23,5 @@
 
 pub mod bode_plot;
 pub mod recording;
+pub mod run_metrics;
+pub mod serve;

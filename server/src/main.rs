@@ -4,7 +4,8 @@
 //! simulated values beside the published ones; `identify` fits models to a recording
 //! and writes `piezolab.model/1` files; `simulate` runs a model on a recorded input;
 //! `bode` plots a model (and a measurement); `emulate` plays a stage over the UDP DAQ
-//! protocol (docs/daq-udp.md).
+//! protocol (docs/daq-udp.md); `run` runs a controller headless; `serve` is the lab
+//! server; `token` manages its API tokens.
 
 /// Prints a progress or result line to stdout; a closed stdout (e.g. `| head`) is not
 /// an error: the command's work (the files it writes) goes on.
@@ -21,6 +22,7 @@ mod emulate_cmd;
 mod identify_cmd;
 mod reproduce;
 mod run_cmd;
+mod serve_cmd;
 mod simulate_cmd;
 
 use anyhow::Result;
@@ -49,6 +51,11 @@ enum Command {
     Emulate(emulate_cmd::EmulateArgs),
     /// Run a controller in closed loop on the simulator or a device, recording t,r,u,y.
     Run(run_cmd::RunArgs),
+    /// The lab server: dashboard, REST API, live WebSocket streams, share links.
+    Serve(serve_cmd::ServeArgs),
+    /// API tokens for a server bound to a non-loopback address.
+    #[command(subcommand)]
+    Token(serve_cmd::TokenCommand),
 }
 
 fn main() -> Result<()> {
@@ -60,5 +67,7 @@ fn main() -> Result<()> {
         Command::Simulate(args) => simulate_cmd::run(&args),
         Command::Emulate(args) => emulate_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args),
+        Command::Serve(args) => serve_cmd::run(&args),
+        Command::Token(cmd) => serve_cmd::token(&cmd),
     }
 }

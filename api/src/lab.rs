@@ -1,0 +1,319 @@
+//! The REST API's request and response bodies (`/api/...`): stages, models,
+//! controller configurations, runs, recordings, share links and the error body.
+//!
+//! Model and controller documents travel as JSON values (`piezolab.model/1`,
+//! `piezolab.controller/1`); the server validates them with `control` and stores
+//! them as given.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+#[cfg(feature = "openapi")]
+use utoipa::ToSchema;
+
+/// The body of every error response.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct ErrorBody {
+    /// What went wrong, in words.
+    pub error: String,
+    /// The field at fault, e.g. `config.controller.np` (absent when none is).
+    pub field: Option<String>,
+    /// What the field allows, e.g. `1 <= np <= 64`.
+    pub allowed: Option<String>,
+}
+
+/// One page of a list.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct Page<T> {
+    /// The items of this page, oldest first.
+    pub items: Vec<T>,
+    /// Items in the whole list.
+    pub total: i64,
+    /// Items per page asked for.
+    pub limit: i64,
+    /// Items skipped before this page.
+    pub offset: i64,
+}
+
+/// Creates or replaces a stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct StageIn {
+    /// Unique name, 1-100 characters.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+}
+
+/// A stage (a setup: stage, amplifier, sensor; or a simulated one).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct Stage {
+    /// Id.
+    pub id: i64,
+    /// Unique name.
+    pub name: String,
+    /// Free text.
+    pub description: String,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+}
+
+/// Stores a model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct ModelIn {
+    /// Name, 1-100 characters.
+    pub name: String,
+    /// The stage it models, if any.
+    #[serde(default)]
+    pub stage_id: Option<i64>,
+    /// The `piezolab.model/1` document.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub model: Value,
+    /// Where it came from, e.g. `{"procedure": "identify hysteresis", "recording_id": 3}`.
+    #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub provenance: Option<Value>,
+}
+
+/// A stored model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct ModelOut {
+    /// Id.
+    pub id: i64,
+    /// Name.
+    pub name: String,
+    /// The stage it models, if any.
+    pub stage_id: Option<i64>,
+    /// Its loop rate, Hz.
+    pub sample_rate_hz: f64,
+    /// The `piezolab.model/1` document.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub model: Value,
+    /// Where it came from.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub provenance: Value,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+}
+
+/// Stores a controller configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct ConfigIn {
+    /// Name, 1-100 characters.
+    pub name: String,
+    /// The `piezolab.controller/1` document.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub config: Value,
+}
+
+/// A stored controller configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct ConfigOut {
+    /// Id.
+    pub id: i64,
+    /// Name.
+    pub name: String,
+    /// The controller's kind, e.g. `mpc`.
+    pub kind: String,
+    /// The `piezolab.controller/1` document.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub config: Value,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+}
+
+/// Starts a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct RunIn {
+    /// The stage; one run at a time per stage.
+    pub stage_id: i64,
+    /// The controller's model (its rate is the loop's rate).
+    pub model_id: i64,
+    /// The controller configuration.
+    pub config_id: i64,
+    /// The reference, e.g. `sine:amp_um=25,freq_hz=1`.
+    pub reference: String,
+    /// How long to follow the reference, s (0 < d <= 3600).
+    pub duration_s: f64,
+    /// `sim` (default) or `udp://HOST:PORT`.
+    #[serde(default)]
+    pub backend: Option<String>,
+    /// Physics of the simulated stage beyond the model (sim only), e.g. `creep:tau_s=2,gain=0.05`.
+    #[serde(default)]
+    pub extra_physics: Option<String>,
+    /// A label for tables (default: the controller's kind).
+    #[serde(default)]
+    pub label: Option<String>,
+}
+
+/// The papers' metrics of a finished run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct RunMetricsOut {
+    /// RMSE of r − y, output unit (000 eq 30).
+    pub rmse_um: Option<f64>,
+    /// MAXE of r − y, output unit (000 eq 31).
+    pub maxe_um: Option<f64>,
+    /// RMSE, % of the reference range.
+    pub rmse_pct: Option<f64>,
+    /// MAXE, % of the reference range.
+    pub maxe_pct: Option<f64>,
+    /// 001 eq 21.
+    pub j_m_um: Option<f64>,
+    /// 001 eq 22.
+    pub j_e_um: Option<f64>,
+    /// Step rise time, s.
+    pub rise_time_s: Option<f64>,
+    /// Step settling time (±2 %), s.
+    pub settling_time_s: Option<f64>,
+    /// Step overshoot, %.
+    pub overshoot_pct: Option<f64>,
+    /// 001's N_v.
+    pub n_v: Option<f64>,
+    /// −3 dB closed-loop bandwidth, Hz.
+    pub bandwidth_hz: Option<f64>,
+    /// Loop lateness, 99.9th percentile, µs.
+    pub lateness_p999_us: Option<f64>,
+    /// Missed deadlines.
+    pub missed_deadlines: Option<i64>,
+}
+
+/// A run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct RunOut {
+    /// Id.
+    pub id: i64,
+    /// The stage.
+    pub stage_id: i64,
+    /// The model it started from (its snapshot is kept).
+    pub model_id: Option<i64>,
+    /// The configuration it started from (its snapshot is kept).
+    pub config_id: Option<i64>,
+    /// Label for tables.
+    pub label: String,
+    /// The reference.
+    pub reference: String,
+    /// Asked duration, s.
+    pub duration_s: f64,
+    /// The backend.
+    pub backend: String,
+    /// Extra physics of the simulated stage.
+    pub extra_physics: Option<String>,
+    /// The piezolab version that ran it.
+    pub software_version: String,
+    /// Loop rate, Hz.
+    pub sample_rate_hz: f64,
+    /// The model's output unit.
+    pub output_unit: String,
+    /// `running`, `completed`, `stopped`, `aborted`, `failed` or `interrupted`.
+    pub status: String,
+    /// Why it ended, in words.
+    pub end_reason: Option<String>,
+    /// Samples recorded so far.
+    pub samples: i64,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+    /// RFC 3339 UTC.
+    pub started_at: Option<String>,
+    /// RFC 3339 UTC.
+    pub ended_at: Option<String>,
+    /// Metrics, once it ended.
+    pub metrics: Option<RunMetricsOut>,
+}
+
+/// A stored recording.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct RecordingOut {
+    /// Id.
+    pub id: i64,
+    /// The stage it was recorded on, if given.
+    pub stage_id: Option<i64>,
+    /// Name.
+    pub name: String,
+    /// `csv` or `mat`.
+    pub source_format: String,
+    /// Sample rate, Hz.
+    pub sample_rate_hz: f64,
+    /// Time of the first sample, s.
+    pub t0_s: f64,
+    /// Samples per column.
+    pub n_samples: i64,
+    /// Columns, in order.
+    pub columns: Vec<ColumnOut>,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+}
+
+/// A recording's column.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct ColumnOut {
+    /// Name, e.g. `u`.
+    pub name: String,
+    /// Unit, e.g. `V`.
+    pub unit: String,
+}
+
+/// Makes a share link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ShareIn {
+    /// One run.
+    Run {
+        /// The run.
+        run_id: i64,
+    },
+    /// A comparison of runs.
+    Comparison {
+        /// The runs, 1-20.
+        run_ids: Vec<i64>,
+    },
+}
+
+/// A share link, as listed (the token itself is shown only once, at creation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct ShareOut {
+    /// Id (revoke with `DELETE /api/shares/{id}`).
+    pub id: i64,
+    /// `run` or `comparison`.
+    pub kind: String,
+    /// The runs it shows.
+    pub run_ids: Vec<i64>,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+    /// RFC 3339 UTC, if revoked.
+    pub revoked_at: Option<String>,
+    /// The token (only in the answer to its creation).
+    pub token: Option<String>,
+    /// The page's path, `/share/{token}` (only in the answer to its creation).
+    pub url: Option<String>,
+}
+
+/// What `GET /api/status` says of the server.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct ServerStatus {
+    /// The piezolab version.
+    pub version: String,
+    /// Whether changes need `Authorization: Bearer <token>`.
+    pub token_required: bool,
+    /// Runs going on now.
+    pub running: Vec<i64>,
+}

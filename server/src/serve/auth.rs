@@ -1,0 +1,97 @@
+//! Bearer tokens: API tokens for scripts and browsers (`piezolab token create`),
+//! share tokens for read-only links. Both are 128-bit random, shown once, stored as
+//! their SHA-256.
+
+use axum::extract::{Request, State};
+use axum::http::{StatusCode, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use sha2::{Digest, Sha256};
+use sqlx::SqlitePool;
+
+use crate::serve::AppState;
+use crate::serve::db::NOW;
+use crate::serve::error::ApiError;
+
+/// A new random token: 128 bits as 32 lowercase hex digits, after `prefix`.
+pub fn new_token(prefix: &str) -> Result<String, getrandom::Error> {
+    let mut bytes = [0u8; 16];
+    getrandom::fill(&mut bytes)?;
+    let mut s = String::with_capacity(prefix.len() + 32);
+    s.push_str(prefix);
+    for b in bytes {
+        s.push_str(&format!("{b:02x}"));
+    }
+    Ok(s)
+}
+
+/// The SHA-256 of a token, hex.
+pub fn token_hash(token: &str) -> String {
+    let digest = Sha256::digest(token.as_bytes());
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Creates an API token named `name`; returns its id and the token (shown only now).
+pub async fn create_api_token(pool: &SqlitePool, name: &str) -> anyhow::Result<(i64, String)> {
+    let token = new_token("plt_").map_err(|e| anyhow::anyhow!("the OS random source: {e}"))?;
+    let id: i64 = sqlx::query_scalar(&format!(
+        "INSERT INTO api_tokens (name, token_sha256, created_at) VALUES (?, ?, {NOW}) RETURNING id"
+    ))
+    .bind(name)
+    .bind(token_hash(&token))
+    .fetch_one(pool)
+    .await?;
+    Ok((id, token))
+}
+
+/// Whether `token` is a live API token.
+pub async fn valid_api_token(pool: &SqlitePool, token: &str) -> Result<bool, sqlx::Error> {
+    let found: Option<i64> = sqlx::query_scalar(
+        "SELECT id FROM api_tokens WHERE token_sha256 = ? AND revoked_at IS NULL",
+    )
+    .bind(token_hash(token))
+    .fetch_optional(pool)
+    .await?;
+    Ok(found.is_some())
+}
+
+/// Paths anyone may read: the status, the API's description, share views, and
+/// everything outside `/api` (the dashboard's files, share pages).
+fn public(path: &str) -> bool {
+    !path.starts_with("/api/")
+        || path == "/api/status"
+        || path == "/api/openapi.json"
+        || path.starts_with("/api/share/")
+}
+
+/// The access rule of the module doc, as middleware.
+pub async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    if !state.token_required || public(req.uri().path()) {
+        return next.run(req).await;
+    }
+    let bearer = req
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim);
+    let unauthorized = |why: &str| {
+        let mut e = ApiError::new(StatusCode::UNAUTHORIZED, why.to_owned());
+        e.body.field = Some("Authorization".to_owned());
+        e.body.allowed = Some("Bearer <token from `piezolab token create`>".to_owned());
+        let mut r = e.into_response();
+        r.headers_mut().insert(
+            header::WWW_AUTHENTICATE,
+            header::HeaderValue::from_static("Bearer"),
+        );
+        r
+    };
+    match bearer {
+        None => unauthorized("this server needs an API token for this request"),
+        Some(token) => match valid_api_token(&state.db, token).await {
+            Ok(true) => next.run(req).await,
+            Ok(false) => unauthorized("the token is not a valid API token (or was revoked)"),
+            Err(e) => ApiError::from(e).into_response(),
+        },
+    }
+}

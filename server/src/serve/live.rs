@@ -1,0 +1,59 @@
+//! `GET /api/runs/{id}/live`: the run's live frames (docs/live-frames.md) over a
+//! WebSocket, one binary message each. A client that falls behind skips the frames
+//! it missed (the frame numbers show the gap); nobody else notices.
+
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::response::Response;
+use tokio::sync::broadcast::error::RecvError;
+
+use crate::serve::AppState;
+use crate::serve::error::{ApiError, ApiResult};
+use crate::serve::runs::fetch_run;
+
+/// Upgrades to a WebSocket streaming the run's frames until it ends.
+#[utoipa::path(get, path = "/api/runs/{id}/live",
+    responses((status = 101, description = "binary frames, docs/live-frames.md"), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody)))]
+pub async fn live(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+    ws: WebSocketUpgrade,
+) -> ApiResult<Response> {
+    let run = fetch_run(&s, id).await?;
+    let Some(active) = s.runs.get(id) else {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!(
+                "run {id} is not running (status: {}); its recording is at /api/runs/{id}/recording",
+                run.status
+            ),
+        ));
+    };
+    let rx = active.subscribe();
+    Ok(ws.on_upgrade(move |socket| stream(socket, rx)))
+}
+
+async fn stream(
+    mut socket: WebSocket,
+    mut rx: tokio::sync::broadcast::Receiver<axum::body::Bytes>,
+) {
+    loop {
+        match rx.recv().await {
+            Ok(frame) => {
+                // The kind byte of the header (docs/live-frames.md).
+                let end = frame.get(5) == Some(&api::live::kind::END);
+                if socket.send(Message::Binary(frame)).await.is_err() {
+                    return;
+                }
+                if end {
+                    break;
+                }
+            }
+            // Too slow: skip to the oldest frame still kept.
+            Err(RecvError::Lagged(_)) => continue,
+            Err(RecvError::Closed) => break,
+        }
+    }
+    let _ = socket.send(Message::Close(None)).await;
+}

@@ -1,0 +1,201 @@
+//! `piezolab serve`: the lab server. It owns the database (SQLite in the data
+//! directory) and the running loops; it serves the dashboard from `static/`, the
+//! REST API under `/api`, live WebSocket streams under `/api/runs/{id}/live` and
+//! read-only share pages under `/share/{token}`.
+//!
+//! Access: bound to a loopback address everything works without login; bound to any
+//! other address (or with [`ServeConfig::require_token`]), every `/api` request
+//! needs `Authorization: Bearer <token>` except the status, the OpenAPI document
+//! and the share views, which need only their share token.
+
+pub mod auth;
+pub mod body;
+pub mod chunks;
+pub mod compare;
+pub mod db;
+pub mod error;
+pub mod experiment;
+pub mod live;
+pub mod openapi;
+pub mod recordings;
+pub mod resources;
+pub mod runs;
+pub mod share;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::routing::{get, post};
+use sqlx::SqlitePool;
+use tower_http::services::{ServeDir, ServeFile};
+
+use crate::serve::experiment::RunManager;
+
+/// Largest JSON request body, bytes.
+pub const JSON_LIMIT_BYTES: usize = 1 << 20;
+/// Largest recording upload, bytes.
+pub const UPLOAD_LIMIT_BYTES: usize = 64 << 20;
+/// Longest time a request may take (WebSocket streams excepted), s.
+pub const REQUEST_TIMEOUT_S: u64 = 60;
+
+/// How the server is started.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    /// Where to listen.
+    pub addr: SocketAddr,
+    /// The data directory (the SQLite file lives here).
+    pub data_dir: PathBuf,
+    /// The front-end bundle to serve at `/`.
+    pub static_dir: PathBuf,
+    /// Ask for a bearer token even on loopback (as on any other address).
+    pub require_token: bool,
+}
+
+/// What every handler shares.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    /// The lab database.
+    pub db: SqlitePool,
+    /// The runs going on now.
+    pub runs: RunManager,
+    /// Whether `/api` needs a bearer token.
+    pub token_required: bool,
+}
+
+/// The whole application: API, share pages and static files.
+pub fn app(state: AppState, static_dir: PathBuf) -> Router {
+    let index = static_dir.join("index.html");
+    let api = Router::new()
+        .route("/status", get(resources::status))
+        .route("/openapi.json", get(openapi::document))
+        .route(
+            "/stages",
+            get(resources::list_stages).post(resources::create_stage),
+        )
+        .route(
+            "/stages/{id}",
+            get(resources::get_stage)
+                .put(resources::update_stage)
+                .delete(resources::delete_stage),
+        )
+        .route(
+            "/models",
+            get(resources::list_models).post(resources::create_model),
+        )
+        .route(
+            "/models/{id}",
+            get(resources::get_model).delete(resources::delete_model),
+        )
+        .route(
+            "/configs",
+            get(resources::list_configs).post(resources::create_config),
+        )
+        .route(
+            "/configs/{id}",
+            get(resources::get_config)
+                .put(resources::update_config)
+                .delete(resources::delete_config),
+        )
+        .route("/runs", get(runs::list_runs).post(runs::start_run))
+        .route("/runs/{id}", get(runs::get_run).delete(runs::delete_run))
+        .route("/runs/{id}/stop", post(runs::stop_run))
+        .route("/runs/{id}/estop", post(runs::estop_run))
+        .route("/runs/{id}/report", get(runs::get_report))
+        .route("/runs/{id}/recording", get(runs::download_recording))
+        .route("/runs/{id}/live", get(live::live))
+        .route("/comparison", get(compare::comparison))
+        .route(
+            "/recordings",
+            get(recordings::list_recordings)
+                .post(recordings::upload_recording)
+                .layer(DefaultBodyLimit::max(UPLOAD_LIMIT_BYTES)),
+        )
+        .route(
+            "/recordings/{id}",
+            get(recordings::get_recording).delete(recordings::delete_recording),
+        )
+        .route("/recordings/{id}/data", get(recordings::download_recording))
+        .route("/shares", get(share::list_shares).post(share::create_share))
+        .route("/shares/{id}", axum::routing::delete(share::revoke_share))
+        .route("/share/{token}", get(share::shared_json))
+        .route("/share/{token}/recording", get(share::shared_recording))
+        .fallback(body::api_not_found)
+        .layer(DefaultBodyLimit::max(JSON_LIMIT_BYTES));
+    Router::new()
+        .nest("/api", api)
+        .route("/share/{token}", get(share::share_page))
+        .fallback_service(ServeDir::new(&static_dir).fallback(ServeFile::new(index)))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            auth::require_token,
+        ))
+        .layer(axum::middleware::map_response(body::json_rejections))
+        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
+            axum::http::StatusCode::REQUEST_TIMEOUT,
+            Duration::from_secs(REQUEST_TIMEOUT_S),
+        ))
+        .with_state(state)
+}
+
+/// A server that is listening.
+pub struct Running {
+    /// The address it listens on (the port is known once bound).
+    pub addr: SocketAddr,
+    /// Interrupted runs found (and marked) at start-up.
+    pub interrupted: u64,
+    listener: tokio::net::TcpListener,
+    router: Router,
+    runs: RunManager,
+}
+
+/// Opens the database, marks interrupted runs, and binds the address.
+pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
+    use anyhow::Context as _;
+    let db = db::open(&config.data_dir)
+        .await
+        .with_context(|| format!("opening the lab database in {}", config.data_dir.display()))?;
+    let interrupted = db::mark_interrupted(&db)
+        .await
+        .context("marking interrupted runs")?;
+    let listener = tokio::net::TcpListener::bind(config.addr)
+        .await
+        .with_context(|| format!("listening on {}", config.addr))?;
+    let addr = listener.local_addr()?;
+    let token_required = config.require_token || !addr.ip().is_loopback();
+    let runs = RunManager::new(db.clone());
+    let state = AppState {
+        db,
+        runs: runs.clone(),
+        token_required,
+    };
+    Ok(Running {
+        addr,
+        interrupted,
+        listener,
+        router: app(state, config.static_dir.clone()),
+        runs,
+    })
+}
+
+impl Running {
+    /// Serves until `shutdown` resolves, then stops every running loop (the output
+    /// ramps to the safe value) and waits until their recordings are stored.
+    pub async fn serve(
+        self,
+        shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+    ) -> anyhow::Result<()> {
+        let runs = self.runs.clone();
+        // Runs stop first, so that their live streams end and the connections close.
+        let stop = async move {
+            shutdown.await;
+            runs.stop_all(Duration::from_secs(30)).await;
+        };
+        axum::serve(self.listener, self.router)
+            .with_graceful_shutdown(stop)
+            .await?;
+        Ok(())
+    }
+}

@@ -1,0 +1,487 @@
+//! Runs: start one (everything is checked before the run row is written), stop or
+//! e-stop it, read it, list them, and download the recording as CSV, JSON or `.mat`.
+
+use std::net::ToSocketAddrs;
+
+use api::lab::{Page, RunIn, RunMetricsOut, RunOut};
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::{Path, RawQuery, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use control::controller_config::ControllerConfig;
+use control::model::Model;
+use control::model::extra::{extra_physics_from_json, parse_extra_physics};
+use control::reference::Reference;
+use realtime::select::{AnyBackend, BackendSpec};
+use realtime::udp::UdpOptions;
+use realtime::{Backend as _, Engine, EngineConfig, LoopOptions, SafetyLimits, Sample};
+use serde::Deserialize;
+use sqlx::Row;
+use sqlx::sqlite::SqliteRow;
+
+use crate::recording::{Column, Recording};
+use crate::serve::AppState;
+use crate::serve::body::{self, PageQuery};
+use crate::serve::chunks;
+use crate::serve::db::NOW;
+use crate::serve::error::{ApiError, ApiResult};
+use crate::serve::experiment::{Prepared, RunCommand};
+
+/// Longest run, s.
+pub const MAX_DURATION_S: f64 = 3600.0;
+
+fn unprocessable(field: &str, error: String, allowed: &str) -> ApiError {
+    ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, error, allowed)
+}
+
+/// A run row as the API shows it.
+pub fn run_row(r: &SqliteRow) -> ApiResult<RunOut> {
+    let metrics = match r.try_get::<Option<i64>, _>("m_run_id")? {
+        Some(_) => Some(RunMetricsOut {
+            rmse_um: r.try_get("rmse_um")?,
+            maxe_um: r.try_get("maxe_um")?,
+            rmse_pct: r.try_get("rmse_pct")?,
+            maxe_pct: r.try_get("maxe_pct")?,
+            j_m_um: r.try_get("j_m_um")?,
+            j_e_um: r.try_get("j_e_um")?,
+            rise_time_s: r.try_get("rise_time_s")?,
+            settling_time_s: r.try_get("settling_time_s")?,
+            overshoot_pct: r.try_get("overshoot_pct")?,
+            n_v: r.try_get("n_v")?,
+            bandwidth_hz: r.try_get("bandwidth_hz")?,
+            lateness_p999_us: r.try_get("lateness_p999_us")?,
+            missed_deadlines: r.try_get("missed_deadlines")?,
+        }),
+        None => None,
+    };
+    Ok(RunOut {
+        id: r.try_get("id")?,
+        stage_id: r.try_get("stage_id")?,
+        model_id: r.try_get("model_id")?,
+        config_id: r.try_get("config_id")?,
+        label: r.try_get("label")?,
+        reference: r.try_get("reference")?,
+        duration_s: r.try_get("duration_s")?,
+        backend: r.try_get("backend")?,
+        extra_physics: r.try_get("extra_physics")?,
+        software_version: r.try_get("software_version")?,
+        sample_rate_hz: r.try_get("sample_rate_hz")?,
+        output_unit: r.try_get("output_unit")?,
+        status: r.try_get("status")?,
+        end_reason: r.try_get("end_reason")?,
+        samples: r.try_get("samples")?,
+        created_at: r.try_get("created_at")?,
+        started_at: r.try_get("started_at")?,
+        ended_at: r.try_get("ended_at")?,
+        metrics,
+    })
+}
+
+/// The columns of a run with its metrics.
+pub const RUN_SELECT: &str = "SELECT runs.*, run_metrics.run_id AS m_run_id, rmse_um, maxe_um, rmse_pct, maxe_pct, \
+     j_m_um, j_e_um, rise_time_s, settling_time_s, overshoot_pct, n_v, bandwidth_hz, lateness_p999_us, missed_deadlines \
+     FROM runs LEFT JOIN run_metrics ON run_metrics.run_id = runs.id";
+
+/// One run by id.
+pub async fn fetch_run(s: &AppState, id: i64) -> ApiResult<RunOut> {
+    let row = sqlx::query(&format!("{RUN_SELECT} WHERE runs.id = ?"))
+        .bind(id)
+        .fetch_optional(&s.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("run", id))?;
+    run_row(&row)
+}
+
+#[derive(Debug, Deserialize)]
+struct RunFilter {
+    #[serde(flatten)]
+    page: PageQuery,
+    stage_id: Option<i64>,
+    status: Option<String>,
+}
+
+/// Lists runs, newest last; filter by `stage_id` and `status`.
+#[utoipa::path(get, path = "/api/runs",
+    params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query), ("stage_id" = Option<i64>, Query), ("status" = Option<String>, Query)),
+    responses((status = 200, body = Page<RunOut>)))]
+pub async fn list_runs(
+    State(s): State<AppState>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Json<Page<RunOut>>> {
+    let f: RunFilter = body::query(q.as_deref())?;
+    let (limit, offset) = f.page.checked()?;
+    let filter = "WHERE (?1 IS NULL OR runs.stage_id = ?1) AND (?2 IS NULL OR runs.status = ?2)";
+    let total: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM runs {filter}"))
+        .bind(f.stage_id)
+        .bind(&f.status)
+        .fetch_one(&s.db)
+        .await?;
+    let rows = sqlx::query(&format!(
+        "{RUN_SELECT} {filter} ORDER BY runs.id LIMIT ?3 OFFSET ?4"
+    ))
+    .bind(f.stage_id)
+    .bind(&f.status)
+    .bind(limit)
+    .bind(offset)
+    .fetch_all(&s.db)
+    .await?;
+    Ok(Json(Page {
+        items: rows.iter().map(run_row).collect::<ApiResult<_>>()?,
+        total,
+        limit,
+        offset,
+    }))
+}
+
+/// One run, with its metrics once it has ended.
+#[utoipa::path(get, path = "/api/runs/{id}", responses((status = 200, body = RunOut), (status = 404, body = api::lab::ErrorBody)))]
+pub async fn get_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<RunOut>> {
+    Ok(Json(fetch_run(&s, id).await?))
+}
+
+/// The run report (`piezolab.run-report/1`) of an ended run.
+#[utoipa::path(get, path = "/api/runs/{id}/report", responses((status = 200, body = Object), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody)))]
+pub async fn get_report(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
+    let report: Option<Option<String>> =
+        sqlx::query_scalar("SELECT report_json FROM runs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&s.db)
+            .await?;
+    match report {
+        None => Err(ApiError::not_found("run", id)),
+        Some(None) => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!("run {id} has no report: it has not ended normally"),
+        )),
+        Some(Some(json)) => {
+            Ok(([(header::CONTENT_TYPE, "application/json")], json).into_response())
+        }
+    }
+}
+
+/// A stored JSON document of `table`.
+async fn stored_json(
+    s: &AppState,
+    sql: &str,
+    id: i64,
+    field: &str,
+    what: &str,
+) -> ApiResult<String> {
+    sqlx::query_scalar(sql)
+        .bind(id)
+        .fetch_optional(&s.db)
+        .await?
+        .ok_or_else(|| {
+            unprocessable(
+                field,
+                format!("field `{field}`: no {what} with id {id}"),
+                &format!("the id of an existing {what}"),
+            )
+        })
+}
+
+/// Starts a run; 409 when the stage is busy.
+#[utoipa::path(post, path = "/api/runs", request_body = RunIn,
+    responses((status = 201, body = RunOut), (status = 400, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn start_run(
+    State(s): State<AppState>,
+    bytes: Bytes,
+) -> ApiResult<(StatusCode, Json<RunOut>)> {
+    let input: RunIn = body::json(&bytes)?;
+    if !(input.duration_s.is_finite()
+        && input.duration_s > 0.0
+        && input.duration_s <= MAX_DURATION_S)
+    {
+        return Err(unprocessable(
+            "duration_s",
+            format!("field `duration_s`: {} is not allowed", input.duration_s),
+            "0 < duration_s <= 3600",
+        ));
+    }
+    let reference: Reference = input.reference.parse().map_err(|e| {
+        let mut err = ApiError::invalid("reference", &e);
+        err.body.field = Some("reference".to_owned());
+        err
+    })?;
+    stored_json(
+        &s,
+        "SELECT name FROM stages WHERE id = ?",
+        input.stage_id,
+        "stage_id",
+        "stage",
+    )
+    .await?;
+    let model_json = stored_json(
+        &s,
+        "SELECT model_json FROM models WHERE id = ?",
+        input.model_id,
+        "model_id",
+        "model",
+    )
+    .await?;
+    let config_json = stored_json(
+        &s,
+        "SELECT config_json FROM configs WHERE id = ?",
+        input.config_id,
+        "config_id",
+        "config",
+    )
+    .await?;
+    let model = Model::from_json(&model_json).map_err(|e| ApiError::invalid("model", &e))?;
+    let config =
+        ControllerConfig::from_json(&config_json).map_err(|e| ApiError::invalid("config", &e))?;
+    if let Some(busy) = s.runs.running_on(input.stage_id) {
+        return Err(busy_error(input.stage_id, busy));
+    }
+    let backend_text = input.backend.clone().unwrap_or_else(|| "sim".to_owned());
+    let prepared = prepare(&input, &backend_text, &model, &config, reference)?;
+
+    let row = sqlx::query(&format!(
+        "INSERT INTO runs (stage_id, model_id, config_id, label, model_json, config_json, reference, \
+         duration_s, backend, extra_physics, software_version, sample_rate_hz, output_unit, created_at, \
+         started_at, status) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, {NOW}, {NOW}, 'running') RETURNING id"
+    ))
+    .bind(input.stage_id)
+    .bind(input.model_id)
+    .bind(input.config_id)
+    .bind(input.label.clone().unwrap_or_else(|| prepared.label.clone()))
+    .bind(&model_json)
+    .bind(&config_json)
+    .bind(prepared.reference.to_string())
+    .bind(input.duration_s)
+    .bind(&prepared.backend)
+    .bind(&input.extra_physics)
+    .bind(env!("CARGO_PKG_VERSION"))
+    .bind(model.sample_rate_hz())
+    .bind(&model.file().output.unit)
+    .fetch_one(&s.db)
+    .await;
+    let id: i64 = match row {
+        Ok(r) => r.try_get("id")?,
+        Err(sqlx::Error::Database(d)) if d.is_unique_violation() => {
+            let busy = s.runs.running_on(input.stage_id).unwrap_or(0);
+            return Err(busy_error(input.stage_id, busy));
+        }
+        Err(e) => return Err(e.into()),
+    };
+    if let Err(e) = s.runs.start(id, input.stage_id, prepared) {
+        let q = format!(
+            "UPDATE runs SET status = 'failed', ended_at = {NOW}, end_reason = ? WHERE id = ?"
+        );
+        sqlx::query(&q)
+            .bind(format!("failed: {e}"))
+            .bind(id)
+            .execute(&s.db)
+            .await?;
+        return Err(ApiError::internal("starting the loop", &e));
+    }
+    Ok((StatusCode::CREATED, Json(fetch_run(&s, id).await?)))
+}
+
+fn busy_error(stage_id: i64, run_id: i64) -> ApiError {
+    ApiError::field(
+        StatusCode::CONFLICT,
+        "stage_id",
+        format!("stage {stage_id} is busy: run {run_id} is going on"),
+        "a stage without a running run (stop it first: POST /api/runs/{id}/stop)",
+    )
+}
+
+/// Builds the engine: backend, controller, reference samples and safety limits.
+fn prepare(
+    input: &RunIn,
+    backend_text: &str,
+    model: &Model,
+    config: &ControllerConfig,
+    reference: Reference,
+) -> ApiResult<Prepared> {
+    let controller = config
+        .build(model)
+        .map_err(|e| ApiError::invalid("config", &e))?;
+    let label = controller.kind().to_owned();
+    let fs_hz = model.sample_rate_hz();
+    let ts_s = 1.0 / fs_hz;
+    let n = ((input.duration_s * fs_hz).round() as usize).max(1);
+    let r = reference.try_samples(ts_s, n).map_err(|e| {
+        unprocessable(
+            "reference",
+            format!("field `reference`: {e}"),
+            "a reference the model's rate can sample",
+        )
+    })?;
+    let b = backend_text.trim();
+    if input.extra_physics.is_some() && b != "sim" {
+        return Err(unprocessable(
+            "extra_physics",
+            "field `extra_physics` applies to the `sim` backend only".to_owned(),
+            "absent, or backend `sim`",
+        ));
+    }
+    let (spec, max_overruns) = if b == "sim" {
+        let stage = match &input.extra_physics {
+            Some(text) => {
+                let spec = if text.trim_start().starts_with('[') {
+                    extra_physics_from_json(text)
+                        .map_err(|e| ApiError::invalid("extra_physics", &e))
+                } else {
+                    parse_extra_physics(text).map_err(|e| ApiError::invalid("extra_physics", &e))
+                }?;
+                model
+                    .with_extra(&spec)
+                    .map_err(|e| ApiError::invalid("extra_physics", &e))?
+            }
+            None => model.clone(),
+        };
+        // A simulated stage cannot be harmed by late samples: they are counted, and
+        // the run goes on (a shared machine may stall the loop thread for a while).
+        (BackendSpec::Sim { stage }, u32::MAX)
+    } else if let Some(host) = b.strip_prefix("udp://") {
+        let addr = host
+            .to_socket_addrs()
+            .ok()
+            .and_then(|mut a| a.next())
+            .ok_or_else(|| {
+                unprocessable(
+                    "backend",
+                    format!("field `backend`: `{host}` is not an address"),
+                    "sim, or udp://HOST:PORT",
+                )
+            })?;
+        let spec = BackendSpec::Udp {
+            addr,
+            options: UdpOptions {
+                reply_wait_us: ((ts_s * 1e6) / 3.0).round().max(1.0) as u64,
+                start_timeout_ms: 2000,
+            },
+        };
+        (spec, 10)
+    } else {
+        return Err(unprocessable(
+            "backend",
+            format!("field `backend`: `{b}` is not allowed"),
+            "sim, or udp://HOST:PORT",
+        ));
+    };
+    let (u_min_v, u_max_v) = model.input_range();
+    let safe = if (u_min_v..=u_max_v).contains(&0.0) {
+        0.0
+    } else {
+        u_min_v
+    };
+    let limits = SafetyLimits::new(u_min_v, u_max_v, (u_max_v - u_min_v) * 1000.0, safe)
+        .map_err(|e| ApiError::invalid("model.input", &e))?;
+    let backend = AnyBackend::open(spec).map_err(|e| {
+        unprocessable(
+            "backend",
+            format!("field `backend`: opening `{b}`: {e}"),
+            "a backend that answers",
+        )
+    })?;
+    let backend_name = backend.describe();
+    let (engine, links) = Engine::new(backend, controller, &r, EngineConfig::new(ts_s, limits))
+        .map_err(|e| ApiError::invalid("", &e))?;
+    Ok(Prepared {
+        engine,
+        links,
+        options: LoopOptions {
+            max_consecutive_overruns: max_overruns,
+            ..LoopOptions::default()
+        },
+        reference,
+        label,
+        backend: backend_name,
+    })
+}
+
+async fn command(s: &AppState, id: i64, cmd: RunCommand) -> ApiResult<Json<RunOut>> {
+    let run = fetch_run(s, id).await?;
+    if !s.runs.command(id, cmd) {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!("run {id} is not running (status: {})", run.status),
+        ));
+    }
+    s.runs.wait(id).await;
+    Ok(Json(fetch_run(s, id).await?))
+}
+
+/// Stops a run: the output ramps to the safe value; answers once the run is stored.
+#[utoipa::path(post, path = "/api/runs/{id}/stop", responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody)))]
+pub async fn stop_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<RunOut>> {
+    command(&s, id, RunCommand::Stop).await
+}
+
+/// E-stops a run: the output jumps to the safe value now.
+#[utoipa::path(post, path = "/api/runs/{id}/estop", responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody)))]
+pub async fn estop_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<RunOut>> {
+    command(&s, id, RunCommand::EStop).await
+}
+
+/// Deletes an ended run with its recording and metrics.
+#[utoipa::path(delete, path = "/api/runs/{id}", responses((status = 204), (status = 409, body = api::lab::ErrorBody)))]
+pub async fn delete_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
+    let run = fetch_run(&s, id).await?;
+    if run.status == "running" {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!("run {id} is running; stop it first"),
+        ));
+    }
+    sqlx::query("DELETE FROM runs WHERE id = ?")
+        .bind(id)
+        .execute(&s.db)
+        .await?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// All samples stored for run `id`, in order.
+pub async fn samples(s: &AppState, id: i64) -> ApiResult<Vec<Sample>> {
+    let rows = sqlx::query("SELECT data FROM run_chunks WHERE run_id = ? ORDER BY seq")
+        .bind(id)
+        .fetch_all(&s.db)
+        .await?;
+    let mut out = Vec::new();
+    for row in rows {
+        let data: Vec<u8> = row.try_get("data")?;
+        chunks::decode(&data, &mut out).ok_or_else(|| {
+            ApiError::internal("reading a recording", &"a chunk of partial records")
+        })?;
+    }
+    Ok(out)
+}
+
+#[derive(Debug, Deserialize)]
+struct FormatQuery {
+    format: Option<String>,
+}
+
+/// The recording of run `id` as a file in `format` (csv, json, mat).
+pub async fn recording_file(s: &AppState, id: i64, format: Option<&str>) -> ApiResult<Response> {
+    let run = fetch_run(s, id).await?;
+    let all = samples(s, id).await?;
+    let unit = run.output_unit.clone();
+    let rec = Recording::new(
+        run.sample_rate_hz,
+        all.first().map_or(0.0, |x| x.k as f64 / run.sample_rate_hz),
+        vec![
+            Column::new("r", &unit, all.iter().map(|x| x.r).collect()),
+            Column::new("u", "V", all.iter().map(|x| x.u_v).collect()),
+            Column::new("y", &unit, all.iter().map(|x| x.y).collect()),
+        ],
+    )
+    .map_err(|e| ApiError::internal("assembling a recording", &e))?;
+    crate::serve::recordings::file_response(&rec, format, &format!("run-{id}"))
+}
+
+/// The recording of a run (t, r, u, y): `?format=csv|json|mat` (default csv).
+#[utoipa::path(get, path = "/api/runs/{id}/recording", params(("format" = Option<String>, Query)),
+    responses((status = 200, description = "the file"), (status = 404, body = api::lab::ErrorBody)))]
+pub async fn download_recording(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Response> {
+    let f: FormatQuery = body::query(q.as_deref())?;
+    recording_file(&s, id, f.format.as_deref()).await
+}

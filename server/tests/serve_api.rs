@@ -1,0 +1,586 @@
+//! The lab server over real HTTP and WebSocket on loopback, with a real SQLite file:
+//! every endpoint's happy path, its bad inputs (each answered with the documented
+//! status and a message naming the field, and leaving the database unchanged), runs
+//! with their recordings, live frames and comparison tables, share links and tokens.
+
+mod common;
+
+use common::{Lab, example};
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+
+const REFERENCE: &str = "sine:amp_um=2.5,offset_um=2.5,freq_hz=5,phase_rad=-1.5707963267948966";
+
+fn field(v: &Value) -> &str {
+    v["field"].as_str().unwrap_or("")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stages_are_created_listed_paged_renamed_and_deleted() {
+    let lab = Lab::start(false).await;
+    for i in 0..5 {
+        let (s, v) = lab
+            .post(
+                "/api/stages",
+                &json!({"name": format!("stage {i}"), "description": "P-753"}),
+            )
+            .await;
+        assert_eq!(s, 201, "{v}");
+    }
+    let (s, page) = lab.get("/api/stages?limit=2&offset=3").await;
+    assert_eq!(s, 200);
+    assert_eq!(page["total"], 5);
+    let names: Vec<&str> = page["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["stage 3", "stage 4"]);
+    let id = page["items"][0]["id"].as_i64().unwrap();
+    let r = lab
+        .http
+        .put(lab.url(&format!("/api/stages/{id}")))
+        .json(&json!({"name": "renamed"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let (s, v) = lab.get(&format!("/api/stages/{id}")).await;
+    assert_eq!((s, v["name"].as_str()), (200, Some("renamed")));
+    let r = lab
+        .http
+        .delete(lab.url(&format!("/api/stages/{id}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    let (s, v) = lab.get(&format!("/api/stages/{id}")).await;
+    assert_eq!(s, 404, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("no stage"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_requests_name_the_field_and_change_nothing() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let before = lab.totals().await;
+
+    // Stages: empty name, taken name, unknown key, not JSON, bad paging.
+    let (s, v) = lab.post("/api/stages", &json!({"name": "  "})).await;
+    assert_eq!((s, field(&v)), (422, "name"), "{v}");
+    let (s, v) = lab.post("/api/stages", &json!({"name": "bench"})).await;
+    assert_eq!((s, field(&v)), (409, "name"), "{v}");
+    let (s, v) = lab
+        .post("/api/stages", &json!({"name": "x", "colour": 1}))
+        .await;
+    assert_eq!(s, 400, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("colour"), "{v}");
+    let (s, v) = lab.post_raw("/api/stages", b"{\"name\": ".to_vec()).await;
+    assert_eq!((s, field(&v)), (400, "name"), "{v}");
+    let (s, v) = lab.post_raw("/api/stages", b"nonsense".to_vec()).await;
+    assert_eq!((s, field(&v)), (400, "body"), "{v}");
+    let (s, v) = lab.get("/api/stages?limit=0").await;
+    assert_eq!((s, field(&v)), (400, "limit"), "{v}");
+    assert_eq!(v["allowed"], "1 <= limit <= 500");
+
+    // Models: an unknown hysteresis kind.
+    let mut m = example("ming2018-stage");
+    m["hysteresis"]["kind"] = json!("thermal");
+    let (s, v) = lab
+        .post("/api/models", &json!({"name": "m", "model": m}))
+        .await;
+    assert_eq!((s, field(&v)), (422, "model.hysteresis.kind"), "{v}");
+    assert!(v["error"].as_str().unwrap().contains("thermal"), "{v}");
+
+    // Controller gains: NaN (not JSON), NaN as text, Np < Nc, R0 < 0, Np = 10000.
+    let nan = br#"{"name": "c", "config": {"format": "piezolab.controller/1", "controller": {"kind": "mpc", "np": 4, "nc": 3, "q0": NaN, "r0": 0.1}}}"#;
+    let (s, v) = lab.post_raw("/api/configs", nan.to_vec()).await;
+    assert_eq!(s, 400, "{v}");
+    assert_eq!(field(&v), "config.controller.q0", "{v}");
+    let with = |key: &str, value: Value| {
+        let mut c = example("mpc-i");
+        c["controller"][key] = value;
+        json!({"name": "c", "config": c})
+    };
+    // (Inside the tagged `controller` the reader knows the object, not the key.)
+    let (s, v) = lab.post("/api/configs", &with("q0", json!("NaN"))).await;
+    assert_eq!(s, 422, "{v}");
+    assert!(field(&v).starts_with("config.controller"), "{v}");
+    assert!(
+        v["error"]
+            .as_str()
+            .unwrap()
+            .contains("\"NaN\", expected f64"),
+        "{v}"
+    );
+    let (s, v) = lab.post("/api/configs", &with("nc", json!(5))).await;
+    assert_eq!((s, field(&v)), (422, "config.nc"), "{v}");
+    assert!(v["allowed"].as_str().unwrap().contains("np"), "{v}");
+    let (s, v) = lab.post("/api/configs", &with("r0", json!(-0.1))).await;
+    assert_eq!(s, 422, "{v}");
+    assert!(field(&v).ends_with("r0"), "{v}");
+    let (s, v) = lab.post("/api/configs", &with("np", json!(10000))).await;
+    assert_eq!((s, field(&v)), (422, "config.np"), "{v}");
+    assert!(v["allowed"].as_str().unwrap().contains("np <="), "{v}");
+
+    // Runs: bad duration, bad reference, missing model, unknown backend.
+    let run = |patch: Value| {
+        let mut r = json!({"stage_id": stage, "model_id": model, "config_id": config,
+                           "reference": REFERENCE, "duration_s": 0.2});
+        for (k, v) in patch.as_object().unwrap() {
+            r[k] = v.clone();
+        }
+        r
+    };
+    let (s, v) = lab
+        .post("/api/runs", &run(json!({"duration_s": -1.0})))
+        .await;
+    assert_eq!((s, field(&v)), (422, "duration_s"), "{v}");
+    let (s, v) = lab
+        .post("/api/runs", &run(json!({"reference": "sine:amp_um=1"})))
+        .await;
+    assert_eq!((s, field(&v)), (422, "reference"), "{v}");
+    let (s, v) = lab.post("/api/runs", &run(json!({"model_id": 999}))).await;
+    assert_eq!((s, field(&v)), (422, "model_id"), "{v}");
+    let (s, v) = lab
+        .post("/api/runs", &run(json!({"backend": "tcp://x"})))
+        .await;
+    assert_eq!((s, field(&v)), (422, "backend"), "{v}");
+    let (s, v) = lab
+        .post("/api/runs", &run(json!({"extra_physics": "warp:speed=9"})))
+        .await;
+    assert_eq!((s, field(&v)), (422, "extra_physics"), "{v}");
+
+    // Uploads: malformed CSV, no mapping, oversized.
+    let (s, v) = lab
+        .post_raw(
+            "/api/recordings?name=r&format=csv&time=t&input=u&output=y",
+            b"t,u,y\n0,1,2\n0.001,x,3\n0.002,1,2\n".to_vec(),
+        )
+        .await;
+    assert_eq!(s, 422, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("line 3"), "{v}");
+    let (s, v) = lab
+        .post_raw(
+            "/api/recordings?name=r&format=csv&input=u&output=y",
+            b"u,y\n".to_vec(),
+        )
+        .await;
+    assert_eq!((s, field(&v)), (400, "time"), "{v}");
+    let big = vec![b'1'; server::serve::UPLOAD_LIMIT_BYTES + 1];
+    let (s, v) = lab
+        .post_raw(
+            "/api/recordings?name=r&format=csv&time=t&input=u&output=y",
+            big,
+        )
+        .await;
+    assert_eq!((s, field(&v)), (413, "body"), "{v}");
+    let (s, v) = lab
+        .post_raw(
+            "/api/stages",
+            vec![b' '; server::serve::JSON_LIMIT_BYTES + 1],
+        )
+        .await;
+    assert_eq!(s, 413, "{v}");
+
+    // Unknown things: 404 with a JSON body.
+    let (s, v) = lab.get("/api/runs/12345").await;
+    assert_eq!(s, 404, "{v}");
+    let (s, v) = lab.get("/api/nothing").await;
+    assert_eq!(s, 404, "{v}");
+
+    assert_eq!(
+        lab.totals().await,
+        before,
+        "a refused request changed the database"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_simulated_run_is_recorded_streamed_compared_and_shared() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "ff-mpc-i").await;
+    let (s, c2) = lab
+        .post(
+            "/api/configs",
+            &json!({"name": "mpc", "config": example("mpc")}),
+        )
+        .await;
+    assert_eq!(s, 201, "{c2}");
+    let start = |config_id: i64, duration_s: f64| {
+        json!({"stage_id": stage, "model_id": model, "config_id": config_id,
+               "reference": REFERENCE, "duration_s": duration_s})
+    };
+    let (s, run) = lab.post("/api/runs", &start(config, 1.0)).await;
+    assert_eq!(s, 201, "{run}");
+    let id = run["id"].as_i64().unwrap();
+    assert_eq!(run["status"], "running");
+    assert_eq!(run["sample_rate_hz"], 5000.0);
+
+    // A second run on the same stage while the first goes on: 409.
+    let (s, v) = lab.post("/api/runs", &start(config, 1.0)).await;
+    assert_eq!((s, field(&v)), (409, "stage_id"), "{v}");
+
+    // Live frames: numbered from 0, buckets of the run, an end frame last.
+    let ws = lab.base.replace("http://", "ws://") + &format!("/api/runs/{id}/live");
+    let (mut socket, _) = tokio_tungstenite::connect_async(ws)
+        .await
+        .expect("ws connects");
+    let mut seqs = Vec::new();
+    let mut buckets = 0usize;
+    let mut end = None;
+    while let Some(msg) = socket.next().await {
+        let msg = msg.unwrap();
+        if !msg.is_binary() {
+            continue;
+        }
+        let frame = api::live::decode(&msg.into_data()).expect("frames decode");
+        seqs.push(frame.seq());
+        assert_eq!(frame.run_id(), id);
+        match frame {
+            api::live::LiveFrame::Buckets { buckets: b, .. } => {
+                for x in &b {
+                    assert!(x.y.min <= x.y.mean && x.y.mean <= x.y.max);
+                }
+                buckets += b.len();
+            }
+            api::live::LiveFrame::End { status, .. } => {
+                end = Some(status);
+                break;
+            }
+            api::live::LiveFrame::Status { .. } => {}
+        }
+    }
+    assert_eq!(end.as_deref(), Some("completed"));
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "{seqs:?}");
+    // 50 samples per bucket; the client joined a little after the start.
+    assert!(
+        buckets > 60 && buckets <= 5000 / 50 + 10,
+        "{buckets} buckets"
+    );
+
+    let run = lab.wait_run(id).await;
+    assert_eq!(run["status"], "completed", "{run}");
+    let n = run["samples"].as_i64().unwrap();
+    assert!(n >= 5000, "{run}");
+    let m = &run["metrics"];
+    assert!(m["rmse_um"].as_f64().unwrap() < 0.05, "{run}");
+    assert!(m["j_m_um"].as_f64().is_some(), "{run}");
+
+    // The recording, three ways.
+    let csv = lab
+        .http
+        .get(lab.url(&format!("/api/runs/{id}/recording?format=csv")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("t,r,u,y"));
+    assert_eq!(lines.count() as i64, n);
+    let (s, json_rec) = lab
+        .get(&format!("/api/runs/{id}/recording?format=json"))
+        .await;
+    assert_eq!(s, 200);
+    assert!(json_rec.to_string().contains("\"y\""));
+    let mat = lab
+        .http
+        .get(lab.url(&format!("/api/runs/{id}/recording?format=mat")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let back = server::recording::mat::read(
+        &mat,
+        &server::recording::Mapping::time_column("t", "u", "y"),
+    )
+    .expect("the .mat reads back");
+    assert_eq!(back.len() as i64, n);
+    let (s, report) = lab.get(&format!("/api/runs/{id}/report")).await;
+    assert_eq!(
+        (s, report["format"].as_str()),
+        (200, Some("piezolab.run-report/1"))
+    );
+
+    // A second run (MPC alone), then the comparison table.
+    let (s, run2) = lab
+        .post("/api/runs", &start(c2["id"].as_i64().unwrap(), 1.0))
+        .await;
+    assert_eq!(s, 201, "{run2}");
+    let id2 = run2["id"].as_i64().unwrap();
+    assert_eq!(lab.wait_run(id2).await["status"], "completed");
+    let (s, table) = lab.get(&format!("/api/comparison?runs={id},{id2}")).await;
+    assert_eq!(s, 200, "{table}");
+    let rmse = table["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["key"] == "rmse_um")
+        .unwrap();
+    // FF+MPC+I tracks better than MPC alone (000 Table 2's order).
+    assert_eq!(rmse["best"], 0, "{table}");
+    let md = lab
+        .http
+        .get(lab.url(&format!("/api/comparison?runs={id},{id2}&format=md")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(md.contains("| RMSE") && md.contains("**"), "{md}");
+    let csv = lab
+        .http
+        .get(lab.url(&format!("/api/comparison?runs={id},{id2}&format=csv")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(csv.starts_with("metric,"), "{csv}");
+    let (s, v) = lab.get(&format!("/api/comparison?runs={id},x")).await;
+    assert_eq!((s, field(&v)), (400, "runs"), "{v}");
+
+    // Share the comparison; read it with the token alone; revoke it.
+    let (s, share) = lab
+        .post(
+            "/api/shares",
+            &json!({"kind": "comparison", "run_ids": [id, id2]}),
+        )
+        .await;
+    assert_eq!(s, 201, "{share}");
+    let token = share["token"].as_str().unwrap().to_owned();
+    assert_eq!(token.len(), 32, "128 bits as hex");
+    let (s, view) = lab.get(&format!("/api/share/{token}")).await;
+    assert_eq!(s, 200, "{view}");
+    assert_eq!(view["runs"].as_array().unwrap().len(), 2);
+    let page = lab
+        .http
+        .get(lab.url(&format!("/share/{token}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(page.status(), 200);
+    let html = page.text().await.unwrap();
+    assert!(
+        html.contains("Comparison of runs") && html.contains("<b>"),
+        "{html}"
+    );
+    let (s, list) = lab.get("/api/shares").await;
+    assert_eq!(s, 200);
+    assert!(
+        list[0]["token"].is_null(),
+        "tokens are shown only at creation"
+    );
+    let share_id = share["id"].as_i64().unwrap();
+    let r = lab
+        .http
+        .delete(lab.url(&format!("/api/shares/{share_id}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    let (s, _) = lab.get(&format!("/api/share/{token}")).await;
+    assert_eq!(s, 404);
+
+    // Runs cannot be deleted while running, can afterwards.
+    let r = lab
+        .http
+        .delete(lab.url(&format!("/api/runs/{id2}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stop_and_estop_end_a_run_and_keep_its_samples() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    for (cmd, status) in [("stop", "stopped"), ("estop", "aborted")] {
+        let (s, run) = lab
+            .post(
+                "/api/runs",
+                &json!({"stage_id": stage, "model_id": model, "config_id": config,
+                        "reference": REFERENCE, "duration_s": 60.0}),
+            )
+            .await;
+        assert_eq!(s, 201, "{run}");
+        let id = run["id"].as_i64().unwrap();
+        tokio::time::sleep(std::time::Duration::from_millis(400)).await;
+        let (s, ended) = lab.post(&format!("/api/runs/{id}/{cmd}"), &json!({})).await;
+        assert_eq!(s, 200, "{ended}");
+        assert_eq!(ended["status"], status, "{ended}");
+        assert!(ended["samples"].as_i64().unwrap() > 500, "{ended}");
+        let (s, v) = lab.post(&format!("/api/runs/{id}/stop"), &json!({})).await;
+        assert_eq!(s, 409, "{v}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn recordings_upload_and_download_as_csv_json_and_mat() {
+    let lab = Lab::start(false).await;
+    let csv = "t,u,y\n0,0,0\n0.0002,1.5,0.1\n0.0004,3,0.4\n";
+    let (s, rec) = lab
+        .post_raw(
+            "/api/recordings?name=sweep&format=csv&time=t&input=u&output=y",
+            csv.as_bytes().to_vec(),
+        )
+        .await;
+    assert_eq!(s, 201, "{rec}");
+    assert_eq!(rec["n_samples"], 3);
+    assert_eq!(rec["sample_rate_hz"], 5000.0);
+    let id = rec["id"].as_i64().unwrap();
+    let text = lab
+        .http
+        .get(lab.url(&format!("/api/recordings/{id}/data?format=csv")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(text, "t,u,y\n0.0,0.0,0.0\n0.0002,1.5,0.1\n0.0004,3.0,0.4\n");
+    let mat = lab
+        .http
+        .get(lab.url(&format!("/api/recordings/{id}/data?format=mat")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    // The .mat goes back in as an upload and comes out the same.
+    let (s, rec2) = lab
+        .post_raw(
+            "/api/recordings?name=again&format=mat&time=t&input=u&output=y",
+            mat.to_vec(),
+        )
+        .await;
+    assert_eq!(s, 201, "{rec2}");
+    let (s, j) = lab
+        .get(&format!("/api/recordings/{}/data?format=json", rec2["id"]))
+        .await;
+    assert_eq!(s, 200);
+    assert!(j.to_string().contains("1.5"), "{j}");
+    let (s, page) = lab.get("/api/recordings").await;
+    assert_eq!((s, page["total"].as_i64()), (200, Some(2)));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn off_loopback_changes_need_an_api_token_and_a_share_token_is_not_one() {
+    let lab = Lab::start(true).await;
+    let (s, status) = lab.get("/api/status").await;
+    assert_eq!((s, status["token_required"].as_bool()), (200, Some(true)));
+    let (s, v) = lab.post("/api/stages", &json!({"name": "bench"})).await;
+    assert_eq!((s, field(&v)), (401, "Authorization"), "{v}");
+    let (s, _) = lab.get("/api/stages").await;
+    assert_eq!(s, 401);
+
+    let pool = server::serve::db::open(lab.dir.path()).await.unwrap();
+    let (_, token) = server::serve::auth::create_api_token(&pool, "test")
+        .await
+        .unwrap();
+    let auth = |r: reqwest::RequestBuilder, t: &str| r.bearer_auth(t);
+    let post =
+        |path: &str, body: Value, t: &str| auth(lab.http.post(lab.url(path)).json(&body), t).send();
+    let r = post("/api/stages", json!({"name": "bench"}), &token)
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let stage = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let r = post(
+        "/api/models",
+        json!({"name": "m", "model": example("ming2018-stage")}),
+        &token,
+    )
+    .await
+    .unwrap();
+    let model = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let r = post(
+        "/api/configs",
+        json!({"name": "c", "config": example("mpc-i")}),
+        &token,
+    )
+    .await
+    .unwrap();
+    let config = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let run = json!({"stage_id": stage, "model_id": model, "config_id": config,
+                     "reference": REFERENCE, "duration_s": 0.2});
+    let r = post("/api/runs", run.clone(), &token).await.unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    for _ in 0..100 {
+        let r = auth(lab.http.get(lab.url(&format!("/api/runs/{id}"))), &token)
+            .send()
+            .await
+            .unwrap();
+        if r.json::<Value>().await.unwrap()["status"] != "running" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    let r = post("/api/shares", json!({"kind": "run", "run_id": id}), &token)
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let share = r.json::<Value>().await.unwrap()["token"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+
+    // The share token reads the shared run, without an API token ...
+    let (s, view) = lab.get(&format!("/api/share/{share}")).await;
+    assert_eq!(s, 200, "{view}");
+    let page = lab
+        .http
+        .get(lab.url(&format!("/share/{share}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(page.status(), 200);
+    // ... and moves nothing.
+    let r = post("/api/runs", run, &share).await.unwrap();
+    assert_eq!(r.status(), 401);
+    let r = lab
+        .http
+        .get(lab.url("/api/runs"))
+        .bearer_auth(&share)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 401);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_openapi_document_describes_every_endpoint() {
+    let lab = Lab::start(false).await;
+    let (s, doc) = lab.get("/api/openapi.json").await;
+    assert_eq!(s, 200);
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    for p in [
+        "/api/stages",
+        "/api/stages/{id}",
+        "/api/models",
+        "/api/configs/{id}",
+        "/api/runs",
+        "/api/runs/{id}/stop",
+        "/api/runs/{id}/estop",
+        "/api/runs/{id}/recording",
+        "/api/runs/{id}/live",
+        "/api/comparison",
+        "/api/recordings",
+        "/api/shares",
+        "/api/share/{token}",
+    ] {
+        assert!(paths.contains_key(p), "{p} is missing");
+    }
+    assert!(doc["components"]["schemas"]["RunIn"].is_object());
+}
