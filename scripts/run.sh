@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# The main job. Today: the reproductions of both papers on the built-in simulator.
-# (The dashboard server joins here when it exists.)
+# The main job: the lab server on the built-in simulator, with its SQLite file in
+# ./piezolab-data, at http://127.0.0.1:8080 (Ctrl-C stops it; running loops ramp
+# down and their recordings are kept).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 cargo build --release -p server --locked
-./target/release/piezolab reproduce ming2018
-./target/release/piezolab reproduce yang2014
+exec ./target/release/piezolab serve --addr "${PIEZOLAB_ADDR:-127.0.0.1:8080}" --data "${PIEZOLAB_DATA:-piezolab-data}"

@@ -13,3 +13,9 @@ for component in rustfmt clippy; do
     rustup component add "${component}"
   fi
 done
+
+# examples/client.py, which the test suite runs against a live server, needs `requests`.
+if ! python3 -c "import requests" 2>/dev/null; then
+  echo "setup: installing the Python package requests"
+  python3 -m pip install --quiet requests || python3 -m pip install --quiet --break-system-packages requests
+fi

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The whole test suite: formatting, lints, the wasm32 build of `control`, and every test.
+# The whole test suite: formatting, lints, the wasm32 build of `control` and `api`, every
+# test, and examples/client.py against a live server.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -8,7 +9,9 @@ echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy"
 cargo clippy --workspace --all-targets --locked -- -D warnings
-echo "== control builds for wasm32-unknown-unknown"
-cargo build -p control --target wasm32-unknown-unknown --locked
+echo "== control and api build for wasm32-unknown-unknown"
+cargo build -p control -p api --target wasm32-unknown-unknown --locked
 echo "== cargo test"
 cargo test --workspace --locked
+echo "== examples/client.py against a live server"
+./scripts/client-check.sh

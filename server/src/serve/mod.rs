@@ -63,6 +63,8 @@ pub struct AppState {
     pub runs: RunManager,
     /// Whether `/api` needs a bearer token.
     pub token_required: bool,
+    /// The front-end bundle's folder.
+    pub static_dir: PathBuf,
 }
 
 /// The whole application: API, share pages and static files.
@@ -126,6 +128,7 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .layer(DefaultBodyLimit::max(JSON_LIMIT_BYTES));
     Router::new()
         .nest("/api", api)
+        .route("/", get(landing))
         .route("/share/{token}", get(share::share_page))
         .fallback_service(ServeDir::new(&static_dir).fallback(ServeFile::new(index)))
         .layer(axum::middleware::from_fn_with_state(
@@ -138,6 +141,26 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
             Duration::from_secs(REQUEST_TIMEOUT_S),
         ))
         .with_state(state)
+}
+
+/// `/`: the dashboard's `index.html` when the bundle is built, else a page that
+/// says so and points to the API.
+async fn landing(
+    axum::extract::State(s): axum::extract::State<AppState>,
+) -> axum::response::Html<String> {
+    if let Ok(index) = tokio::fs::read_to_string(s.static_dir.join("index.html")).await {
+        return axum::response::Html(index);
+    }
+    axum::response::Html(format!(
+        "<!doctype html><html><head><meta charset=utf-8><title>piezolab</title></head><body style=\"font-family:sans-serif;margin:2em\">\
+         <h1>piezolab {}</h1><p>The dashboard bundle is not in <code>{}</code>. The REST API is here:</p><ul>\
+         <li><a href=\"/api/openapi.json\">/api/openapi.json</a>: every endpoint</li>\
+         <li><a href=\"/api/status\">/api/status</a></li><li><a href=\"/api/runs\">/api/runs</a></li>\
+         <li><a href=\"/api/stages\">/api/stages</a>, <a href=\"/api/models\">/api/models</a>, <a href=\"/api/configs\">/api/configs</a></li></ul>\
+         <p><code>examples/client.py</code> drives a whole experiment through it.</p></body></html>",
+        env!("CARGO_PKG_VERSION"),
+        s.static_dir.display()
+    ))
 }
 
 /// A server that is listening.
@@ -170,6 +193,7 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
         db,
         runs: runs.clone(),
         token_required,
+        static_dir: config.static_dir.clone(),
     };
     Ok(Running {
         addr,
