@@ -1,8 +1,16 @@
-//! Bode plots as SVG (plotters): a model's frequency response, optionally beside a
-//! measured one (H1 estimate with its coherence).
+//! Bode plots as SVG or PNG (plotters): a model's frequency response, optionally beside
+//! a measured one (H1 estimate with its coherence).
+//!
+//! Also the plumbing every plot of the server shares: [`PlotError`], the embedded font
+//! that bitmap text is drawn with, and rendering one drawing function into an SVG
+//! string or PNG file bytes.
+
+use std::sync::OnceLock;
 
 use control::linear::BodePoint;
+use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
 use thiserror::Error;
 
 /// Why a plot could not be drawn.
@@ -14,6 +22,116 @@ pub enum PlotError {
     /// plotters refused (a drawing error, not a data error).
     #[error("drawing the plot: {0}")]
     Draw(String),
+    /// A requested image size is outside the allowed range.
+    #[error("{field} = {value} px is outside the allowed range {min}..={max} px")]
+    Size {
+        /// The parameter, e.g. `width_px`.
+        field: &'static str,
+        /// The value asked for.
+        value: u32,
+        /// Smallest allowed value.
+        min: u32,
+        /// Largest allowed value.
+        max: u32,
+    },
+    /// Two data columns that must be equally long are not.
+    #[error(
+        "{field} has {len} samples but {other} has {other_len}: the columns must be equally long"
+    )]
+    Length {
+        /// The column that differs, e.g. `u_v`.
+        field: &'static str,
+        /// Its length.
+        len: usize,
+        /// The column it is compared with.
+        other: &'static str,
+        /// That column's length.
+        other_len: usize,
+    },
+    /// Fewer than two samples have finite values to plot.
+    #[error("need at least 2 samples with finite {what}, got {finite}")]
+    TooFewSamples {
+        /// The values that must be finite together, e.g. `r and y`.
+        what: &'static str,
+        /// How many samples have them finite.
+        finite: usize,
+    },
+    /// A numeric parameter is outside its domain.
+    #[error("{field} = {value} is invalid: it must be {expected}")]
+    Parameter {
+        /// The parameter, e.g. `ts_s`.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// What it must be.
+        expected: &'static str,
+    },
+    /// A plot kind name that is not one of the known kinds.
+    #[error("unknown plot kind {given:?}: expected one of {allowed}")]
+    UnknownKind {
+        /// The name given.
+        given: String,
+        /// The names allowed, comma-separated.
+        allowed: &'static str,
+    },
+    /// The embedded font could not be loaded.
+    #[error("the embedded plot font could not be loaded")]
+    Font,
+    /// The PNG encoder failed.
+    #[error("encoding the PNG: {0}")]
+    Png(#[from] png::EncodingError),
+}
+
+/// DejaVu Sans (see `server/assets/PROVENANCE.md`): plotters' `ab_glyph` text loads no
+/// system font, so bitmap text and the text metrics of SVG layout use this one.
+static FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Registers the embedded font as the `sans-serif` family, once per process. Every
+/// plot entry point calls this before drawing.
+pub(crate) fn ensure_font() -> Result<(), PlotError> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED
+        .get_or_init(|| register_font("sans-serif", FontStyle::Normal, FONT_TTF).is_ok());
+    if ok { Ok(()) } else { Err(PlotError::Font) }
+}
+
+/// Runs `draw` on an SVG backend of `width` × `height` px and returns the document.
+pub(crate) fn render_svg(
+    (width, height): (u32, u32),
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), PlotError>,
+) -> Result<String, PlotError> {
+    ensure_font()?;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(draw_err)?;
+    }
+    Ok(svg)
+}
+
+/// Runs `draw` on an RGB bitmap of `width` × `height` px and returns it as PNG file
+/// bytes.
+pub(crate) fn render_png(
+    (width, height): (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), PlotError>,
+) -> Result<Vec<u8>, PlotError> {
+    ensure_font()?;
+    let mut rgb = vec![255u8; width as usize * height as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(draw_err)?;
+    }
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.set_compression(png::Compression::Fast);
+    let mut writer = encoder.write_header()?;
+    writer.write_image_data(&rgb)?;
+    writer.finish()?;
+    Ok(out)
 }
 
 /// One curve of a Bode plot.
@@ -31,99 +149,132 @@ fn finite(p: &BodePoint) -> bool {
     p.freq_hz > 0.0 && p.freq_hz.is_finite() && p.mag_db.is_finite() && p.phase_deg.is_finite()
 }
 
-fn draw_err<E: std::fmt::Debug>(e: E) -> PlotError {
+/// A plotters error as [`PlotError::Draw`].
+pub(crate) fn draw_err<E: std::fmt::Debug>(e: E) -> PlotError {
     PlotError::Draw(format!("{e:?}"))
 }
 
-/// Renders magnitude (dB) above phase (deg) against a log frequency axis, 900 × 700 px.
+/// Size of a Bode plot image, px.
+const BODE_SIZE_PX: (u32, u32) = (900, 700);
+
+/// Renders magnitude (dB) above phase (deg) against a log frequency axis, 900 × 700 px,
+/// as an SVG document.
 pub fn bode_svg(title: &str, curves: &[Curve]) -> Result<String, PlotError> {
-    let pts = || {
-        curves
-            .iter()
-            .flat_map(|c| c.points.iter().filter(|p| finite(p)))
-    };
-    let (mut f_lo, mut f_hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    let (mut m_lo, mut m_hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    let (mut p_lo, mut p_hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for p in pts() {
-        f_lo = f_lo.min(p.freq_hz);
-        f_hi = f_hi.max(p.freq_hz);
-        m_lo = m_lo.min(p.mag_db);
-        m_hi = m_hi.max(p.mag_db);
-        p_lo = p_lo.min(p.phase_deg);
-        p_hi = p_hi.max(p.phase_deg);
+    let ranges = BodeRanges::of(curves)?;
+    render_svg(BODE_SIZE_PX, |root| draw_bode(root, title, curves, &ranges))
+}
+
+/// Renders the same plot as [`bode_svg`] as PNG file bytes (RGB, 900 × 700 px).
+pub fn bode_png(title: &str, curves: &[Curve]) -> Result<Vec<u8>, PlotError> {
+    let ranges = BodeRanges::of(curves)?;
+    render_png(BODE_SIZE_PX, |root| draw_bode(root, title, curves, &ranges))
+}
+
+/// The axis ranges of a Bode plot: frequency, magnitude and phase.
+struct BodeRanges {
+    f: (f64, f64),
+    mag: (f64, f64),
+    phase: (f64, f64),
+}
+
+impl BodeRanges {
+    fn of(curves: &[Curve]) -> Result<Self, PlotError> {
+        let pts = || {
+            curves
+                .iter()
+                .flat_map(|c| c.points.iter().filter(|p| finite(p)))
+        };
+        let (mut f_lo, mut f_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut m_lo, mut m_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut p_lo, mut p_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for p in pts() {
+            f_lo = f_lo.min(p.freq_hz);
+            f_hi = f_hi.max(p.freq_hz);
+            m_lo = m_lo.min(p.mag_db);
+            m_hi = m_hi.max(p.mag_db);
+            p_lo = p_lo.min(p.phase_deg);
+            p_hi = p_hi.max(p.phase_deg);
+        }
+        if !f_lo.is_finite() {
+            return Err(PlotError::Empty);
+        }
+        if f_hi <= f_lo {
+            f_hi = f_lo * 10.0;
+        }
+        let pad = |lo: f64, hi: f64, min_span: f64| {
+            let span = (hi - lo).max(min_span);
+            (lo - 0.05 * span, lo + 1.05 * span)
+        };
+        Ok(Self {
+            f: (f_lo, f_hi),
+            mag: pad(m_lo, m_hi, 6.0),
+            phase: pad(p_lo, p_hi, 30.0),
+        })
     }
-    if !f_lo.is_finite() {
-        return Err(PlotError::Empty);
-    }
-    if f_hi <= f_lo {
-        f_hi = f_lo * 10.0;
-    }
-    let pad = |lo: f64, hi: f64, min_span: f64| {
-        let span = (hi - lo).max(min_span);
-        (lo - 0.05 * span, lo + 1.05 * span)
-    };
-    let (m_lo, m_hi) = pad(m_lo, m_hi, 6.0);
-    let (p_lo, p_hi) = pad(p_lo, p_hi, 30.0);
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 700)).into_drawing_area();
-        root.fill(&WHITE).map_err(draw_err)?;
-        let root = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
-        let (top, bottom) = root.split_vertically(330);
-        let palette = [BLUE, RED, GREEN, MAGENTA, BLACK];
-        for (area, is_mag) in [(&top, true), (&bottom, false)] {
-            let (lo, hi, desc) = if is_mag {
-                (m_lo, m_hi, "magnitude (dB)")
-            } else {
-                (p_lo, p_hi, "phase (deg)")
-            };
-            let mut chart = ChartBuilder::on(area)
-                .margin(12)
-                .x_label_area_size(36)
-                .y_label_area_size(60)
-                .build_cartesian_2d((f_lo..f_hi).log_scale(), lo..hi)
-                .map_err(draw_err)?;
-            chart
-                .configure_mesh()
-                .x_desc("frequency (Hz)")
-                .y_desc(desc)
-                .draw()
-                .map_err(draw_err)?;
-            for (i, c) in curves.iter().enumerate() {
-                let color = palette[i % palette.len()];
-                let data = c
-                    .points
-                    .iter()
-                    .filter(|p| finite(p))
-                    .map(|p| (p.freq_hz, if is_mag { p.mag_db } else { p.phase_deg }));
-                let series = if c.measured {
-                    chart
-                        .draw_series(data.map(|xy| Circle::new(xy, 2, color.filled())))
-                        .map_err(draw_err)?
-                } else {
-                    chart
-                        .draw_series(LineSeries::new(data, color.stroke_width(2)))
-                        .map_err(draw_err)?
-                };
-                if is_mag {
-                    series
-                        .label(c.label.clone())
-                        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color));
-                }
-            }
-            if is_mag {
+}
+
+/// Draws the Bode plot on any plotters backend.
+fn draw_bode<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    curves: &[Curve],
+    ranges: &BodeRanges,
+) -> Result<(), PlotError> {
+    let (f_lo, f_hi) = ranges.f;
+    root.fill(&WHITE).map_err(draw_err)?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
+    let (top, bottom) = root.split_vertically(330);
+    let palette = [BLUE, RED, GREEN, MAGENTA, BLACK];
+    for (area, is_mag) in [(&top, true), (&bottom, false)] {
+        let ((lo, hi), desc) = if is_mag {
+            (ranges.mag, "magnitude (dB)")
+        } else {
+            (ranges.phase, "phase (deg)")
+        };
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d((f_lo..f_hi).log_scale(), lo..hi)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("frequency (Hz)")
+            .y_desc(desc)
+            .draw()
+            .map_err(draw_err)?;
+        for (i, c) in curves.iter().enumerate() {
+            let color = palette[i % palette.len()];
+            let data = c
+                .points
+                .iter()
+                .filter(|p| finite(p))
+                .map(|p| (p.freq_hz, if is_mag { p.mag_db } else { p.phase_deg }));
+            let series = if c.measured {
                 chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(draw_err)?;
+                    .draw_series(data.map(|xy| Circle::new(xy, 2, color.filled())))
+                    .map_err(draw_err)?
+            } else {
+                chart
+                    .draw_series(LineSeries::new(data, color.stroke_width(2)))
+                    .map_err(draw_err)?
+            };
+            if is_mag {
+                series
+                    .label(c.label.clone())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color));
             }
         }
-        root.present().map_err(draw_err)?;
+        if is_mag {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(draw_err)?;
+        }
     }
-    Ok(svg)
+    Ok(())
 }
 
 #[cfg(test)]
