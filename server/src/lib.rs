@@ -23,3 +23,4 @@
 
 pub mod bode_plot;
 pub mod recording;
+pub mod run_plot;
