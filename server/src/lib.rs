@@ -1,8 +1,9 @@
 //! The `piezolab` server package as a library: what the binary's subcommands, the
 //! integration tests and the benches share.
 //!
-//! So far that is [`recording`] (lab recordings in and out of CSV, MATLAB `.mat` v5
-//! and JSON files) and [`bode_plot`] (Bode plots as SVG).
+//! That is [`recording`] (lab recordings in and out of CSV, MATLAB `.mat` v5 and JSON
+//! files), [`bode_plot`] and [`run_plot`] (Bode plots and run plots as SVG or PNG),
+//! [`run_metrics`] (the papers' metrics of a run) and [`serve`] (the lab server).
 //!
 //! ```
 //! use server::recording::{Column, Recording, csv};
@@ -24,4 +25,5 @@
 pub mod bode_plot;
 pub mod recording;
 pub mod run_metrics;
+pub mod run_plot;
 pub mod serve;
