@@ -3,10 +3,8 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use control::linear::{BodePoint, log_space};
 use control::metrics::h1_estimate;
-use nalgebra::Complex;
-use server::bode_plot::{Curve, bode_svg};
+use server::bode_plot::{Curve, bode_svg, model_curve, unwrap_deg};
 use std::path::PathBuf;
 
 use crate::cli_common::{MappingArgs, default_segment, read_model};
@@ -35,24 +33,6 @@ pub struct BodeArgs {
     /// Where to write the SVG.
     #[arg(long)]
     out: PathBuf,
-}
-
-fn unwrap_deg(h: impl Iterator<Item = (f64, Complex<f64>)>) -> Vec<BodePoint> {
-    let mut prev: Option<f64> = None;
-    h.map(|(f, g)| {
-        let raw = g.arg().to_degrees();
-        let phase = match prev {
-            Some(p) => raw + 360.0 * ((p - raw) / 360.0).round(),
-            None => raw,
-        };
-        prev = Some(phase);
-        BodePoint {
-            freq_hz: f,
-            mag_db: 20.0 * g.norm().log10(),
-            phase_deg: phase,
-        }
-    })
-    .collect()
 }
 
 /// Runs `bode`.
@@ -104,19 +84,7 @@ pub fn run(a: &BodeArgs) -> Result<()> {
             "options `--fmin-hz`/`--fmax-hz`: {f_lo} .. {f_hi} Hz is not allowed (allowed: 0 < fmin < fmax <= {nyquist} Hz)"
         );
     }
-    let freqs = log_space(f_lo, f_hi, 400).context("frequency grid")?;
-    let d = model.input_delay_samples() as f64;
-    let ts = 1.0 / fs;
-    let g = model.dynamics();
-    let pts = freqs.iter().map(|&f| {
-        let delay = Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f * d * ts);
-        (f, g.freq_response(f) * delay)
-    });
-    curves.push(Curve {
-        label: "model (linear part)".into(),
-        points: unwrap_deg(pts),
-        measured: false,
-    });
+    curves.push(model_curve(&model, f_lo, f_hi)?);
     let title = format!("Bode: {}", a.model.display());
     let svg = bode_svg(&title, &curves)?;
     std::fs::write(&a.out, svg).with_context(|| format!("writing {}", a.out.display()))?;

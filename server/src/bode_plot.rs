@@ -318,3 +318,73 @@ mod tests {
         assert!(matches!(bode_svg("t", &[c]), Err(PlotError::Empty)));
     }
 }
+
+/// Magnitude (dB) and phase (deg, unwrapped: no jump of 360° between neighbours) of
+/// a complex response at increasing frequencies.
+pub fn unwrap_deg(h: impl Iterator<Item = (f64, nalgebra::Complex<f64>)>) -> Vec<BodePoint> {
+    let mut prev: Option<f64> = None;
+    h.map(|(f, g)| {
+        let raw = g.arg().to_degrees();
+        let phase = match prev {
+            Some(p) => raw + 360.0 * ((p - raw) / 360.0).round(),
+            None => raw,
+        };
+        prev = Some(phase);
+        BodePoint {
+            freq_hz: f,
+            mag_db: 20.0 * g.norm().log10(),
+            phase_deg: phase,
+        }
+    })
+    .collect()
+}
+
+/// Why a model's curve could not be computed.
+#[derive(Debug, Error)]
+pub enum ModelCurveError {
+    /// The band is not `0 < f_lo < f_hi <= Nyquist`.
+    #[error(
+        "the band {f_lo_hz} .. {f_hi_hz} Hz is not allowed (allowed: 0 < fmin < fmax <= {nyquist_hz} Hz)"
+    )]
+    Band {
+        /// Low end, Hz.
+        f_lo_hz: f64,
+        /// High end, Hz.
+        f_hi_hz: f64,
+        /// The model's Nyquist frequency, Hz.
+        nyquist_hz: f64,
+    },
+}
+
+/// The model's linear part (with its input delay) on 400 log-spaced frequencies of
+/// `f_lo_hz .. f_hi_hz`, the high end capped just below Nyquist.
+pub fn model_curve(
+    model: &control::model::Model,
+    f_lo_hz: f64,
+    f_hi_hz: f64,
+) -> Result<Curve, ModelCurveError> {
+    let fs = model.sample_rate_hz();
+    let nyquist = fs / 2.0;
+    let f_hi = f_hi_hz.min(nyquist * 0.999);
+    let band = ModelCurveError::Band {
+        f_lo_hz,
+        f_hi_hz,
+        nyquist_hz: nyquist,
+    };
+    if !(f_lo_hz > 0.0 && f_hi > f_lo_hz) {
+        return Err(band);
+    }
+    let freqs = control::linear::log_space(f_lo_hz, f_hi, 400).map_err(|_| band)?;
+    let d = model.input_delay_samples() as f64;
+    let ts = 1.0 / fs;
+    let g = model.dynamics();
+    let pts = freqs.iter().map(|&f| {
+        let delay = nalgebra::Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f * d * ts);
+        (f, g.freq_response(f) * delay)
+    });
+    Ok(Curve {
+        label: "model (linear part)".into(),
+        points: unwrap_deg(pts),
+        measured: false,
+    })
+}

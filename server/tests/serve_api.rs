@@ -301,6 +301,53 @@ async fn a_simulated_run_is_recorded_streamed_compared_and_shared() {
     )
     .expect("the .mat reads back");
     assert_eq!(back.len() as i64, n);
+    // Plots: PNG of the asked size, SVG with the title; a wrong kind names the allowed ones.
+    let png = lab
+        .http
+        .get(lab.url(&format!(
+            "/api/runs/{id}/plot/trace.png?width=640&height=360"
+        )))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(png.status(), 200);
+    assert_eq!(png.headers()["content-type"], "image/png");
+    let png = png.bytes().await.unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    // IHDR: width and height, big-endian, at bytes 16..24.
+    assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 640);
+    assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 360);
+    for kind in ["error", "hysteresis"] {
+        let svg = lab
+            .http
+            .get(lab.url(&format!("/api/runs/{id}/plot/{kind}.svg")))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.contains(&format!("run {id}")),
+            "{kind}"
+        );
+    }
+    let (s, v) = lab.get(&format!("/api/runs/{id}/plot/bode.svg")).await;
+    assert_eq!((s, field(&v)), (404, "plot"), "{v}");
+    let (s, v) = lab
+        .get(&format!("/api/runs/{id}/plot/trace.png?width=50"))
+        .await;
+    assert_eq!(s, 422, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("width"), "{v}");
+    let bode = lab
+        .http
+        .get(lab.url(&format!("/api/models/{model}/bode?format=svg")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(bode.status(), 200);
+    assert!(bode.text().await.unwrap().contains("Bode"));
+
     let (s, report) = lab.get(&format!("/api/runs/{id}/report")).await;
     assert_eq!(
         (s, report["format"].as_str()),

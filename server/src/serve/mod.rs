@@ -17,6 +17,7 @@ pub mod error;
 pub mod experiment;
 pub mod live;
 pub mod openapi;
+pub mod plots;
 pub mod recordings;
 pub mod resources;
 pub mod runs;
@@ -108,6 +109,8 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .route("/runs/{id}/report", get(runs::get_report))
         .route("/runs/{id}/recording", get(runs::download_recording))
         .route("/runs/{id}/live", get(live::live))
+        .route("/runs/{id}/plot/{file}", get(plots::run_plot_handler))
+        .route("/models/{id}/bode", get(plots::model_bode))
         .route("/comparison", get(compare::comparison))
         .route(
             "/recordings",
@@ -124,6 +127,7 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .route("/shares/{id}", axum::routing::delete(share::revoke_share))
         .route("/share/{token}", get(share::shared_json))
         .route("/share/{token}/recording", get(share::shared_recording))
+        .route("/share/{token}/plot/{file}", get(plots::shared_plot))
         .fallback(body::api_not_found)
         .layer(DefaultBodyLimit::max(JSON_LIMIT_BYTES));
     Router::new()

@@ -101,7 +101,7 @@ pub async fn revoke_share(State(s): State<AppState>, Path(id): Path<i64>) -> Api
 }
 
 /// The share link of `token`, if live.
-async fn resolve(s: &AppState, token: &str) -> ApiResult<ShareOut> {
+pub async fn resolve(s: &AppState, token: &str) -> ApiResult<ShareOut> {
     let row =
         sqlx::query("SELECT * FROM share_tokens WHERE token_sha256 = ? AND revoked_at IS NULL")
             .bind(token_hash(token))
@@ -228,6 +228,19 @@ pub async fn share_page(State(s): State<AppState>, Path(token): Path<String>) ->
         ));
     }
     html.push_str("</table>");
+    for r in &v.runs {
+        if r.samples < 2 {
+            continue;
+        }
+        html.push_str(&format!("<h2>Run {}: {}</h2>", r.id, escape(&r.label)));
+        for kind in ["trace", "error", "hysteresis"] {
+            html.push_str(&format!(
+                "<img alt=\"{kind} of run {id}\" width=\"600\" height=\"333\" src=\"/api/share/{t}/plot/{kind}.svg?run_id={id}\"> ",
+                id = r.id,
+                t = escape(&token),
+            ));
+        }
+    }
     if let Some(t) = &v.table {
         html.push_str(&format!(
             "<h2>{}</h2><table><tr><th>metric</th>",

@@ -1,0 +1,200 @@
+//! Plots rendered on the server with plotters: a run's trace, tracking error and
+//! hysteresis loop, and a model's Bode diagram, as SVG or PNG.
+
+use axum::extract::{Path, RawQuery, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use control::model::Model;
+use serde::Deserialize;
+
+use crate::bode_plot::{bode_png, bode_svg, model_curve};
+use crate::run_plot::{RunPlotKind, RunTrace, run_plot_png, run_plot_svg};
+use crate::serve::AppState;
+use crate::serve::body;
+use crate::serve::error::{ApiError, ApiResult};
+use crate::serve::runs::{fetch_run, samples};
+
+/// An image format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageFormat {
+    /// Scalable vector graphics.
+    Svg,
+    /// Portable network graphics.
+    Png,
+}
+
+fn image_format(text: &str, field: &str) -> ApiResult<ImageFormat> {
+    match text {
+        "svg" => Ok(ImageFormat::Svg),
+        "png" => Ok(ImageFormat::Png),
+        other => Err(ApiError::field(
+            StatusCode::BAD_REQUEST,
+            field,
+            format!("`{field}`: `{other}` is not allowed"),
+            "svg, png",
+        )),
+    }
+}
+
+fn image(
+    format: ImageFormat,
+    svg: impl FnOnce() -> Result<String, crate::bode_plot::PlotError>,
+    png: impl FnOnce() -> Result<Vec<u8>, crate::bode_plot::PlotError>,
+) -> ApiResult<Response> {
+    let plot_error = |e: crate::bode_plot::PlotError| ApiError::invalid("", &e);
+    Ok(match format {
+        ImageFormat::Svg => (
+            [(header::CONTENT_TYPE, "image/svg+xml")],
+            svg().map_err(plot_error)?,
+        )
+            .into_response(),
+        ImageFormat::Png => (
+            [(header::CONTENT_TYPE, "image/png")],
+            png().map_err(plot_error)?,
+        )
+            .into_response(),
+    })
+}
+
+#[derive(Debug, Deserialize)]
+struct SizeQuery {
+    width: Option<u32>,
+    height: Option<u32>,
+    run_id: Option<i64>,
+}
+
+/// `trace.svg` → (kind, format).
+fn plot_file(file: &str) -> ApiResult<(RunPlotKind, ImageFormat)> {
+    let (kind, ext) = file.rsplit_once('.').ok_or_else(|| {
+        ApiError::field(
+            StatusCode::BAD_REQUEST,
+            "plot",
+            format!("`{file}` is not allowed"),
+            "KIND.svg or KIND.png, KIND one of trace, error, hysteresis",
+        )
+    })?;
+    let kind: RunPlotKind = kind.parse().map_err(|e: crate::bode_plot::PlotError| {
+        ApiError::field(
+            StatusCode::NOT_FOUND,
+            "plot",
+            e.to_string(),
+            RunPlotKind::ALLOWED,
+        )
+    })?;
+    Ok((kind, image_format(ext, "format")?))
+}
+
+/// Renders plot `file` of run `id`.
+pub async fn run_plot(s: &AppState, id: i64, file: &str, raw: Option<&str>) -> ApiResult<Response> {
+    let (kind, format) = plot_file(file)?;
+    let q: SizeQuery = body::query(raw)?;
+    let run = fetch_run(s, id).await?;
+    let all = samples(s, id).await?;
+    let r: Vec<f64> = all.iter().map(|x| x.r).collect();
+    let y: Vec<f64> = all.iter().map(|x| x.y).collect();
+    let u: Vec<f64> = all.iter().map(|x| x.u_v).collect();
+    let title = format!("run {id}: {} ({})", run.label, run.reference);
+    let (w, h) = (q.width.unwrap_or(900), q.height.unwrap_or(500));
+    let ts_s = 1.0 / run.sample_rate_hz;
+    let t0_s = all.first().map_or(0.0, |x| x.k as f64 * ts_s);
+    // Rendering a million samples is CPU work: keep it off the async workers.
+    tokio::task::spawn_blocking(move || {
+        let trace = RunTrace {
+            ts_s,
+            t0_s,
+            r: &r,
+            y: &y,
+            u_v: &u,
+            unit: &run.output_unit,
+            title: &title,
+        };
+        image(
+            format,
+            || run_plot_svg(kind, &trace, w, h),
+            || run_plot_png(kind, &trace, w, h),
+        )
+    })
+    .await
+    .map_err(|e| ApiError::internal("rendering a plot", &e))?
+}
+
+/// A plot of a run: `trace`, `error` or `hysteresis`, as `.svg` or `.png`;
+/// `?width=&height=` in px (200-4000, default 900 × 500).
+#[utoipa::path(get, path = "/api/runs/{id}/plot/{file}", params(("id" = i64, Path), ("file" = String, Path, description = "e.g. trace.svg, error.png, hysteresis.svg"),
+    ("width" = Option<u32>, Query), ("height" = Option<u32>, Query)),
+    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn run_plot_handler(
+    State(s): State<AppState>,
+    Path((id, file)): Path<(i64, String)>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Response> {
+    run_plot(&s, id, &file, q.as_deref()).await
+}
+
+#[derive(Debug, Deserialize)]
+struct BodeQuery {
+    format: Option<String>,
+    fmin_hz: Option<f64>,
+    fmax_hz: Option<f64>,
+}
+
+/// A model's Bode diagram (its linear part with the input delay): `?format=svg|png`,
+/// `?fmin_hz=&fmax_hz=` (default 0.1 Hz to Nyquist).
+#[utoipa::path(get, path = "/api/models/{id}/bode", params(("id" = i64, Path), ("format" = Option<String>, Query), ("fmin_hz" = Option<f64>, Query), ("fmax_hz" = Option<f64>, Query)),
+    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn model_bode(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Response> {
+    let q: BodeQuery = body::query(q.as_deref())?;
+    let format = image_format(q.format.as_deref().unwrap_or("svg"), "format")?;
+    let (name, json): (String, String) =
+        sqlx::query_as("SELECT name, model_json FROM models WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&s.db)
+            .await?
+            .ok_or_else(|| ApiError::not_found("model", id))?;
+    let model =
+        Model::from_json(&json).map_err(|e| ApiError::internal("reading a stored model", &e))?;
+    let curve = model_curve(
+        &model,
+        q.fmin_hz.unwrap_or(0.1),
+        q.fmax_hz.unwrap_or(f64::INFINITY),
+    )
+    .map_err(|e| {
+        ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "fmin_hz",
+            e.to_string(),
+            "0 < fmin_hz < fmax_hz <= Nyquist",
+        )
+    })?;
+    let title = format!("Bode: model {id} ({name})");
+    let curves = [curve];
+    image(
+        format,
+        || bode_svg(&title, &curves),
+        || bode_png(&title, &curves),
+    )
+}
+
+/// A plot of a shared run (`?run_id=` picks one run of a shared comparison).
+#[utoipa::path(get, path = "/api/share/{token}/plot/{file}", params(("token" = String, Path), ("file" = String, Path), ("run_id" = Option<i64>, Query)),
+    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody)))]
+pub async fn shared_plot(
+    State(s): State<AppState>,
+    Path((token, file)): Path<(String, String)>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Response> {
+    let share = crate::serve::share::resolve(&s, &token).await?;
+    let query: SizeQuery = body::query(q.as_deref())?;
+    let id = query.run_id.unwrap_or(share.run_ids[0]);
+    if !share.run_ids.contains(&id) {
+        return Err(ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!("run {id} is not part of this share link"),
+        ));
+    }
+    run_plot(&s, id, &file, q.as_deref()).await
+}
