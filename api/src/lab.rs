@@ -317,3 +317,70 @@ pub struct ServerStatus {
     /// Runs going on now.
     pub running: Vec<i64>,
 }
+
+/// Starts a background job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum JobIn {
+    /// P-I weights by least squares from a stored recording (000 §2.3.2); the model is stored.
+    IdentifyHysteresis {
+        /// The recording.
+        recording_id: i64,
+        /// Name of the stored model.
+        name: String,
+        /// The input column (default `u`).
+        #[serde(default)]
+        input: Option<String>,
+        /// The output column (default `y`).
+        #[serde(default)]
+        output: Option<String>,
+        /// Play operators, 1-200 (default 10).
+        #[serde(default)]
+        operators: Option<usize>,
+        /// `auto`, `fit` or a number (default `auto`).
+        #[serde(default)]
+        output_offset: Option<String>,
+        /// Keep the weights beyond the first >= 0.
+        #[serde(default)]
+        nonneg: bool,
+        /// Fit from this time, s (default: the start).
+        #[serde(default)]
+        fit_from_s: Option<f64>,
+        /// Fit up to this time, s (default: the end; the rest validates).
+        #[serde(default)]
+        fit_to_s: Option<f64>,
+        /// Keep this stored model's dynamics and extensions.
+        #[serde(default)]
+        base_model_id: Option<i64>,
+        /// The stage the model is for.
+        #[serde(default)]
+        stage_id: Option<i64>,
+    },
+}
+
+/// A background job and how far it is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct JobOut {
+    /// Id.
+    pub id: i64,
+    /// E.g. `identify_hysteresis`.
+    pub kind: String,
+    /// `queued`, `running`, `done` or `failed`.
+    pub status: String,
+    /// 0 to 1.
+    pub progress: f64,
+    /// What was asked.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub request: Value,
+    /// What it produced (e.g. the stored model's id and the fit's figures), once done.
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
+    pub result: Option<Value>,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+    /// RFC 3339 UTC.
+    pub finished_at: Option<String>,
+}

@@ -3,7 +3,8 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use control::model::{DynamicsSpec, InputSpec, MODEL_FORMAT, Model, ModelFile, OutputSpec};
+use control::model::{Model, ModelFile};
+pub use server::identify::{new_model_file, range_of};
 use server::recording::{Mapping, Recording, TimeUnit, read_recording};
 use std::path::{Path, PathBuf};
 
@@ -123,43 +124,6 @@ pub fn write_model(file: ModelFile, path: &PathBuf) -> Result<Model> {
     std::fs::write(path, model.to_json() + "\n")
         .with_context(|| format!("writing the model file {}", path.display()))?;
     Ok(model)
-}
-
-/// A new model file's frame: format, rate, input range and units, static unit dynamics.
-pub fn new_model_file(sample_rate_hz: f64, input: InputSpec, output_unit: &str) -> ModelFile {
-    ModelFile {
-        format: MODEL_FORMAT.to_string(),
-        sample_rate_hz,
-        input,
-        output: OutputSpec {
-            unit: output_unit.to_string(),
-        },
-        hysteresis: None,
-        // y(k) = w(k): one state that nothing reaches.
-        dynamics: DynamicsSpec::DiscreteStateSpace {
-            a: vec![vec![0.0]],
-            b: vec![0.0],
-            c: vec![0.0],
-            d: 1.0,
-        },
-        extensions: Vec::new(),
-    }
-}
-
-/// `max - min` of `v` (0 for an empty slice).
-pub fn range_of(v: &[f64]) -> f64 {
-    let (lo, hi) = v
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-            (a.min(x), b.max(x))
-        });
-    if hi >= lo { hi - lo } else { 0.0 }
-}
-
-/// RMS of `a − b` as % of `b`'s range.
-pub fn rmse_pct(a: &[f64], b: &[f64]) -> f64 {
-    let e: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-    100.0 * control::metrics::rmse(&e) / range_of(b)
 }
 
 /// Which columns of an input-only recording hold time and the input.

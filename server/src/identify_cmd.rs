@@ -6,17 +6,17 @@ use clap::{Args, Subcommand};
 use control::hysteresis::uniform_thresholds;
 use control::identify::{
     DynamicsFitConfig, InitialState, compare, estimate_delay, fit_frequency_response,
-    mpi_least_squares, pi_least_squares, pi_least_squares_nonneg, pi_least_squares_offset,
+    mpi_least_squares,
 };
 use control::metrics::h1_estimate;
 use control::model::{DynamicsSpec, ExtensionSpec, HysteresisSpec, InputSpec};
 use indicatif::{ProgressBar, ProgressStyle};
+use server::identify::{HysteresisRequest, OutputOffset, identify_hysteresis};
 use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::cli_common::{
-    MappingArgs, WindowArgs, default_segment, new_model_file, range_of, read_model, rmse_pct,
-    write_model,
+    MappingArgs, WindowArgs, default_segment, new_model_file, range_of, read_model, write_model,
 };
 
 /// What to identify.
@@ -160,8 +160,10 @@ pub fn run(cmd: &Command) -> Result<()> {
 }
 
 fn check_operators(n: usize) -> Result<()> {
-    if !(1..=200).contains(&n) {
-        bail!("option `--operators`: {n} is not allowed (allowed: 1..=200)");
+    if let Err(server::identify::IdentifyError::Option { value, allowed, .. }) =
+        server::identify::check_operators(n)
+    {
+        bail!("option `--operators`: {value} is not allowed (allowed: {allowed})");
     }
     Ok(())
 }
@@ -187,100 +189,47 @@ impl FitArgs {
 fn hysteresis(a: &HysteresisArgs) -> Result<()> {
     let f = &a.fit;
     let (rec, u, y_raw, win) = f.load()?;
-    let fit_offset = f.output_offset == "fit";
-    if fit_offset && a.nonneg {
-        bail!(
-            "options `--output-offset fit` and `--nonneg` do not go together (allowed: one of them)"
-        );
-    }
-    let off = if fit_offset {
-        0.0
-    } else {
-        offset(&f.output_offset, &y_raw[win.clone()])?
+    let output_offset: OutputOffset = f
+        .output_offset
+        .parse()
+        .map_err(|e| anyhow::anyhow!("option `--output-offset`: {e}"))?;
+    let req = HysteresisRequest {
+        operators: f.operators,
+        window: win.clone(),
+        output_offset,
+        nonneg: a.nonneg,
+        base: match &a.model_in {
+            Some(p) => Some(read_model(p)?),
+            None => None,
+        },
+        input_min: a.input_min,
+        input_max: a.input_max,
+        input_unit: f.mapping.input_unit.clone(),
+        output_unit: f.mapping.output_unit.clone(),
     };
-    let base = match &a.model_in {
-        Some(p) => Some(read_model(p)?),
-        None => None,
-    };
-    let gain = match &base {
-        Some(m) => m
-            .dynamics()
-            .dc_gain()
-            .context("the --model-in dynamics have no DC gain")?,
-        None => 1.0,
-    };
-    let y: Vec<f64> = y_raw.iter().map(|v| (v - off) / gain).collect();
-    let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
-    let amplitude = uw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let r = uniform_thresholds(f.operators, amplitude).context("thresholds")?;
     let pb = spinner("fitting P-I weights");
-    let (fit, fitted_offset) = if fit_offset {
-        match pi_least_squares_offset(uw, yw, &r) {
-            Ok(o) => (Ok(o.fit), o.offset),
-            Err(e) => (Err(e), 0.0),
-        }
-    } else if a.nonneg {
-        (pi_least_squares_nonneg(uw, yw, &r, 1), 0.0)
-    } else {
-        (pi_least_squares(uw, yw, &r), 0.0)
-    };
+    let outcome = identify_hysteresis(&rec, &u, &y_raw, &req);
     pb.finish_and_clear();
-    let fit = fit.context("fitting the P-I weights")?;
-    let off = off + fitted_offset * gain;
+    let outcome = outcome.context("fitting the P-I weights")?;
     say!(
-        "fit on t = {:.4} .. {:.4} s ({} samples, offset {off:.6} {} removed): RMSE {:.3} %, max {:.3} % of the output range",
+        "fit on t = {:.4} .. {:.4} s ({} samples, offset {:.6} {} removed): RMSE {:.3} %, max {:.3} % of the output range",
         rec.time_at_s(win.start),
         rec.time_at_s(win.end - 1),
         win.len(),
+        outcome.offset,
         f.mapping.output_unit,
-        fit.rmse_pct_of_range,
-        fit.max_pct_of_range
+        outcome.fit_rmse_pct,
+        outcome.fit_max_pct
     );
-    if win.end < rec.len() {
-        // The model runs on from the window's start; the rest of the record validates it.
-        let pred: Vec<f64> = fit
-            .model
-            .evaluate(&u[win.start..])
-            .iter()
-            .map(|w| w + fitted_offset)
-            .collect();
-        let split = win.len();
+    if let Some(v) = outcome.validation_rmse_pct {
         say!(
-            "validation on t = {:.4} .. {:.4} s ({} samples): RMSE {:.3} % of the output range",
+            "validation on t = {:.4} .. {:.4} s ({} samples): RMSE {v:.3} % of the output range",
             rec.time_at_s(win.end),
             rec.time_at_s(rec.len() - 1),
             rec.len() - win.end,
-            rmse_pct(&pred[split..], &y[win.end..])
         );
     }
-    let input = InputSpec {
-        unit: f.mapping.input_unit.clone(),
-        min: a
-            .input_min
-            .unwrap_or_else(|| u.iter().copied().fold(f64::INFINITY, f64::min)),
-        max: a
-            .input_max
-            .unwrap_or_else(|| u.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
-    };
-    let mut file = match &base {
-        Some(m) => {
-            let mut file = m.file().clone();
-            file.input = input;
-            file
-        }
-        None => new_model_file(rec.sample_rate_hz(), input, &f.mapping.output_unit),
-    };
-    file.hysteresis = Some(HysteresisSpec::PrandtlIshlinskii {
-        thresholds: fit.model.thresholds().to_vec(),
-        weights: fit.model.weights().to_vec(),
-    });
-    if fit_offset {
-        file.extensions
-            .retain(|e| !matches!(e, ExtensionSpec::OutputOffset { .. }));
-        file.extensions
-            .push(ExtensionSpec::OutputOffset { value: off });
-    }
-    write_model(file, &f.out_model)?;
+    write_model(outcome.file, &f.out_model)?;
     say!("wrote {}", f.out_model.display());
     Ok(())
 }

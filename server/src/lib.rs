@@ -23,6 +23,7 @@
 //! ```
 
 pub mod bode_plot;
+pub mod identify;
 pub mod recording;
 pub mod run_metrics;
 pub mod run_plot;

@@ -631,3 +631,90 @@ async fn the_openapi_document_describes_every_endpoint() {
     }
     assert!(doc["components"]["schemas"]["RunIn"].is_object());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_identification_job_fits_a_stored_recording_and_stores_the_model() {
+    let lab = Lab::start(false).await;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/real-piezo-5khz/recording.csv");
+    let bytes = std::fs::read(&path).unwrap();
+    let (s, rec) = lab
+        .post_raw(
+            "/api/recordings?name=real&format=csv&time=t&input=u&output=y",
+            bytes.clone(),
+        )
+        .await;
+    assert_eq!(s, 201, "{rec}");
+    let rid = rec["id"].as_i64().unwrap();
+    let before = lab.totals().await;
+    for (patch, status, f) in [
+        (json!({"operators": 0}), 422, "operators"),
+        (json!({"recording_id": 999}), 422, "recording_id"),
+        (json!({"input": "volts"}), 422, "input"),
+        (json!({"output_offset": "sometimes"}), 422, "output_offset"),
+        (json!({"fit_from_s": 9.0, "fit_to_s": 1.0}), 422, "fit_to_s"),
+        (json!({"colour": 1}), 400, ""),
+    ] {
+        let mut body = json!({"kind": "identify_hysteresis", "recording_id": rid, "name": "pi"});
+        for (k, v) in patch.as_object().unwrap() {
+            body[k] = v.clone();
+        }
+        let (s, v) = lab.post("/api/jobs", &body).await;
+        assert_eq!(s, status, "{patch}: {v}");
+        if !f.is_empty() {
+            assert_eq!(field(&v), f, "{v}");
+        }
+    }
+    assert_eq!(lab.totals().await, before);
+
+    let (s, job) = lab
+        .post(
+            "/api/jobs",
+            &json!({"kind": "identify_hysteresis", "recording_id": rid, "name": "real P-I",
+                    "operators": 10, "output_offset": "fit",
+                    "fit_from_s": 3.2572, "fit_to_s": 6.2572}),
+        )
+        .await;
+    assert_eq!(s, 202, "{job}");
+    let id = job["id"].as_i64().unwrap();
+    let mut job = job;
+    for _ in 0..300 {
+        let (_, j) = lab.get(&format!("/api/jobs/{id}")).await;
+        job = j;
+        if job["status"] == "done" || job["status"] == "failed" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert_eq!(job["status"], "done", "{job}");
+    assert_eq!(job["progress"], 1.0);
+    let result = &job["result"];
+    // The same procedure as `piezolab identify hysteresis`, in-process: same numbers.
+    let mapping = server::recording::Mapping::time_column("t", "u", "y");
+    let local = server::recording::csv::read(&bytes, &mapping).unwrap();
+    let (u, y) = (local.values("u").unwrap(), local.values("y").unwrap());
+    let k = |t: f64| ((t - local.t0_s()) * local.sample_rate_hz()).round() as usize;
+    let req = server::identify::HysteresisRequest {
+        operators: 10,
+        window: k(3.2572)..k(6.2572),
+        output_offset: server::identify::OutputOffset::Fit,
+        nonneg: false,
+        base: None,
+        input_min: None,
+        input_max: None,
+        input_unit: "V".into(),
+        output_unit: "um".into(),
+    };
+    let o = server::identify::identify_hysteresis(&local, u, y, &req).unwrap();
+    assert_eq!(result["fit_rmse_pct"].as_f64().unwrap(), o.fit_rmse_pct);
+    let v = result["validation_rmse_pct"].as_f64().unwrap();
+    assert_eq!(Some(v), o.validation_rmse_pct);
+    // The published figure of issue 3: 0.84 % of range on the held-out cycles (< 1 %).
+    assert!(v < 1.0, "{v}");
+    let (s, model) = lab
+        .get(&format!("/api/models/{}", result["model_id"]))
+        .await;
+    assert_eq!(s, 200, "{model}");
+    assert_eq!(model["provenance"]["recording_id"], rid);
+    assert_eq!(model["model"]["hysteresis"]["kind"], "prandtl_ishlinskii");
+}

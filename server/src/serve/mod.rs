@@ -15,6 +15,7 @@ pub mod compare;
 pub mod db;
 pub mod error;
 pub mod experiment;
+pub mod jobs;
 pub mod live;
 pub mod openapi;
 pub mod plots;
@@ -112,6 +113,8 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .route("/runs/{id}/plot/{file}", get(plots::run_plot_handler))
         .route("/models/{id}/bode", get(plots::model_bode))
         .route("/comparison", get(compare::comparison))
+        .route("/jobs", get(jobs::list_jobs).post(jobs::create_job))
+        .route("/jobs/{id}", get(jobs::get_job))
         .route(
             "/recordings",
             get(recordings::list_recordings)

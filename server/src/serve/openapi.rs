@@ -4,7 +4,7 @@
 use axum::Json;
 use utoipa::OpenApi;
 
-use crate::serve::{compare, live, plots, recordings, resources, runs, share};
+use crate::serve::{compare, jobs, live, plots, recordings, resources, runs, share};
 
 /// The API's description.
 #[derive(OpenApi)]
@@ -18,6 +18,7 @@ use crate::serve::{compare, live, plots, recordings, resources, runs, share};
         runs::list_runs, runs::start_run, runs::get_run, runs::delete_run, runs::stop_run, runs::estop_run, runs::get_report,
         runs::download_recording, live::live, compare::comparison,
         plots::run_plot_handler, plots::model_bode, plots::shared_plot,
+        jobs::create_job, jobs::get_job, jobs::list_jobs,
         recordings::upload_recording, recordings::list_recordings, recordings::get_recording, recordings::delete_recording,
         recordings::download_recording,
         share::create_share, share::list_shares, share::revoke_share, share::shared_json, share::shared_recording,

@@ -14,7 +14,7 @@ use sqlx::sqlite::SqliteRow;
 
 use crate::recording::{Column, Mapping, Recording};
 use crate::serve::AppState;
-use crate::serve::body::{self, PageQuery};
+use crate::serve::body;
 use crate::serve::db::NOW;
 use crate::serve::error::{ApiError, ApiResult};
 
@@ -161,23 +161,14 @@ pub async fn list_recordings(
     State(s): State<AppState>,
     RawQuery(q): RawQuery,
 ) -> ApiResult<Json<Page<RecordingOut>>> {
-    let (limit, offset) = body::query::<PageQuery>(q.as_deref())?.checked()?;
-    let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM recordings")
-        .fetch_one(&s.db)
-        .await?;
-    let rows = sqlx::query(&format!(
-        "SELECT {COLUMNS} FROM recordings ORDER BY id LIMIT ? OFFSET ?"
-    ))
-    .bind(limit)
-    .bind(offset)
-    .fetch_all(&s.db)
-    .await?;
-    Ok(Json(Page {
-        items: rows.iter().map(recording_row).collect::<ApiResult<_>>()?,
-        total,
-        limit,
-        offset,
-    }))
+    crate::serve::resources::page(
+        &s,
+        q.as_deref(),
+        "SELECT COUNT(*) FROM recordings",
+        &format!("SELECT {COLUMNS} FROM recordings ORDER BY id"),
+        recording_row,
+    )
+    .await
 }
 
 /// One recording's description.

@@ -29,7 +29,7 @@ pub async fn status(State(s): State<AppState>) -> Json<ServerStatus> {
 }
 
 /// Runs `count` and `select` (with `LIMIT ? OFFSET ?` appended) for one page.
-async fn page<T>(
+pub async fn page<T>(
     s: &AppState,
     raw: Option<&str>,
     count: &str,

@@ -1,0 +1,261 @@
+//! Identification procedures on a recording, shared by `piezolab identify` and the
+//! server's identification jobs: each takes the input and output columns, a fit
+//! window and options, and returns the model file with the fit's figures of merit.
+//!
+//! So far: P-I weights by least squares (000 §2.3.2, eq 3), optionally with the
+//! sensor offset fitted alongside or with the weights beyond the first kept ≥ 0.
+
+use std::ops::Range;
+
+use control::hysteresis::uniform_thresholds;
+use control::identify::{pi_least_squares, pi_least_squares_nonneg, pi_least_squares_offset};
+use control::model::{
+    DynamicsSpec, ExtensionSpec, HysteresisSpec, InputSpec, MODEL_FORMAT, Model, ModelFile,
+    OutputSpec,
+};
+use thiserror::Error;
+
+use crate::recording::Recording;
+
+/// Why an identification could not be done.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum IdentifyError {
+    /// An option is out of its range.
+    #[error("field `{field}`: {value} is not allowed (allowed: {allowed})")]
+    Option {
+        /// The option.
+        field: &'static str,
+        /// The value given.
+        value: String,
+        /// Its range.
+        allowed: String,
+    },
+    /// The numerics failed (e.g. the window's input does not excite every operator).
+    #[error("{0}")]
+    Fit(String),
+}
+
+/// The sensor offset removed before a hysteresis fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OutputOffset {
+    /// The mean of the window's first 50 samples (the stage at rest).
+    Auto,
+    /// This value, in the output unit.
+    Value(f64),
+    /// Fitted with the weights; written as an `output_offset` extension.
+    Fit,
+}
+
+impl std::str::FromStr for OutputOffset {
+    type Err = IdentifyError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "fit" => Ok(Self::Fit),
+            other => other
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .map(Self::Value)
+                .ok_or_else(|| IdentifyError::Option {
+                    field: "output_offset",
+                    value: format!("`{other}`"),
+                    allowed: "auto, fit or a finite number".to_owned(),
+                }),
+        }
+    }
+}
+
+/// What a P-I fit is asked for.
+#[derive(Debug, Clone)]
+pub struct HysteresisRequest {
+    /// Play operators (1-200), thresholds by 000 eq 5.
+    pub operators: usize,
+    /// The samples fitted; the samples after it validate the model.
+    pub window: Range<usize>,
+    /// The sensor offset.
+    pub output_offset: OutputOffset,
+    /// Keep every weight beyond the first ≥ 0 (a monotone, invertible model).
+    pub nonneg: bool,
+    /// Keep this model's dynamics and extensions and fit y / G(1).
+    pub base: Option<Model>,
+    /// Lowest safe input for the model file (default: the recording's minimum).
+    pub input_min: Option<f64>,
+    /// Highest safe input (default: the recording's maximum).
+    pub input_max: Option<f64>,
+    /// The input's unit.
+    pub input_unit: String,
+    /// The output's unit.
+    pub output_unit: String,
+}
+
+/// A P-I fit's model and figures of merit.
+#[derive(Debug, Clone)]
+pub struct HysteresisOutcome {
+    /// The model file.
+    pub file: ModelFile,
+    /// The offset removed from the output, output unit.
+    pub offset: f64,
+    /// RMSE on the window, % of the output range.
+    pub fit_rmse_pct: f64,
+    /// Largest error on the window, % of the output range.
+    pub fit_max_pct: f64,
+    /// RMSE of the prediction after the window, % of the output range (if any samples follow).
+    pub validation_rmse_pct: Option<f64>,
+}
+
+/// Checks an operator count.
+pub fn check_operators(n: usize) -> Result<(), IdentifyError> {
+    if !(1..=200).contains(&n) {
+        return Err(IdentifyError::Option {
+            field: "operators",
+            value: n.to_string(),
+            allowed: "1..=200".to_owned(),
+        });
+    }
+    Ok(())
+}
+
+/// A new model file's frame: format, rate, input range and units, static unit dynamics.
+pub fn new_model_file(sample_rate_hz: f64, input: InputSpec, output_unit: &str) -> ModelFile {
+    ModelFile {
+        format: MODEL_FORMAT.to_owned(),
+        sample_rate_hz,
+        input,
+        output: OutputSpec {
+            unit: output_unit.to_string(),
+        },
+        hysteresis: None,
+        // y(k) = w(k): one state that nothing reaches.
+        dynamics: DynamicsSpec::DiscreteStateSpace {
+            a: vec![vec![0.0]],
+            b: vec![0.0],
+            c: vec![0.0],
+            d: 1.0,
+        },
+        extensions: Vec::new(),
+    }
+}
+
+/// `max - min` of `v` (0 for an empty slice).
+pub fn range_of(v: &[f64]) -> f64 {
+    let (lo, hi) = v
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    if hi >= lo { hi - lo } else { 0.0 }
+}
+
+/// RMS of `a − b` as % of `b`'s range.
+pub fn rmse_pct(a: &[f64], b: &[f64]) -> f64 {
+    let e: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    100.0 * control::metrics::rmse(&e) / range_of(b)
+}
+
+/// P-I weights by least squares on `u[window] → y[window]` (000 §2.3.2).
+pub fn identify_hysteresis(
+    rec: &Recording,
+    u: &[f64],
+    y_raw: &[f64],
+    req: &HysteresisRequest,
+) -> Result<HysteresisOutcome, IdentifyError> {
+    check_operators(req.operators)?;
+    let win = req.window.clone();
+    if win.end > u.len() || win.end > y_raw.len() || win.len() < 2 {
+        return Err(IdentifyError::Option {
+            field: "window",
+            value: format!("{} .. {}", win.start, win.end),
+            allowed: format!("at least 2 of the recording's {} samples", u.len()),
+        });
+    }
+    let fit_offset = req.output_offset == OutputOffset::Fit;
+    if fit_offset && req.nonneg {
+        return Err(IdentifyError::Option {
+            field: "output_offset",
+            value: "fit".to_owned(),
+            allowed: "auto or a number when the weights are kept >= 0".to_owned(),
+        });
+    }
+    let off = match req.output_offset {
+        OutputOffset::Fit => 0.0,
+        OutputOffset::Value(v) => v,
+        OutputOffset::Auto => {
+            let head = &y_raw[win.start..win.start + win.len().min(50)];
+            head.iter().sum::<f64>() / head.len() as f64
+        }
+    };
+    let gain = match &req.base {
+        Some(m) => m.dynamics().dc_gain().map_err(|e| {
+            IdentifyError::Fit(format!("the base model's dynamics have no DC gain: {e}"))
+        })?,
+        None => 1.0,
+    };
+    let y: Vec<f64> = y_raw.iter().map(|v| (v - off) / gain).collect();
+    let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
+    let amplitude = uw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let r = uniform_thresholds(req.operators, amplitude)
+        .map_err(|e| IdentifyError::Fit(format!("thresholds: {e}")))?;
+    let (fit, fitted_offset) = if fit_offset {
+        let o =
+            pi_least_squares_offset(uw, yw, &r).map_err(|e| IdentifyError::Fit(e.to_string()))?;
+        (o.fit, o.offset)
+    } else if req.nonneg {
+        (
+            pi_least_squares_nonneg(uw, yw, &r, 1)
+                .map_err(|e| IdentifyError::Fit(e.to_string()))?,
+            0.0,
+        )
+    } else {
+        (
+            pi_least_squares(uw, yw, &r).map_err(|e| IdentifyError::Fit(e.to_string()))?,
+            0.0,
+        )
+    };
+    let off = off + fitted_offset * gain;
+    let validation_rmse_pct = (win.end < rec.len()).then(|| {
+        // The model runs on from the window's start; the rest of the record validates it.
+        let pred: Vec<f64> = fit
+            .model
+            .evaluate(&u[win.start..])
+            .iter()
+            .map(|w| w + fitted_offset)
+            .collect();
+        rmse_pct(&pred[win.len()..], &y[win.end..])
+    });
+    let input = InputSpec {
+        unit: req.input_unit.clone(),
+        min: req
+            .input_min
+            .unwrap_or_else(|| u.iter().copied().fold(f64::INFINITY, f64::min)),
+        max: req
+            .input_max
+            .unwrap_or_else(|| u.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+    };
+    let mut file = match &req.base {
+        Some(m) => {
+            let mut file = m.file().clone();
+            file.input = input;
+            file
+        }
+        None => new_model_file(rec.sample_rate_hz(), input, &req.output_unit),
+    };
+    file.hysteresis = Some(HysteresisSpec::PrandtlIshlinskii {
+        thresholds: fit.model.thresholds().to_vec(),
+        weights: fit.model.weights().to_vec(),
+    });
+    if fit_offset {
+        file.extensions
+            .retain(|e| !matches!(e, ExtensionSpec::OutputOffset { .. }));
+        file.extensions
+            .push(ExtensionSpec::OutputOffset { value: off });
+    }
+    Ok(HysteresisOutcome {
+        file,
+        offset: off,
+        fit_rmse_pct: fit.rmse_pct_of_range,
+        fit_max_pct: fit.max_pct_of_range,
+        validation_rmse_pct,
+    })
+}

@@ -1,0 +1,274 @@
+//! Background jobs: identification of a model from a stored recording. A job is
+//! checked when it is asked for (a bad request is refused at once and stores
+//! nothing), then runs off the async workers, reporting its progress in the `jobs`
+//! table; its result names the model it stored.
+
+use api::lab::{JobIn, JobOut, Page};
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::{Path, RawQuery, State};
+use axum::http::StatusCode;
+use control::model::Model;
+use serde_json::{Value, json};
+use sqlx::Row;
+use sqlx::sqlite::SqliteRow;
+
+use crate::identify::{HysteresisRequest, OutputOffset, check_operators, identify_hysteresis};
+use crate::serve::AppState;
+use crate::serve::body;
+use crate::serve::db::NOW;
+use crate::serve::error::{ApiError, ApiResult};
+use crate::serve::recordings;
+
+fn job_row(r: &SqliteRow) -> ApiResult<JobOut> {
+    let parse = |text: Option<String>| -> ApiResult<Option<Value>> {
+        text.map(|t| serde_json::from_str(&t).map_err(|e| ApiError::internal("reading a job", &e)))
+            .transpose()
+    };
+    Ok(JobOut {
+        id: r.try_get("id")?,
+        kind: r.try_get("kind")?,
+        status: r.try_get("status")?,
+        progress: r.try_get("progress")?,
+        request: parse(Some(r.try_get("request_json")?))?.unwrap_or(Value::Null),
+        result: parse(r.try_get("result_json")?)?,
+        error: r.try_get("error")?,
+        created_at: r.try_get("created_at")?,
+        finished_at: r.try_get("finished_at")?,
+    })
+}
+
+fn unprocessable(field: &str, error: String, allowed: impl Into<String>) -> ApiError {
+    ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, error, allowed)
+}
+
+/// Starts a job; answers 202 with the job, whose progress `GET /api/jobs/{id}` follows.
+#[utoipa::path(post, path = "/api/jobs", request_body = JobIn,
+    responses((status = 202, body = JobOut), (status = 400, body = api::lab::ErrorBody), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn create_job(
+    State(s): State<AppState>,
+    bytes: Bytes,
+) -> ApiResult<(StatusCode, Json<JobOut>)> {
+    let input: JobIn = body::json(&bytes)?;
+    let JobIn::IdentifyHysteresis {
+        recording_id,
+        name,
+        input: input_column,
+        output: output_column,
+        operators,
+        output_offset,
+        nonneg,
+        fit_from_s,
+        fit_to_s,
+        base_model_id,
+        stage_id,
+    } = input.clone();
+    let name = body::name("name", &name)?;
+    let operators = operators.unwrap_or(10);
+    check_operators(operators).map_err(|e| ApiError::invalid("", &e))?;
+    let offset: OutputOffset = output_offset
+        .as_deref()
+        .unwrap_or("auto")
+        .parse()
+        .map_err(|e| ApiError::invalid("", &e))?;
+    let rec = recordings::load(&s, recording_id).await.map_err(|e| {
+        if e.status == StatusCode::NOT_FOUND {
+            unprocessable(
+                "recording_id",
+                format!("field `recording_id`: no recording with id {recording_id}"),
+                "the id of a stored recording (GET /api/recordings)",
+            )
+        } else {
+            e
+        }
+    })?;
+    let column =
+        |field: &str, name: Option<String>, default: &str| -> ApiResult<(String, Vec<f64>)> {
+            let name = name.unwrap_or_else(|| default.to_owned());
+            let col = rec.column(&name).ok_or_else(|| {
+                let names: Vec<&str> = rec.columns().iter().map(|c| c.name()).collect();
+                unprocessable(
+                    field,
+                    format!("field `{field}`: the recording has no column `{name}`"),
+                    names.join(", "),
+                )
+            })?;
+            Ok((col.unit().to_owned(), col.values().to_vec()))
+        };
+    let (input_unit, u) = column("input", input_column, "u")?;
+    let (output_unit, y) = column("output", output_column, "y")?;
+    let n = rec.len();
+    let index = |t: Option<f64>, field: &str, default: usize| -> ApiResult<usize> {
+        match t {
+            None => Ok(default),
+            Some(t) if t.is_finite() => {
+                let k = ((t - rec.t0_s()) * rec.sample_rate_hz()).round();
+                Ok(k.clamp(0.0, n as f64) as usize)
+            }
+            Some(t) => Err(unprocessable(
+                field,
+                format!("field `{field}`: {t} is not allowed"),
+                "a finite time in s",
+            )),
+        }
+    };
+    let start = index(fit_from_s, "fit_from_s", 0)?;
+    let end = index(fit_to_s, "fit_to_s", n)?;
+    if end < start + 2 {
+        return Err(unprocessable(
+            "fit_to_s",
+            format!(
+                "fields `fit_from_s`/`fit_to_s`: the window holds {} samples",
+                end.saturating_sub(start)
+            ),
+            format!(
+                "a window of at least 2 samples within t = {} .. {} s",
+                rec.t0_s(),
+                rec.time_at_s(n - 1)
+            ),
+        ));
+    }
+    let base = match base_model_id {
+        Some(id) => {
+            let json: String = sqlx::query_scalar("SELECT model_json FROM models WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&s.db)
+                .await?
+                .ok_or_else(|| {
+                    unprocessable(
+                        "base_model_id",
+                        format!("field `base_model_id`: no model with id {id}"),
+                        "the id of a stored model",
+                    )
+                })?;
+            Some(
+                Model::from_json(&json)
+                    .map_err(|e| ApiError::internal("reading a stored model", &e))?,
+            )
+        }
+        None => None,
+    };
+    let req = HysteresisRequest {
+        operators,
+        window: start..end,
+        output_offset: offset,
+        nonneg,
+        base,
+        input_min: None,
+        input_max: None,
+        input_unit,
+        output_unit,
+    };
+    let request_json = serde_json::to_string(&input).unwrap_or_default();
+    let row = sqlx::query(&format!(
+        "INSERT INTO jobs (kind, status, progress, request_json, created_at) VALUES ('identify_hysteresis', 'queued', 0, ?, {NOW}) RETURNING *"
+    ))
+    .bind(request_json)
+    .fetch_one(&s.db)
+    .await?;
+    let job = job_row(&row)?;
+    let (pool, id) = (s.db.clone(), job.id);
+    tokio::spawn(async move {
+        let progress = |p: f64| {
+            let pool = pool.clone();
+            async move {
+                let _ =
+                    sqlx::query("UPDATE jobs SET status = 'running', progress = ? WHERE id = ?")
+                        .bind(p)
+                        .bind(id)
+                        .execute(&pool)
+                        .await;
+            }
+        };
+        progress(0.1).await;
+        let outcome =
+            tokio::task::spawn_blocking(move || identify_hysteresis(&rec, &u, &y, &req)).await;
+        progress(0.9).await;
+        let result = match outcome {
+            Ok(Ok(o)) => store_model(&pool, id, &name, stage_id, recording_id, o).await,
+            Ok(Err(e)) => Err(e.to_string()),
+            Err(e) => Err(format!("the fit stopped unexpectedly: {e}")),
+        };
+        let q = match &result {
+            Ok(_) => format!(
+                "UPDATE jobs SET status = 'done', progress = 1, result_json = ?, finished_at = {NOW} WHERE id = ?"
+            ),
+            Err(_) => format!(
+                "UPDATE jobs SET status = 'failed', error = ?, finished_at = {NOW} WHERE id = ?"
+            ),
+        };
+        let value = match result {
+            Ok(v) => v.to_string(),
+            Err(e) => e,
+        };
+        let _ = sqlx::query(&q).bind(value).bind(id).execute(&pool).await;
+    });
+    Ok((StatusCode::ACCEPTED, Json(job)))
+}
+
+/// Validates the fitted model and stores it with its provenance.
+async fn store_model(
+    pool: &sqlx::SqlitePool,
+    job_id: i64,
+    name: &str,
+    stage_id: Option<i64>,
+    recording_id: i64,
+    o: crate::identify::HysteresisOutcome,
+) -> Result<Value, String> {
+    let model =
+        Model::new(o.file).map_err(|e| format!("the fitted model does not validate: {e}"))?;
+    let figures = json!({
+        "fit_rmse_pct": o.fit_rmse_pct,
+        "fit_max_pct": o.fit_max_pct,
+        "validation_rmse_pct": o.validation_rmse_pct,
+        "output_offset": o.offset,
+    });
+    let provenance = json!({
+        "procedure": "identify hysteresis (P-I least squares, 000 §2.3.2)",
+        "recording_id": recording_id,
+        "job_id": job_id,
+        "figures": figures,
+    });
+    let model_id: i64 = sqlx::query_scalar(&format!(
+        "INSERT INTO models (stage_id, name, model_json, sample_rate_hz, provenance_json, created_at) VALUES (?, ?, ?, ?, ?, {NOW}) RETURNING id"
+    ))
+    .bind(stage_id)
+    .bind(name)
+    .bind(model.to_json())
+    .bind(model.sample_rate_hz())
+    .bind(provenance.to_string())
+    .fetch_one(pool)
+    .await
+    .map_err(|e| format!("storing the model: {e}"))?;
+    let mut result = figures;
+    result["model_id"] = json!(model_id);
+    Ok(result)
+}
+
+/// One job and its progress.
+#[utoipa::path(get, path = "/api/jobs/{id}", responses((status = 200, body = JobOut), (status = 404, body = api::lab::ErrorBody)))]
+pub async fn get_job(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<JobOut>> {
+    let row = sqlx::query("SELECT * FROM jobs WHERE id = ?")
+        .bind(id)
+        .fetch_optional(&s.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", id))?;
+    Ok(Json(job_row(&row)?))
+}
+
+/// Lists jobs.
+#[utoipa::path(get, path = "/api/jobs", params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query)),
+    responses((status = 200, body = Page<JobOut>)))]
+pub async fn list_jobs(
+    State(s): State<AppState>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Json<Page<JobOut>>> {
+    crate::serve::resources::page(
+        &s,
+        q.as_deref(),
+        "SELECT COUNT(*) FROM jobs",
+        "SELECT * FROM jobs ORDER BY id",
+        job_row,
+    )
+    .await
+}
