@@ -384,3 +384,31 @@ pub struct JobOut {
     /// RFC 3339 UTC.
     pub finished_at: Option<String>,
 }
+
+/// Changes a running run's gains at the next sample boundary (bumpless: the integral,
+/// the MPC's state and u(k−1) are kept). Give a stored configuration or a document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SwapIn {
+    /// A stored configuration.
+    #[serde(default)]
+    pub config_id: Option<i64>,
+    /// Or a `piezolab.controller/1` document.
+    #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
+    pub config: Option<Value>,
+}
+
+/// Something that happened during a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct RunEvent {
+    /// RFC 3339 UTC.
+    pub at: String,
+    /// `swap`, `stop` or `estop`.
+    pub kind: String,
+    /// For a swap, the new configuration.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub detail: Value,
+}

@@ -33,6 +33,9 @@ pub struct RunReport {
     pub delay_shifted: Option<DelayShifted>,
     /// Step metrics for a step reference.
     pub step: Option<Step>,
+    /// −3 dB closed-loop bandwidth from r to y, Hz, for a sweep or noise reference.
+    #[serde(default)]
+    pub bandwidth_hz: Option<f64>,
     /// Timing and counters of the loop.
     pub telemetry: LoopTelemetry,
     /// What the OS granted the loop thread.

@@ -41,8 +41,7 @@ fn finite(v: f64) -> Option<f64> {
 }
 
 impl RunMetrics {
-    /// The metrics a run report carries (every one but the bandwidth, which a report
-    /// does not measure); values that are not finite become `None`.
+    /// The metrics a run report carries; values that are not finite become `None`.
     pub fn from_report(report: &RunReport) -> Self {
         let t = report.tracking.as_ref();
         let d = report.delay_shifted.as_ref();
@@ -58,7 +57,7 @@ impl RunMetrics {
             settling_time_s: s.and_then(|s| s.settling_time_s).and_then(finite),
             overshoot_pct: s.and_then(|s| finite(s.overshoot_pct)),
             n_v: s.and_then(|s| finite(s.n_v)),
-            bandwidth_hz: None,
+            bandwidth_hz: report.bandwidth_hz.and_then(finite),
         }
     }
 

@@ -20,7 +20,7 @@ use realtime::{
 };
 use server::recording::csv::RowWriter;
 use server::recording::{Mapping, read_recording};
-use server::run_metrics::{delay_shifted, step, telemetry, tracking};
+use server::run_metrics::{bandwidth, delay_shifted, step, telemetry, tracking};
 use std::net::ToSocketAddrs;
 
 use crate::cli_common::read_model;
@@ -219,6 +219,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         tracking: tracking(&tracked),
         delay_shifted: delay_shifted(&reference, &tracked, ts_s),
         step: step(&reference, &tracked, ts_s),
+        bandwidth_hz: bandwidth(&reference, &tracked, ts_s),
         telemetry: telemetry(&links.telemetry, link),
         os: OsGrants {
             priority: os.priority,
@@ -407,6 +408,9 @@ fn print_text(r: &RunReport, unit: &str) {
             s.overshoot_pct,
             s.n_v
         );
+    }
+    if let Some(b) = r.bandwidth_hz {
+        say!("  -3 dB closed-loop bandwidth (H1 from r to y): {b:.1} Hz");
     }
     let l = &r.telemetry.lateness;
     let c = &r.telemetry.compute;

@@ -98,3 +98,28 @@ pub fn telemetry(t: &realtime::Telemetry, link: realtime::LinkCounters) -> LoopT
         link_malformed: link.malformed,
     }
 }
+
+/// The −3 dB closed-loop bandwidth from r to y (001 §4.3: H1 estimate with Hann
+/// segments of up to 8192 samples, 50 % overlap), for a sweep or noise reference.
+pub fn bandwidth(reference: &Reference, s: &[&Sample], ts_s: f64) -> Option<f64> {
+    if !matches!(reference, Reference::Sweep(_) | Reference::Noise(_)) {
+        return None;
+    }
+    // The first 0.1 s holds the loop's start from rest (001 lets the stage settle at
+    // the offset first); a transient is not a stationary response, so it is left out.
+    let skip = ((0.1 / ts_s).round() as usize).min(s.len());
+    let r: Vec<f64> = s[skip..].iter().map(|s| s.r).collect();
+    let y: Vec<f64> = s[skip..].iter().map(|s| s.y).collect();
+    // At least four or five segments, as many samples each as that allows.
+    let mut seg = 64usize;
+    while seg * 2 <= 8192 && seg * 2 * 9 / 2 <= r.len() {
+        seg *= 2;
+    }
+    if seg > r.len() {
+        return None;
+    }
+    let frf = control::metrics::h1_estimate(&r, &y, 1.0 / ts_s, seg).ok()?;
+    control::metrics::bandwidth_3db(&frf.freqs_hz, &frf.magnitude())
+        .ok()
+        .flatten()
+}

@@ -471,6 +471,66 @@ async fn stop_and_estop_end_a_run_and_keep_its_samples() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gains_change_during_a_run_and_the_change_is_logged() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let (s, run) = lab
+        .post(
+            "/api/runs",
+            &json!({"stage_id": stage, "model_id": model, "config_id": config,
+                    "reference": REFERENCE, "duration_s": 60.0}),
+        )
+        .await;
+    assert_eq!(s, 201, "{run}");
+    let id = run["id"].as_i64().unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let mut higher = example("mpc-i");
+    higher["controller"]["integral"]["ki"] = json!(800.0);
+    let (s, v) = lab
+        .post(
+            &format!("/api/runs/{id}/config"),
+            &json!({"config": higher}),
+        )
+        .await;
+    assert_eq!(s, 200, "{v}");
+    // Refused gains change nothing and the run goes on.
+    let mut bad = example("mpc-i");
+    bad["controller"]["nc"] = json!(9);
+    let (s, v) = lab
+        .post(&format!("/api/runs/{id}/config"), &json!({"config": bad}))
+        .await;
+    assert_eq!((s, field(&v)), (422, "config.nc"), "{v}");
+    let (s, v) = lab
+        .post(&format!("/api/runs/{id}/config"), &json!({}))
+        .await;
+    assert_eq!((s, field(&v)), (422, "config_id"), "{v}");
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let (s, ended) = lab.post(&format!("/api/runs/{id}/stop"), &json!({})).await;
+    assert_eq!(
+        (s, ended["status"].as_str()),
+        (200, Some("stopped")),
+        "{ended}"
+    );
+    let (s, events) = lab.get(&format!("/api/runs/{id}/events")).await;
+    assert_eq!(s, 200);
+    let kinds: Vec<&str> = events
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["swap", "stop"]);
+    assert_eq!(events[0]["detail"]["controller"]["integral"]["ki"], 800.0);
+    let (s, v) = lab
+        .post(
+            &format!("/api/runs/{id}/config"),
+            &json!({"config_id": config}),
+        )
+        .await;
+    assert_eq!(s, 409, "{v}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn recordings_upload_and_download_as_csv_json_and_mat() {
     let lab = Lab::start(false).await;
     let csv = "t,u,y\n0,0,0\n0.0002,1.5,0.1\n0.0004,3,0.4\n";
@@ -717,4 +777,72 @@ async fn an_identification_job_fits_a_stored_recording_and_stores_the_model() {
     assert_eq!(s, 200, "{model}");
     assert_eq!(model["provenance"]["recording_id"], rid);
     assert_eq!(model["model"]["hysteresis"]["kind"], "prandtl_ishlinskii");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_noise_run_measures_the_closed_loop_bandwidth() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("P-753", "yang2014-stage", "pi-hc").await;
+    let (s, run) = lab
+        .post(
+            "/api/runs",
+            &json!({"stage_id": stage, "model_id": model, "config_id": config,
+                    "reference": "noise:band_hz=3000,rms_um=0.5,seed=1,offset_um=10", "duration_s": 2.0}),
+        )
+        .await;
+    assert_eq!(s, 201, "{run}");
+    let id = run["id"].as_i64().unwrap();
+    let run = lab.wait_run(id).await;
+    let b = run["metrics"]["bandwidth_hz"].as_f64().unwrap();
+    // `piezolab reproduce yang2014` measures 91.42 Hz for 001's PI+HC (Kp 0.7,
+    // Ki 1000) by the same procedure on a 4 s record, and its linear closed loop has
+    // 93.45 Hz (001 §4.3 publishes 102 Hz); 8192-sample segments resolve 2.4 Hz bins.
+    assert!((b - 91.42).abs() < 2.5, "{b} Hz");
+    assert!((b - 93.45).abs() < 0.05 * 93.45, "{b} Hz");
+    let (s, table) = lab.get(&format!("/api/comparison?runs={id}")).await;
+    assert_eq!(s, 200);
+    assert!(
+        table["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r["key"] == "bandwidth_hz"),
+        "{table}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_graceful_shutdown_stops_the_run_and_keeps_every_sample() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let (s, run) = lab
+        .post(
+            "/api/runs",
+            &json!({"stage_id": stage, "model_id": model, "config_id": config,
+                    "reference": REFERENCE, "duration_s": 60.0}),
+        )
+        .await;
+    assert_eq!(s, 201, "{run}");
+    let id = run["id"].as_i64().unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+    let dir = lab.shutdown().await;
+    let lab = Lab::start_in(dir, false).await;
+    let (s, run) = lab.get(&format!("/api/runs/{id}")).await;
+    assert_eq!(s, 200);
+    assert_eq!(run["status"], "stopped", "{run}");
+    let n = run["samples"].as_i64().unwrap();
+    assert!(n > 1000, "{run}");
+    let csv = lab
+        .http
+        .get(lab.url(&format!("/api/runs/{id}/recording")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(csv.lines().count() as i64, n + 1);
+    // The ramp to the safe output is in the recording: the last command is 0 V.
+    let last = csv.lines().last().unwrap();
+    assert_eq!(last.split(',').nth(2), Some("0.0"), "{last}");
 }

@@ -385,6 +385,7 @@ fn metrics_come_from_a_run_report() {
             overshoot_pct: 4.5,
             n_v: 0.5,
         }),
+        bandwidth_hz: Some(f64::INFINITY),
         telemetry: LoopTelemetry {
             lateness: q,
             compute: q,

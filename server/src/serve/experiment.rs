@@ -37,12 +37,14 @@ const STATUS_EVERY: Duration = Duration::from_millis(250);
 const LIVE_BACKLOG: usize = 64;
 
 /// What an operator asks of a running run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug)]
 pub enum RunCommand {
     /// Ramp the output to the safe value at the slew limit, then end.
     Stop,
     /// Jump the output to the safe value now.
     EStop,
+    /// Take over these gains at the next sample boundary, keeping the state.
+    Swap(Box<ConfiguredController>),
 }
 
 /// A run going on now, as the handlers see it.
@@ -257,6 +259,7 @@ impl Recorder {
                 let c = match cmd {
                     RunCommand::Stop => Command::Stop,
                     RunCommand::EStop => Command::EStop,
+                    RunCommand::Swap(new) => Command::Swap(new),
                 };
                 // A full command ring means 64 commands are already waiting; the
                 // next one would change nothing.
@@ -316,6 +319,7 @@ impl Recorder {
             tracking: run_metrics::tracking(&tracked),
             delay_shifted: run_metrics::delay_shifted(&self.reference, &tracked, self.ts_s),
             step: run_metrics::step(&self.reference, &tracked, self.ts_s),
+            bandwidth_hz: run_metrics::bandwidth(&self.reference, &tracked, self.ts_s),
             telemetry: run_metrics::telemetry(&self.links.telemetry, link),
             os: OsGrants {
                 priority: os.priority,
@@ -503,26 +507,25 @@ async fn finish(
     .bind(run_id)
     .execute(&mut *tx)
     .await?;
-    let t = report.tracking;
-    let d = report.delay_shifted;
-    let s = report.step;
+    let m = api::table::RunMetrics::from_report(report);
     let finite = |v: f64| v.is_finite().then_some(v);
     sqlx::query(
         "INSERT INTO run_metrics (run_id, rmse_um, maxe_um, rmse_pct, maxe_pct, j_m_um, j_e_um, \
          rise_time_s, settling_time_s, overshoot_pct, n_v, bandwidth_hz, lateness_p999_us, missed_deadlines) \
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, NULL, ?, ?)",
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(run_id)
-    .bind(t.and_then(|t| finite(t.rmse)))
-    .bind(t.and_then(|t| finite(t.maxe)))
-    .bind(t.and_then(|t| finite(t.rmse_pct)))
-    .bind(t.and_then(|t| finite(t.maxe_pct)))
-    .bind(d.and_then(|d| finite(d.j_m)))
-    .bind(d.and_then(|d| finite(d.j_e)))
-    .bind(s.and_then(|s| s.rise_time_s))
-    .bind(s.and_then(|s| s.settling_time_s))
-    .bind(s.and_then(|s| finite(s.overshoot_pct)))
-    .bind(s.and_then(|s| finite(s.n_v)))
+    .bind(m.rmse_um)
+    .bind(m.maxe_um)
+    .bind(m.rmse_pct)
+    .bind(m.maxe_pct)
+    .bind(m.j_m_um)
+    .bind(m.j_e_um)
+    .bind(m.rise_time_s)
+    .bind(m.settling_time_s)
+    .bind(m.overshoot_pct)
+    .bind(m.n_v)
+    .bind(m.bandwidth_hz)
     .bind(finite(report.telemetry.lateness.p999_us))
     .bind(report.telemetry.missed_deadlines as i64)
     .execute(&mut *tx)

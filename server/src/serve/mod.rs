@@ -107,6 +107,8 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .route("/runs/{id}", get(runs::get_run).delete(runs::delete_run))
         .route("/runs/{id}/stop", post(runs::stop_run))
         .route("/runs/{id}/estop", post(runs::estop_run))
+        .route("/runs/{id}/config", post(runs::swap_config))
+        .route("/runs/{id}/events", get(runs::run_events))
         .route("/runs/{id}/report", get(runs::get_report))
         .route("/runs/{id}/recording", get(runs::download_recording))
         .route("/runs/{id}/live", get(live::live))

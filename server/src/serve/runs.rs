@@ -394,16 +394,111 @@ fn prepare(
     })
 }
 
+fn not_running(id: i64, status: &str) -> ApiError {
+    ApiError::new(
+        StatusCode::CONFLICT,
+        format!("run {id} is not running (status: {status})"),
+    )
+}
+
+/// Notes an event of run `id`.
+async fn log_event(s: &AppState, id: i64, kind: &str, detail: &str) -> ApiResult<()> {
+    sqlx::query(&format!(
+        "INSERT INTO run_events (run_id, at, kind, detail_json) VALUES (?, {NOW}, ?, ?)"
+    ))
+    .bind(id)
+    .bind(kind)
+    .bind(detail)
+    .execute(&s.db)
+    .await?;
+    Ok(())
+}
+
 async fn command(s: &AppState, id: i64, cmd: RunCommand) -> ApiResult<Json<RunOut>> {
     let run = fetch_run(s, id).await?;
+    let kind = if matches!(cmd, RunCommand::Stop) {
+        "stop"
+    } else {
+        "estop"
+    };
     if !s.runs.command(id, cmd) {
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            format!("run {id} is not running (status: {})", run.status),
-        ));
+        return Err(not_running(id, &run.status));
     }
+    log_event(s, id, kind, "{}").await?;
     s.runs.wait(id).await;
     Ok(Json(fetch_run(s, id).await?))
+}
+
+/// Changes a running run's gains at the next sample boundary, bumplessly (the
+/// integral, the MPC's state and u(k−1), the shaper and predictor states are kept).
+#[utoipa::path(post, path = "/api/runs/{id}/config", request_body = api::lab::SwapIn,
+    responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn swap_config(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+    bytes: Bytes,
+) -> ApiResult<Json<RunOut>> {
+    let input: api::lab::SwapIn = body::json(&bytes)?;
+    let text = match (input.config_id, &input.config) {
+        (Some(cid), None) => {
+            stored_json(
+                &s,
+                "SELECT config_json FROM configs WHERE id = ?",
+                cid,
+                "config_id",
+                "config",
+            )
+            .await?
+        }
+        (None, Some(doc)) => doc.to_string(),
+        _ => {
+            return Err(unprocessable(
+                "config_id",
+                "give `config_id` or `config`, one of them".to_owned(),
+                "{\"config_id\": N} or {\"config\": {...}}",
+            ));
+        }
+    };
+    let config = ControllerConfig::from_json(&text).map_err(|e| ApiError::invalid("config", &e))?;
+    let model_json: String = sqlx::query_scalar("SELECT model_json FROM runs WHERE id = ?")
+        .bind(id)
+        .fetch_optional(&s.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("run", id))?;
+    let model = Model::from_json(&model_json)
+        .map_err(|e| ApiError::internal("reading a run's model", &e))?;
+    let controller = config
+        .build(&model)
+        .map_err(|e| ApiError::invalid("config", &e))?;
+    let run = fetch_run(&s, id).await?;
+    if !s.runs.command(id, RunCommand::Swap(Box::new(controller))) {
+        return Err(not_running(id, &run.status));
+    }
+    log_event(&s, id, "swap", &config.to_json()).await?;
+    Ok(Json(run))
+}
+
+/// What happened during a run: gain changes, stop and e-stop requests.
+#[utoipa::path(get, path = "/api/runs/{id}/events", responses((status = 200, body = Vec<api::lab::RunEvent>), (status = 404, body = api::lab::ErrorBody)))]
+pub async fn run_events(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<Json<Vec<api::lab::RunEvent>>> {
+    fetch_run(&s, id).await?;
+    let rows: Vec<(String, String, String)> =
+        sqlx::query_as("SELECT at, kind, detail_json FROM run_events WHERE run_id = ? ORDER BY id")
+            .bind(id)
+            .fetch_all(&s.db)
+            .await?;
+    Ok(Json(
+        rows.into_iter()
+            .map(|(at, kind, detail)| api::lab::RunEvent {
+                at,
+                kind,
+                detail: serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null),
+            })
+            .collect(),
+    ))
 }
 
 /// Stops a run: the output ramps to the safe value; answers once the run is stored.
