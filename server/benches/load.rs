@@ -4,8 +4,9 @@
 //! 1. REST: 100 concurrent clients for `PIEZOLAB_LOAD_S` seconds (default 30), each
 //!    looping over a list, a single item and a small create; latency p50/p99/max.
 //! 2. Loop: a 20 kHz simulated run of `PIEZOLAB_RUN_S` seconds (default 20) with no
-//!    WebSocket client, then the same run with 10 clients on its live stream; the
-//!    loop's lateness p99.9 and missed deadlines of each, side by side.
+//!    WebSocket client, then the same run with 10 clients on its live stream, then
+//!    again without; the loop's lateness p99.9 and missed deadlines of each, side by
+//!    side. The loop asks for SCHED_FIFO 80 on CPU 1 with locked memory.
 //!
 //! `cargo bench -p server --bench load`
 
@@ -111,6 +112,10 @@ async fn loop_run(
         .await
         .unwrap();
     let t = &report["telemetry"];
+    println!(
+        "  (run {id}: OS granted: {}; {})",
+        report["os"]["priority"], report["os"]["affinity"]
+    );
     (
         t["lateness"]["p999_us"].as_f64().unwrap(),
         t["missed_deadlines"].as_u64().unwrap(),
@@ -133,6 +138,11 @@ async fn main() {
         data_dir: dir.path().to_owned(),
         static_dir: dir.path().join("static"),
         require_token: false,
+        rt: realtime::RtRequest {
+            priority: Some(80),
+            cpu: Some(1),
+            lock_memory: true,
+        },
     };
     let running = bind(&config).await.unwrap();
     let base = format!("http://{}", running.addr);
@@ -217,7 +227,7 @@ async fn main() {
     );
 
     // 2. The loop, without and with WebSocket clients.
-    for clients in [0usize, 10] {
+    for clients in [0usize, 10, 0] {
         let (p999, missed, frames, skipped) = loop_run(&http, &base, ids, run_s, clients).await;
         println!(
             "20 kHz run of {run_s} s with {clients:2} WebSocket clients: lateness p99.9 {p999:.1} µs, missed deadlines {missed}; frames received {frames}, skipped {skipped}"

@@ -23,6 +23,15 @@ pub struct ServeArgs {
     /// Ask for a bearer token even on loopback.
     #[arg(long)]
     require_token: bool,
+    /// Run each loop thread at SCHED_FIFO with this priority (1..=99).
+    #[arg(long)]
+    rt_priority: Option<i32>,
+    /// Pin each loop thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Lock the process's memory (no page faults in the loop).
+    #[arg(long)]
+    lock_memory: bool,
 }
 
 /// Runs the server until Ctrl-C or SIGTERM; running loops are stopped safely first.
@@ -34,6 +43,11 @@ pub fn run(a: &ServeArgs) -> Result<()> {
             data_dir: a.data.clone(),
             static_dir: a.static_dir.clone(),
             require_token: a.require_token,
+            rt: realtime::RtRequest {
+                priority: a.rt_priority,
+                cpu: a.cpu,
+                lock_memory: a.lock_memory,
+            },
         };
         let running = bind(&config).await?;
         say!(

@@ -54,6 +54,8 @@ pub struct ServeConfig {
     pub static_dir: PathBuf,
     /// Ask for a bearer token even on loopback (as on any other address).
     pub require_token: bool,
+    /// Real-time priority, CPU and memory locking asked for every loop thread.
+    pub rt: realtime::RtRequest,
 }
 
 /// What every handler shares.
@@ -67,6 +69,8 @@ pub struct AppState {
     pub token_required: bool,
     /// The front-end bundle's folder.
     pub static_dir: PathBuf,
+    /// What every loop thread asks of the OS.
+    pub rt: realtime::RtRequest,
 }
 
 /// The whole application: API, share pages and static files.
@@ -203,6 +207,7 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
         runs: runs.clone(),
         token_required,
         static_dir: config.static_dir.clone(),
+        rt: config.rt,
     };
     Ok(Running {
         addr,

@@ -235,7 +235,8 @@ pub async fn start_run(
         return Err(busy_error(input.stage_id, busy));
     }
     let backend_text = input.backend.clone().unwrap_or_else(|| "sim".to_owned());
-    let prepared = prepare(&input, &backend_text, &model, &config, reference)?;
+    let mut prepared = prepare(&input, &backend_text, &model, &config, reference)?;
+    prepared.options.rt = s.rt;
 
     let row = sqlx::query(&format!(
         "INSERT INTO runs (stage_id, model_id, config_id, label, model_json, config_json, reference, \

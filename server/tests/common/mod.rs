@@ -34,6 +34,7 @@ impl Lab {
             data_dir: dir.path().to_owned(),
             static_dir: dir.path().join("static"),
             require_token,
+            rt: realtime::RtRequest::default(),
         };
         let running = bind(&config).await.expect("the server binds");
         let base = format!("http://{}", running.addr);
