@@ -846,3 +846,101 @@ async fn a_graceful_shutdown_stops_the_run_and_keeps_every_sample() {
     let last = csv.lines().last().unwrap();
     assert_eq!(last.split(',').nth(2), Some("0.0"), "{last}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn models_configs_and_recordings_are_replaced_listed_and_deleted() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "mpc").await;
+    // A configuration's gains are replaced, validated like a new one.
+    let mut c = example("mpc");
+    c["controller"]["np"] = json!(6);
+    let r = lab
+        .http
+        .put(lab.url(&format!("/api/configs/{config}")))
+        .json(&json!({"name": "mpc np 6", "config": c}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let (_, got) = lab.get(&format!("/api/configs/{config}")).await;
+    assert_eq!(got["config"]["controller"]["np"], 6);
+    assert_eq!(got["kind"], "mpc");
+    c["controller"]["np"] = json!(0);
+    let r = lab
+        .http
+        .put(lab.url(&format!("/api/configs/{config}")))
+        .json(&json!({"name": "bad", "config": c}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 422);
+    let (_, got) = lab.get(&format!("/api/configs/{config}")).await;
+    assert_eq!(got["name"], "mpc np 6", "a refused update changes nothing");
+    // Lists filter and page.
+    let (s, runs) = lab
+        .get(&format!("/api/runs?stage_id={stage}&status=running"))
+        .await;
+    assert_eq!((s, runs["total"].as_i64()), (200, Some(0)));
+    let (s, v) = lab.get("/api/runs?stage_id=abc").await;
+    assert_eq!(s, 400, "{v}");
+    let (s, jobs) = lab.get("/api/jobs").await;
+    assert_eq!((s, jobs["total"].as_i64()), (200, Some(0)));
+    // A stage with runs cannot be deleted; models and configs can (runs keep their copies).
+    let (s, run) = lab
+        .post(
+            "/api/runs",
+            &json!({"stage_id": stage, "model_id": model, "config_id": config,
+                    "reference": REFERENCE, "duration_s": 0.1}),
+        )
+        .await;
+    assert_eq!(s, 201, "{run}");
+    let run_id = run["id"].as_i64().unwrap();
+    lab.wait_run(run_id).await;
+    let delete = |path: String| lab.http.delete(lab.url(&path)).send();
+    assert_eq!(
+        delete(format!("/api/stages/{stage}"))
+            .await
+            .unwrap()
+            .status(),
+        409
+    );
+    assert_eq!(
+        delete(format!("/api/models/{model}"))
+            .await
+            .unwrap()
+            .status(),
+        204
+    );
+    assert_eq!(
+        delete(format!("/api/configs/{config}"))
+            .await
+            .unwrap()
+            .status(),
+        204
+    );
+    assert_eq!(
+        delete(format!("/api/models/{model}"))
+            .await
+            .unwrap()
+            .status(),
+        404
+    );
+    let (s, run) = lab.get(&format!("/api/runs/{run_id}")).await;
+    assert_eq!(s, 200);
+    assert!(
+        run["model_id"].is_null() && run["config_id"].is_null(),
+        "{run}"
+    );
+    let (s, rec) = lab
+        .post_raw(
+            "/api/recordings?name=r&format=csv&sample_rate_hz=5000&input=u&output=y",
+            b"u,y\n0,0\n1,0.5\n2,1.5\n".to_vec(),
+        )
+        .await;
+    assert_eq!(s, 201, "{rec}");
+    let path = format!("/api/recordings/{}", rec["id"]);
+    let (s, got) = lab.get(&path).await;
+    assert_eq!((s, got["n_samples"].as_i64()), (200, Some(3)));
+    assert_eq!(delete(path.clone()).await.unwrap().status(), 204);
+    assert_eq!(lab.get(&path).await.0, 404);
+}
