@@ -143,6 +143,7 @@ async fn main() {
             cpu: Some(1),
             lock_memory: true,
         },
+        seed_examples: false,
     };
     let running = bind(&config).await.unwrap();
     let base = format!("http://{}", running.addr);

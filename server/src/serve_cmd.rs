@@ -32,6 +32,9 @@ pub struct ServeArgs {
     /// Lock the process's memory (no page faults in the loop).
     #[arg(long)]
     lock_memory: bool,
+    /// Do not store the papers' two simulated stages in a new database.
+    #[arg(long)]
+    no_examples: bool,
 }
 
 /// Runs the server until Ctrl-C or SIGTERM; running loops are stopped safely first.
@@ -43,6 +46,7 @@ pub fn run(a: &ServeArgs) -> Result<()> {
             data_dir: a.data.clone(),
             static_dir: a.static_dir.clone(),
             require_token: a.require_token,
+            seed_examples: !a.no_examples,
             rt: realtime::RtRequest {
                 priority: a.rt_priority,
                 cpu: a.cpu,

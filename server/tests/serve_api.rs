@@ -944,3 +944,42 @@ async fn models_configs_and_recordings_are_replaced_listed_and_deleted() {
     assert_eq!(delete(path.clone()).await.unwrap().status(), 204);
     assert_eq!(lab.get(&path).await.0, 404);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_new_database_holds_the_papers_simulated_stages_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let pool = server::serve::db::open(dir.path()).await.unwrap();
+    assert!(server::serve::db::seed(&pool).await.unwrap());
+    assert!(!server::serve::db::seed(&pool).await.unwrap(), "only once");
+    drop(pool);
+    let lab = common::Lab::start_in(dir, false).await;
+    let (_, models) = lab.get("/api/models").await;
+    assert_eq!(models["total"], 2);
+    let rates: Vec<f64> = models["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["sample_rate_hz"].as_f64().unwrap())
+        .collect();
+    assert_eq!(rates, [5000.0, 20000.0]);
+    let (_, stages) = lab.get("/api/stages").await;
+    assert_eq!(stages["total"], 2);
+    let (s, v) = lab
+        .post(
+            "/api/configs/validate",
+            &json!({"name": "x", "config": example("ff-mpc-i")}),
+        )
+        .await;
+    assert_eq!((s, v["kind"].as_str()), (200, Some("mpc")), "{v}");
+    let mut bad = example("ff-mpc-i");
+    bad["controller"]["nc"] = json!(6);
+    let (s, v) = lab
+        .post(
+            "/api/configs/validate",
+            &json!({"name": "x", "config": bad}),
+        )
+        .await;
+    assert_eq!((s, field(&v)), (422, "config.nc"), "{v}");
+    let (_, configs) = lab.get("/api/configs").await;
+    assert_eq!(configs["total"], 0, "validation stores nothing");
+}

@@ -49,3 +49,57 @@ pub async fn mark_interrupted(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
     sqlx::query(&jobs).execute(pool).await?;
     Ok(done.rows_affected())
 }
+
+/// On a new database, the two simulated stages of the papers with their models, so
+/// that the dashboard can run an experiment at once; returns whether it seeded.
+pub async fn seed(pool: &SqlitePool) -> Result<bool, sqlx::Error> {
+    let stages: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM stages")
+        .fetch_one(pool)
+        .await?;
+    let models: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM models")
+        .fetch_one(pool)
+        .await?;
+    if stages + models > 0 {
+        return Ok(false);
+    }
+    let seeds = [
+        (
+            "Simulated stage of 000 (5 kHz)",
+            "000 (Ming et al. 2018): Table 1's P-I and the repaired eq 4 plant, sensor in V (10 um/V)",
+            "000 stage",
+            include_str!("../../../examples/ming2018-stage.json"),
+        ),
+        (
+            "Simulated stage of 001 (20 kHz)",
+            "001 (Yang et al. 2014): the P-I of the reproduction and P_m(s) of eq 19",
+            "001 stage",
+            include_str!("../../../examples/yang2014-stage.json"),
+        ),
+    ];
+    let mut tx = pool.begin().await?;
+    for (stage, description, model, json) in seeds {
+        let stage_id: i64 = sqlx::query_scalar(&format!(
+            "INSERT INTO stages (name, description, created_at) VALUES (?, ?, {NOW}) RETURNING id"
+        ))
+        .bind(stage)
+        .bind(description)
+        .fetch_one(&mut *tx)
+        .await?;
+        let rate: f64 = serde_json::from_str::<serde_json::Value>(json)
+            .ok()
+            .and_then(|v| v["sample_rate_hz"].as_f64())
+            .unwrap_or(0.0);
+        sqlx::query(&format!(
+            "INSERT INTO models (stage_id, name, model_json, sample_rate_hz, provenance_json, created_at) \
+             VALUES (?, ?, ?, ?, '{{\"source\": \"examples (the reproductions)\"}}', {NOW})"
+        ))
+        .bind(stage_id)
+        .bind(model)
+        .bind(json)
+        .bind(rate)
+        .execute(&mut *tx)
+        .await?;
+    }
+    tx.commit().await?;
+    Ok(true)
+}

@@ -56,6 +56,8 @@ pub struct ServeConfig {
     pub require_token: bool,
     /// Real-time priority, CPU and memory locking asked for every loop thread.
     pub rt: realtime::RtRequest,
+    /// On a new database, store the papers' two simulated stages and their models.
+    pub seed_examples: bool,
 }
 
 /// What every handler shares.
@@ -100,6 +102,10 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .route(
             "/configs",
             get(resources::list_configs).post(resources::create_config),
+        )
+        .route(
+            "/configs/validate",
+            post(resources::validate_config_handler),
         )
         .route(
             "/configs/{id}",
@@ -196,6 +202,9 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
     let interrupted = db::mark_interrupted(&db)
         .await
         .context("marking interrupted runs")?;
+    if config.seed_examples {
+        db::seed(&db).await.context("storing the example stages")?;
+    }
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
         .with_context(|| format!("listening on {}", config.addr))?;

@@ -14,7 +14,7 @@ use crate::serve::{compare, jobs, live, plots, recordings, resources, runs, shar
         resources::status,
         resources::list_stages, resources::create_stage, resources::get_stage, resources::update_stage, resources::delete_stage,
         resources::list_models, resources::create_model, resources::get_model, resources::delete_model,
-        resources::list_configs, resources::create_config, resources::get_config, resources::update_config, resources::delete_config,
+        resources::list_configs, resources::create_config, resources::validate_config_handler, resources::get_config, resources::update_config, resources::delete_config,
         runs::list_runs, runs::start_run, runs::get_run, runs::delete_run, runs::stop_run, runs::estop_run, runs::swap_config, runs::run_events, runs::get_report,
         runs::download_recording, live::live, compare::comparison,
         plots::run_plot_handler, plots::model_bode, plots::shared_plot,

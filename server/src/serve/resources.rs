@@ -339,6 +339,18 @@ pub async fn create_config(
     Ok((StatusCode::CREATED, Json(config_row(&row)?)))
 }
 
+/// Checks a controller document without storing it (the dashboard's validation as
+/// the user types): 200 with the canonical document, or 422 naming the field.
+#[utoipa::path(post, path = "/api/configs/validate", request_body = ConfigIn,
+    responses((status = 200, body = Object), (status = 400, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn validate_config_handler(bytes: Bytes) -> ApiResult<Json<Value>> {
+    let input: ConfigIn = body::json(&bytes)?;
+    let (_, kind, json) = validate_config(&input)?;
+    let config: Value = serde_json::from_str(&json)
+        .map_err(|e| ApiError::internal("re-reading a configuration", &e))?;
+    Ok(Json(serde_json::json!({"kind": kind, "config": config})))
+}
+
 /// One controller configuration.
 #[utoipa::path(get, path = "/api/configs/{id}", responses((status = 200, body = ConfigOut), (status = 404, body = api::lab::ErrorBody)))]
 pub async fn get_config(

@@ -35,6 +35,7 @@ impl Lab {
             static_dir: dir.path().join("static"),
             require_token,
             rt: realtime::RtRequest::default(),
+            seed_examples: false,
         };
         let running = bind(&config).await.expect("the server binds");
         let base = format!("http://{}", running.addr);
