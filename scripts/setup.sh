@@ -19,3 +19,10 @@ if ! python3 -c "import requests" 2>/dev/null; then
   echo "setup: installing the Python package requests"
   python3 -m pip install --quiet requests || python3 -m pip install --quiet --break-system-packages requests
 fi
+
+# The dashboard's browser test drives Debian's Chromium through chromedriver.
+if ! command -v chromedriver >/dev/null 2>&1 || ! [ -x /usr/bin/chromium ]; then
+  echo "setup: installing chromium and chromium-driver (Debian packages)"
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null
+fi

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, the wasm32 build of `control` and `api`, every
-# test, and examples/client.py against a live server.
+# test (the dashboard's in headless Chromium), and examples/client.py against a live
+# server.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -11,6 +12,10 @@ echo "== cargo clippy"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== control and api build for wasm32-unknown-unknown"
 cargo build -p control -p api --target wasm32-unknown-unknown --locked
+echo "== clippy of the dashboard for wasm32-unknown-unknown"
+cargo clippy -p frontend --target wasm32-unknown-unknown --locked -- -D warnings
+echo "== the dashboard bundle (static/pkg), for the browser test"
+./scripts/build-frontend.sh
 echo "== cargo test"
 cargo test --workspace --locked
 echo "== examples/client.py against a live server"

@@ -14,3 +14,6 @@
 //! ```
 
 pub mod plot;
+
+#[cfg(target_arch = "wasm32")]
+mod app;

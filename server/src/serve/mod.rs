@@ -162,12 +162,17 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .with_state(state)
 }
 
-/// `/`: the dashboard's `index.html` when the bundle is built, else a page that
-/// says so and points to the API.
+/// `/`: the dashboard's `index.html` when its bundle is built, else a page that says
+/// so and points to the API.
 async fn landing(
     axum::extract::State(s): axum::extract::State<AppState>,
 ) -> axum::response::Html<String> {
-    if let Ok(index) = tokio::fs::read_to_string(s.static_dir.join("index.html")).await {
+    // The page is the dashboard only once its bundle is built (scripts/build-frontend.sh).
+    if tokio::fs::metadata(s.static_dir.join("pkg/frontend_bg.wasm"))
+        .await
+        .is_ok()
+        && let Ok(index) = tokio::fs::read_to_string(s.static_dir.join("index.html")).await
+    {
         return axum::response::Html(index);
     }
     axum::response::Html(format!(

@@ -93,10 +93,12 @@ pub async fn fetch_run(s: &AppState, id: i64) -> ApiResult<RunOut> {
     run_row(&row)
 }
 
+// (No `#[serde(flatten)]` of `PageQuery`: through a flattened map every query value
+// arrives as text, and `limit=500` would be refused as "not an i64".)
 #[derive(Debug, Deserialize)]
 struct RunFilter {
-    #[serde(flatten)]
-    page: PageQuery,
+    limit: Option<i64>,
+    offset: Option<i64>,
     stage_id: Option<i64>,
     status: Option<String>,
 }
@@ -110,7 +112,11 @@ pub async fn list_runs(
     RawQuery(q): RawQuery,
 ) -> ApiResult<Json<Page<RunOut>>> {
     let f: RunFilter = body::query(q.as_deref())?;
-    let (limit, offset) = f.page.checked()?;
+    let (limit, offset) = PageQuery {
+        limit: f.limit,
+        offset: f.offset,
+    }
+    .checked()?;
     let filter = "WHERE (?1 IS NULL OR runs.stage_id = ?1) AND (?2 IS NULL OR runs.status = ?2)";
     let total: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM runs {filter}"))
         .bind(f.stage_id)

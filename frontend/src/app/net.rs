@@ -1,0 +1,113 @@
+//! The dashboard's calls to the server: JSON over `fetch`, and the live WebSocket.
+
+use serde_json::Value;
+use wasm_bindgen::JsCast;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen_futures::JsFuture;
+use web_sys::{Request, RequestInit, Response};
+
+/// An answer: the HTTP status and the JSON body (`Null` if the body is not JSON).
+#[derive(Debug, Clone)]
+pub struct Answer {
+    /// HTTP status.
+    pub status: u16,
+    /// The body.
+    pub body: Value,
+}
+
+impl Answer {
+    /// Whether the status is 2xx.
+    pub fn ok(&self) -> bool {
+        (200..300).contains(&self.status)
+    }
+
+    /// The server's error message, with the field and what it allows.
+    pub fn error(&self) -> String {
+        let e = self.body["error"].as_str().unwrap_or("the server refused");
+        match self.body["allowed"].as_str() {
+            Some(a) => format!("{e} (allowed: {a})"),
+            None => e.to_owned(),
+        }
+    }
+
+    /// The field the server's error names, if any.
+    pub fn field(&self) -> Option<String> {
+        self.body["field"].as_str().map(str::to_owned)
+    }
+}
+
+fn js_err(e: JsValue) -> String {
+    e.as_string().unwrap_or_else(|| format!("{e:?}"))
+}
+
+/// `method url` with an optional JSON body.
+pub async fn call(method: &str, url: &str, body: Option<&Value>) -> Result<Answer, String> {
+    let opts = RequestInit::new();
+    opts.set_method(method);
+    if let Some(b) = body {
+        opts.set_body(&JsValue::from_str(&b.to_string()));
+    }
+    let req = Request::new_with_str_and_init(url, &opts).map_err(js_err)?;
+    if body.is_some() {
+        req.headers()
+            .set("content-type", "application/json")
+            .map_err(js_err)?;
+    }
+    let window = web_sys::window().ok_or("no window")?;
+    let resp: Response = JsFuture::from(window.fetch_with_request(&req))
+        .await
+        .map_err(js_err)?
+        .dyn_into()
+        .map_err(js_err)?;
+    let text = JsFuture::from(resp.text().map_err(js_err)?)
+        .await
+        .map_err(js_err)?
+        .as_string()
+        .unwrap_or_default();
+    Ok(Answer {
+        status: resp.status(),
+        body: serde_json::from_str(&text).unwrap_or(Value::Null),
+    })
+}
+
+/// GET `url`.
+pub async fn get(url: &str) -> Result<Answer, String> {
+    call("GET", url, None).await
+}
+
+/// POST `body` to `url`.
+pub async fn post(url: &str, body: &Value) -> Result<Answer, String> {
+    call("POST", url, Some(body)).await
+}
+
+/// Opens the live stream of run `id`; `on_frame` gets every decoded frame. The
+/// socket closes itself after the end frame.
+pub fn open_live(
+    id: i64,
+    mut on_frame: impl FnMut(api::live::LiveFrame) + 'static,
+) -> Result<web_sys::WebSocket, String> {
+    let window = web_sys::window().ok_or("no window")?;
+    let loc = window.location();
+    let proto = if loc.protocol().map_err(js_err)? == "https:" {
+        "wss"
+    } else {
+        "ws"
+    };
+    let host = loc.host().map_err(js_err)?;
+    let ws =
+        web_sys::WebSocket::new(&format!("{proto}://{host}/api/runs/{id}/live")).map_err(js_err)?;
+    ws.set_binary_type(web_sys::BinaryType::Arraybuffer);
+    let onmessage =
+        Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+            if let Ok(buf) = e.data().dyn_into::<js_sys::ArrayBuffer>() {
+                let bytes = js_sys::Uint8Array::new(&buf).to_vec();
+                if let Ok(frame) = api::live::decode(&bytes) {
+                    on_frame(frame);
+                }
+            }
+        });
+    ws.set_onmessage(Some(onmessage.as_ref().unchecked_ref()));
+    // The socket owns its handler for as long as it lives.
+    onmessage.forget();
+    Ok(ws)
+}

@@ -1,0 +1,352 @@
+//! The dashboard in a real headless Chromium, driven through WebDriver (chromedriver),
+//! against a real `piezolab serve` on the built-in simulator.
+//!
+//! It chooses FF+MPC+I with Np 4, Nc 3, Ki 350, Q0 1, R0 0.1, starts a run, watches the
+//! live error trace change, stops it; sees Nc = 6 refused beside the field; runs a
+//! second experiment, compares the two runs; opens the run page, makes a share link and
+//! opens it in a fresh browser session. Screenshots of each page go to
+//! `target/dashboard-screenshots/`; a blank plot canvas fails the test. It also times
+//! pan/zoom frames on a 1 M-sample record (reported, not asserted).
+//!
+//! Needs the bundle (`scripts/build-frontend.sh`, run by the README's commands) and
+//! Debian's `chromium` and `chromium-driver` (installed by `scripts/setup.sh`).
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fantoccini::{Client, ClientBuilder, Locator};
+use serde_json::{Value, json};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A child process killed when dropped.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn serve(data: &Path) -> (Proc, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data"])
+        .arg(data)
+        .arg("--static-dir")
+        .arg(repo().join("static"))
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("piezolab serve starts");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let base = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .to_owned();
+    (Proc(child), base)
+}
+
+fn chromedriver() -> (Proc, String) {
+    let port = free_port();
+    let child = Command::new("chromedriver")
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chromedriver runs (Debian package chromium-driver; scripts/setup.sh installs it)");
+    let url = format!("http://127.0.0.1:{port}");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "chromedriver did not listen");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    (Proc(child), url)
+}
+
+async fn browser(driver: &str, profile: &Path) -> Client {
+    let mut caps = serde_json::Map::new();
+    caps.insert(
+        "goog:chromeOptions".into(),
+        json!({"binary": "/usr/bin/chromium", "args": [
+            "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--no-first-run", "--window-size=1400,1800",
+            format!("--user-data-dir={}", profile.display()),
+        ]}),
+    );
+    ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(driver)
+        .await
+        .expect("a Chromium session")
+}
+
+fn shots() -> PathBuf {
+    let dir = repo().join("target/dashboard-screenshots");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+async fn shot(c: &Client, name: &str) {
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(shots().join(format!("{name}.png")), png).unwrap();
+}
+
+/// Pixels of a canvas that are not white (0 for a blank canvas).
+async fn ink(c: &Client, id: &str) -> u64 {
+    let script = format!(
+        "const c = document.getElementById('{id}'); if (!c) return -1;
+         const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+         let n = 0; for (let i = 0; i < d.length; i += 4) {{ if (d[i] < 250 || d[i+1] < 250 || d[i+2] < 250) n++; }}
+         return n;"
+    );
+    c.execute(&script, vec![])
+        .await
+        .unwrap()
+        .as_i64()
+        .unwrap_or(-1)
+        .max(0) as u64
+}
+
+/// A hash of a canvas's pixels, to see it change.
+async fn fingerprint(c: &Client, id: &str) -> i64 {
+    let script = format!(
+        "const c = document.getElementById('{id}');
+         const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+         let h = 0; for (let i = 0; i < d.length; i += 97) {{ h = (h * 31 + d[i]) | 0; }} return h;"
+    );
+    c.execute(&script, vec![]).await.unwrap().as_i64().unwrap()
+}
+
+async fn text_of(c: &Client, css: &str) -> String {
+    match c.find(Locator::Css(css)).await {
+        Ok(e) => e.text().await.unwrap_or_default(),
+        Err(_) => String::new(),
+    }
+}
+
+async fn wait_text(c: &Client, css: &str, pred: impl Fn(&str) -> bool, what: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let t = text_of(c, css).await;
+        if pred(&t) {
+            return t;
+        }
+        assert!(Instant::now() < deadline, "{what}: `{css}` says {t:?}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn set(c: &Client, name: &str, value: &str) {
+    let e = c
+        .wait()
+        .for_element(Locator::Css(&format!("input[name='{name}']")))
+        .await
+        .unwrap_or_else(|_| panic!("no field {name}"));
+    e.clear().await.unwrap();
+    e.send_keys(value).await.unwrap();
+}
+
+#[tokio::test]
+async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser() {
+    let bundle = repo().join("static/pkg/frontend_bg.wasm");
+    assert!(
+        bundle.exists(),
+        "no dashboard bundle at {}: run scripts/build-frontend.sh",
+        bundle.display()
+    );
+    let data = tempfile::tempdir().unwrap();
+    let (_server, base) = serve(data.path());
+    let (_driver, driver) = chromedriver();
+    let profile = tempfile::tempdir().unwrap();
+    let c = browser(&driver, profile.path()).await;
+
+    // The control page: FF+MPC+I with 000's gains.
+    c.goto(&base).await.unwrap();
+    let select = c
+        .wait()
+        .for_element(Locator::Css("select[name='controller']"))
+        .await
+        .expect("the control page renders");
+    select.select_by_label("FF+MPC+I").await.unwrap();
+    wait_text(
+        &c,
+        "select[name='stage']",
+        |t| t.contains("5000 Hz"),
+        "the 5 kHz stage",
+    )
+    .await;
+    for (name, value) in [
+        ("np", "4"),
+        ("nc", "3"),
+        ("ki", "350"),
+        ("q0", "1"),
+        ("r0", "0.1"),
+        ("duration", "30"),
+    ] {
+        set(&c, name, value).await;
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    c.find(Locator::Id("start"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(&c, "#message", |t| t.contains("started"), "the run starts").await;
+    wait_text(&c, "#status", |t| t.contains("ticks"), "live status").await;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while ink(&c, "error").await < 500 {
+        assert!(Instant::now() < deadline, "the error plot stays blank");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let before = fingerprint(&c, "error").await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert_ne!(
+        fingerprint(&c, "error").await,
+        before,
+        "the live error trace does not update"
+    );
+    for id in ["trace", "error", "command", "loop"] {
+        assert!(ink(&c, id).await > 500, "canvas {id} is blank");
+    }
+    shot(&c, "control-live").await;
+    c.find(Locator::Id("stop"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(&c, "#message", |t| t.contains("stopped"), "the run stops").await;
+
+    // A refused gain, named beside its field.
+    set(&c, "nc", "6").await;
+    let refusal = wait_text(
+        &c,
+        "span.refusal[data-field='nc']",
+        |t| t.contains("nc"),
+        "Nc = 6 refused beside Nc",
+    )
+    .await;
+    assert!(refusal.contains("np"), "{refusal}");
+    shot(&c, "control-refused").await;
+    set(&c, "nc", "3").await;
+    wait_text(
+        &c,
+        "span.refusal[data-field='nc']",
+        str::is_empty,
+        "the refusal clears",
+    )
+    .await;
+
+    // A second, short run to compare with.
+    set(&c, "duration", "1").await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    c.find(Locator::Id("start"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(
+        &c,
+        "#message",
+        |t| t.contains("completed"),
+        "the second run completes",
+    )
+    .await;
+
+    // The runs page: select both, compare.
+    c.goto(&format!("{base}/#/runs")).await.unwrap();
+    c.wait()
+        .for_element(Locator::Css("input.pick"))
+        .await
+        .unwrap();
+    let picks = c.find_all(Locator::Css("input.pick")).await.unwrap();
+    assert!(picks.len() >= 2, "{} runs listed", picks.len());
+    for p in picks.iter().take(2) {
+        p.click().await.unwrap();
+    }
+    c.find(Locator::Id("compare"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let table = wait_text(
+        &c,
+        "#comparison",
+        |t| t.contains("RMSE"),
+        "the comparison table",
+    )
+    .await;
+    assert_eq!(table.matches("FF+MPC+I (run").count(), 2, "{table}");
+    shot(&c, "runs-comparison").await;
+
+    // The run page, its share link, opened in a fresh session.
+    let runs: Value = reqwest::get(format!("{base}/api/runs"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let first = runs["items"][0]["id"].as_i64().unwrap();
+    c.goto(&format!("{base}/#/run/{first}")).await.unwrap();
+    wait_text(&c, "#metrics", |t| t.contains("RMSE"), "the run page").await;
+    c.find(Locator::Id("share"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let link = c
+        .wait()
+        .for_element(Locator::Id("share-url"))
+        .await
+        .unwrap()
+        .attr("href")
+        .await
+        .unwrap()
+        .unwrap();
+    shot(&c, "run-page").await;
+
+    // Pan/zoom frame time on a 1 M-sample record (reported, not asserted).
+    c.goto(&base).await.unwrap();
+    c.wait().for_element(Locator::Id("error")).await.unwrap();
+    let ms = c
+        .execute(
+            "return window.piezolab.bench_pan_zoom('error', 1000000, 60);",
+            vec![],
+        )
+        .await
+        .unwrap();
+    println!("pan/zoom on 1 M samples: {ms} ms per frame");
+    c.close().await.unwrap();
+
+    let fresh = tempfile::tempdir().unwrap();
+    let c2 = browser(&driver, fresh.path()).await;
+    c2.goto(&link).await.unwrap();
+    let page = wait_text(&c2, "h1", |t| t.contains("read-only"), "the share page").await;
+    assert!(page.contains("Shared run"), "{page}");
+    let body = text_of(&c2, "body").await;
+    assert!(body.contains("FF+MPC+I"), "{body}");
+    shot(&c2, "share").await;
+    c2.close().await.unwrap();
+}
