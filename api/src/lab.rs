@@ -357,6 +357,44 @@ pub enum JobIn {
         #[serde(default)]
         stage_id: Option<i64>,
     },
+    /// Linear dynamics from a stored sweep or noise recording (000 §2.3.1): H1
+    /// estimate, then a discrete model of the chosen order; the model is stored.
+    IdentifyDynamics {
+        /// The recording.
+        recording_id: i64,
+        /// Name of the stored model.
+        name: String,
+        /// The input column (default `u`).
+        #[serde(default)]
+        input: Option<String>,
+        /// The output column (default `y`).
+        #[serde(default)]
+        output: Option<String>,
+        /// Poles of the model, 1-20 (default 6).
+        #[serde(default)]
+        order: Option<usize>,
+        /// Poles minus zeros, 0 or 1 (default 1).
+        #[serde(default)]
+        relative_degree: Option<usize>,
+        /// Input delay in samples (default: estimated up to 20).
+        #[serde(default)]
+        delay_samples: Option<usize>,
+        /// Points with lower coherence are left out (default 0.9).
+        #[serde(default)]
+        min_coherence: Option<f64>,
+        /// Fit from this time, s.
+        #[serde(default)]
+        fit_from_s: Option<f64>,
+        /// Fit up to this time, s.
+        #[serde(default)]
+        fit_to_s: Option<f64>,
+        /// Keep this stored model's hysteresis and extensions.
+        #[serde(default)]
+        base_model_id: Option<i64>,
+        /// The stage the model is for.
+        #[serde(default)]
+        stage_id: Option<i64>,
+    },
 }
 
 /// A background job and how far it is.

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use control::model::{Model, ModelFile};
-pub use server::identify::{new_model_file, range_of};
+pub use server::identify::{default_segment, new_model_file, range_of};
 use server::recording::{Mapping, Recording, TimeUnit, read_recording};
 use std::path::{Path, PathBuf};
 
@@ -159,14 +159,4 @@ impl InputMappingArgs {
             .to_vec();
         Ok((rec, u))
     }
-}
-
-/// The default H1 segment: the largest power of two (64 ..= `max_len`) that leaves at
-/// least 8 half-overlapped segments in `len` samples, or `len` if that is shorter.
-pub fn default_segment(len: usize, max_len: usize) -> usize {
-    let mut s = 64usize;
-    while s * 2 <= max_len && s * 2 * 9 / 2 <= len {
-        s *= 2;
-    }
-    s.min(len)
 }

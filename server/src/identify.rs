@@ -259,3 +259,175 @@ pub fn identify_hysteresis(
         validation_rmse_pct,
     })
 }
+
+/// What a linear-dynamics fit is asked for (000 §2.3.1, 001 §3.3).
+#[derive(Debug, Clone)]
+pub struct DynamicsRequest {
+    /// The samples used.
+    pub window: Range<usize>,
+    /// Poles of the discrete model.
+    pub order: usize,
+    /// Poles minus zeros: 0 biproper, 1 strictly proper.
+    pub relative_degree: usize,
+    /// Input delay in samples; `None`: estimated over `0..=max_delay_samples`.
+    pub delay_samples: Option<usize>,
+    /// Largest delay the estimate tries.
+    pub max_delay_samples: usize,
+    /// Samples per H1 segment; `None`: a power of two giving at least 8 segments.
+    pub segment: Option<usize>,
+    /// Band of the fit, Hz; `None`: two H1 bins up to 0.4 × the sample rate.
+    pub band_hz: (Option<f64>, Option<f64>),
+    /// Points with lower coherence are left out.
+    pub min_coherence: f64,
+    /// Keep this model's hysteresis and extensions, replace its dynamics.
+    pub base: Option<Model>,
+    /// The input's unit.
+    pub input_unit: String,
+    /// The output's unit.
+    pub output_unit: String,
+}
+
+/// A dynamics fit's model and figures of merit.
+#[derive(Debug, Clone)]
+pub struct DynamicsOutcome {
+    /// The model file.
+    pub file: ModelFile,
+    /// The H1 estimate the model was fitted to.
+    pub frf: control::metrics::FrfEstimate,
+    /// Samples per H1 segment.
+    pub segment: usize,
+    /// The band of the fit, Hz.
+    pub band_hz: (f64, f64),
+    /// Lowest coherence inside the band.
+    pub min_coherence: f64,
+    /// Frequency points used.
+    pub points_used: usize,
+    /// The input delay, samples.
+    pub delay_samples: usize,
+    /// Largest magnitude error over the points used, dB.
+    pub max_mag_error_db: f64,
+    /// Largest phase error over the points used, deg.
+    pub max_phase_error_deg: f64,
+    /// Unstable poles reflected into the unit circle.
+    pub reflected_poles: usize,
+    /// Fit % (NRMSE, MATLAB's `compare`) with a zero and an estimated initial state.
+    pub fit_percent: (Option<f64>, Option<f64>),
+}
+
+/// The H1 segment length: a power of two giving at least 8 half-overlapping segments.
+pub fn default_segment(len: usize, max_len: usize) -> usize {
+    let mut s = 64usize;
+    while s * 2 <= max_len && s * 2 * 9 / 2 <= len {
+        s *= 2;
+    }
+    s.min(len)
+}
+
+/// A discrete model of the linear dynamics fitted to the H1 estimate of `u → y`.
+pub fn identify_dynamics(
+    sample_rate_hz: f64,
+    u: &[f64],
+    y: &[f64],
+    req: &DynamicsRequest,
+) -> Result<DynamicsOutcome, IdentifyError> {
+    use control::identify::{
+        DynamicsFitConfig, InitialState, compare, estimate_delay, fit_frequency_response,
+    };
+    let win = req.window.clone();
+    if win.end > u.len().min(y.len()) || win.len() < 64 {
+        return Err(IdentifyError::Option {
+            field: "window",
+            value: format!("{} .. {}", win.start, win.end),
+            allowed: format!("at least 64 of the recording's {} samples", u.len()),
+        });
+    }
+    let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
+    let fs = sample_rate_hz;
+    let seg = req
+        .segment
+        .unwrap_or_else(|| default_segment(uw.len(), 1 << 18));
+    let f_min = req.band_hz.0.unwrap_or(2.0 * fs / seg as f64);
+    let f_max = req.band_hz.1.unwrap_or(0.4 * fs);
+    let fit_err = |e: &dyn std::fmt::Display| IdentifyError::Fit(e.to_string());
+    let config = |delay: usize| {
+        DynamicsFitConfig::new(
+            1.0 / fs,
+            req.order,
+            req.relative_degree,
+            delay,
+            f_min,
+            f_max,
+            req.min_coherence,
+        )
+        .map_err(|e| fit_err(&e))
+    };
+    let frf = control::metrics::h1_estimate(uw, yw, fs, seg).map_err(|e| fit_err(&e))?;
+    let delay = match req.delay_samples {
+        Some(d) => d,
+        None => {
+            estimate_delay(&frf, &config(0)?, req.max_delay_samples)
+                .map_err(|e| fit_err(&e))?
+                .samples
+        }
+    };
+    let fit = fit_frequency_response(&frf, &config(delay)?).map_err(|e| fit_err(&e))?;
+    let min_coherence = frf
+        .freqs_hz
+        .iter()
+        .zip(&frf.coherence)
+        .filter(|(f, _)| (f_min..=f_max).contains(*f))
+        .map(|(_, &c)| c)
+        .fold(f64::INFINITY, f64::min);
+    let with_delay = fit.model_with_delay().map_err(|e| fit_err(&e))?;
+    let percent = |policy| {
+        compare(&with_delay, uw, yw, policy)
+            .ok()
+            .map(|c| c.fit_percent)
+    };
+    let fit_percent = (
+        percent(InitialState::Zero),
+        percent(InitialState::Estimated),
+    );
+    let g = &fit.model;
+    let n = g.order();
+    let a_flat = g.a_flat();
+    let dynamics = DynamicsSpec::DiscreteStateSpace {
+        a: a_flat.chunks_exact(n).map(<[f64]>::to_vec).collect(),
+        b: g.b_flat().to_vec(),
+        c: g.c_flat().to_vec(),
+        d: g.d(),
+    };
+    let mut file = match &req.base {
+        Some(m) => m.file().clone(),
+        None => new_model_file(
+            fs,
+            InputSpec {
+                unit: req.input_unit.clone(),
+                min: u.iter().copied().fold(f64::INFINITY, f64::min),
+                max: u.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            },
+            &req.output_unit,
+        ),
+    };
+    file.sample_rate_hz = fs;
+    file.dynamics = dynamics;
+    file.extensions
+        .retain(|e| !matches!(e, ExtensionSpec::InputDelay { .. }));
+    if delay > 0 {
+        file.extensions
+            .push(ExtensionSpec::InputDelay { samples: delay });
+    }
+    Ok(DynamicsOutcome {
+        file,
+        segment: seg,
+        band_hz: (f_min, f_max),
+        min_coherence,
+        points_used: fit.points_used,
+        delay_samples: delay,
+        max_mag_error_db: fit.max_mag_error_db,
+        max_phase_error_deg: fit.max_phase_error_deg,
+        reflected_poles: fit.reflected_poles,
+        fit_percent,
+        frf,
+    })
+}

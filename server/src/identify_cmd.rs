@@ -4,19 +4,17 @@
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use control::hysteresis::uniform_thresholds;
-use control::identify::{
-    DynamicsFitConfig, InitialState, compare, estimate_delay, fit_frequency_response,
-    mpi_least_squares,
-};
-use control::metrics::h1_estimate;
-use control::model::{DynamicsSpec, ExtensionSpec, HysteresisSpec, InputSpec};
+use control::identify::mpi_least_squares;
+use control::model::{HysteresisSpec, InputSpec};
 use indicatif::{ProgressBar, ProgressStyle};
-use server::identify::{HysteresisRequest, OutputOffset, identify_hysteresis};
+use server::identify::{
+    DynamicsRequest, HysteresisRequest, OutputOffset, identify_dynamics, identify_hysteresis,
+};
 use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::cli_common::{
-    MappingArgs, WindowArgs, default_segment, new_model_file, range_of, read_model, write_model,
+    MappingArgs, WindowArgs, new_model_file, range_of, read_model, write_model,
 };
 
 /// What to identify.
@@ -283,104 +281,47 @@ fn inverse(a: &InverseArgs) -> Result<()> {
 fn dynamics(a: &DynamicsArgs) -> Result<()> {
     let (rec, u, y) = a.mapping.read(&a.recording)?;
     let win = a.window.range(&rec)?;
-    let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
-    let fs = rec.sample_rate_hz();
-    let seg = a
-        .segment
-        .unwrap_or_else(|| default_segment(uw.len(), 1 << 18));
-    let f_min = a.fmin_hz.unwrap_or(2.0 * fs / seg as f64);
-    let f_max = a.fmax_hz.unwrap_or(0.4 * fs);
-    let config = |delay: usize| {
-        DynamicsFitConfig::new(
-            1.0 / fs,
-            a.order,
-            a.relative_degree,
-            delay,
-            f_min,
-            f_max,
-            a.min_coherence,
-        )
-        .map_err(|e| anyhow::anyhow!("{e}").context("the fit's options"))
+    let req = DynamicsRequest {
+        window: win.clone(),
+        order: a.order,
+        relative_degree: a.relative_degree,
+        delay_samples: a.delay_samples,
+        max_delay_samples: a.max_delay_samples,
+        segment: a.segment,
+        band_hz: (a.fmin_hz, a.fmax_hz),
+        min_coherence: a.min_coherence,
+        base: match &a.model_in {
+            Some(p) => Some(read_model(p)?),
+            None => None,
+        },
+        input_unit: a.mapping.input_unit.clone(),
+        output_unit: a.mapping.output_unit.clone(),
     };
     let pb = spinner("estimating the frequency response and fitting");
-    let frf = h1_estimate(uw, yw, fs, seg).context("estimating the frequency response (H1)");
-    let frf = match frf {
-        Ok(f) => f,
-        Err(e) => {
-            pb.finish_and_clear();
-            return Err(e);
-        }
-    };
-    let delay = match a.delay_samples {
-        Some(d) => d,
-        None => match estimate_delay(&frf, &config(0)?, a.max_delay_samples) {
-            Ok(d) => d.samples,
-            Err(e) => {
-                pb.finish_and_clear();
-                return Err(anyhow::anyhow!("{e}").context("estimating the input delay"));
-            }
-        },
-    };
-    let fit = fit_frequency_response(&frf, &config(delay)?);
+    let outcome = identify_dynamics(rec.sample_rate_hz(), &u, &y, &req);
     pb.finish_and_clear();
-    let fit = fit.map_err(|e| anyhow::anyhow!("{e}").context("fitting the model"))?;
-    let min_coh = frf
-        .freqs_hz
-        .iter()
-        .zip(&frf.coherence)
-        .filter(|(f, _)| (f_min..=f_max).contains(*f))
-        .map(|(_, &c)| c)
-        .fold(f64::INFINITY, f64::min);
+    let o = outcome.context("identifying the dynamics")?;
+    let (f_min, f_max) = o.band_hz;
     say!(
-        "H1: {seg}-sample segments, band {f_min:.3} .. {f_max:.1} Hz, min coherence {min_coh:.4}; {} points used",
-        fit.points_used
+        "H1: {}-sample segments, band {f_min:.3} .. {f_max:.1} Hz, min coherence {:.4}; {} points used",
+        o.segment,
+        o.min_coherence,
+        o.points_used
     );
     say!(
-        "fit: order {}, input delay {delay} samples, max error {:.3} dB / {:.2} deg over the points used, {} poles reflected",
+        "fit: order {}, input delay {} samples, max error {:.3} dB / {:.2} deg over the points used, {} poles reflected",
         a.order,
-        fit.max_mag_error_db,
-        fit.max_phase_error_deg,
-        fit.reflected_poles
+        o.delay_samples,
+        o.max_mag_error_db,
+        o.max_phase_error_deg,
+        o.reflected_poles
     );
-    let with_delay = fit.model_with_delay().context("the model with its delay")?;
-    for policy in [InitialState::Zero, InitialState::Estimated] {
-        if let Ok(c) = compare(&with_delay, uw, yw, policy) {
-            say!(
-                "fit % (NRMSE, MATLAB compare) on the window, initial state {policy:?}: {:.2} %",
-                c.fit_percent
-            );
+    for (policy, value) in [("Zero", o.fit_percent.0), ("Estimated", o.fit_percent.1)] {
+        if let Some(v) = value {
+            say!("fit % (NRMSE, MATLAB compare) on the window, initial state {policy}: {v:.2} %");
         }
     }
-    let g = &fit.model;
-    let n = g.order();
-    let a_flat = g.a_flat();
-    let dyn_spec = DynamicsSpec::DiscreteStateSpace {
-        a: a_flat.chunks_exact(n).map(<[f64]>::to_vec).collect(),
-        b: g.b_flat().to_vec(),
-        c: g.c_flat().to_vec(),
-        d: g.d(),
-    };
-    let mut file = match &a.model_in {
-        Some(p) => read_model(p)?.file().clone(),
-        None => new_model_file(
-            fs,
-            InputSpec {
-                unit: a.mapping.input_unit.clone(),
-                min: u.iter().copied().fold(f64::INFINITY, f64::min),
-                max: u.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-            },
-            &a.mapping.output_unit,
-        ),
-    };
-    file.sample_rate_hz = fs;
-    file.dynamics = dyn_spec;
-    file.extensions
-        .retain(|e| !matches!(e, ExtensionSpec::InputDelay { .. }));
-    if delay > 0 {
-        file.extensions
-            .push(ExtensionSpec::InputDelay { samples: delay });
-    }
-    write_model(file, &a.out_model)?;
+    write_model(o.file, &a.out_model)?;
     say!("wrote {}", a.out_model.display());
     Ok(())
 }

@@ -983,3 +983,79 @@ async fn a_new_database_holds_the_papers_simulated_stages_once() {
     let (_, configs) = lab.get("/api/configs").await;
     assert_eq!(configs["total"], 0, "validation stores nothing");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dynamics_job_recovers_a_known_first_order_system() {
+    let lab = Lab::start(false).await;
+    // y(k+1) = 0.9 y(k) + 0.1 u(k), driven by white noise (xorshift, fixed seed).
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut csv = String::from("u,y\n");
+    let mut y = 0.0f64;
+    for _ in 0..65_536 {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let u = (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        csv.push_str(&format!("{u},{y}\n"));
+        y = 0.9 * y + 0.1 * u;
+    }
+    let (s, rec) = lab
+        .post_raw(
+            "/api/recordings?name=noise&format=csv&sample_rate_hz=5000&input=u&output=y",
+            csv.into_bytes(),
+        )
+        .await;
+    assert_eq!(s, 201, "{rec}");
+    let (s, v) = lab
+        .post(
+            "/api/jobs",
+            &json!({"kind": "identify_dynamics", "recording_id": rec["id"], "name": "g", "order": 0}),
+        )
+        .await;
+    assert_eq!((s, field(&v)), (422, "order"), "{v}");
+    let (s, job) = lab
+        .post(
+            "/api/jobs",
+            &json!({"kind": "identify_dynamics", "recording_id": rec["id"], "name": "first order",
+                    "order": 1, "relative_degree": 1, "delay_samples": 0}),
+        )
+        .await;
+    assert_eq!(s, 202, "{job}");
+    let id = job["id"].as_i64().unwrap();
+    let mut job = job;
+    for _ in 0..300 {
+        job = lab.get(&format!("/api/jobs/{id}")).await.1;
+        if job["status"] == "done" || job["status"] == "failed" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert_eq!(job["status"], "done", "{job}");
+    let (_, model) = lab
+        .get(&format!("/api/models/{}", job["result"]["model_id"]))
+        .await;
+    let d = &model["model"]["dynamics"];
+    let pole = d["a"][0][0].as_f64().unwrap();
+    let gain = d["b"][0].as_f64().unwrap() * d["c"][0].as_f64().unwrap();
+    assert!((pole - 0.9).abs() < 1e-3, "pole {pole}");
+    assert!((gain - 0.1).abs() < 1e-3, "b·c {gain}");
+    assert!(
+        job["result"]["min_coherence"].as_f64().unwrap() > 0.99,
+        "{job}"
+    );
+    let svg = lab
+        .http
+        .get(lab.url(&format!(
+            "/api/recordings/{}/bode?model_id={}",
+            rec["id"], job["result"]["model_id"]
+        )))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(svg.status(), 200);
+    let svg = svg.text().await.unwrap();
+    assert!(
+        svg.contains("measured (H1") && svg.contains("model (linear part)"),
+        "{svg:.300}"
+    );
+}

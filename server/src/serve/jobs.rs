@@ -13,7 +13,10 @@ use serde_json::{Value, json};
 use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
-use crate::identify::{HysteresisRequest, OutputOffset, check_operators, identify_hysteresis};
+use crate::identify::{
+    DynamicsRequest, HysteresisRequest, OutputOffset, check_operators, identify_dynamics,
+    identify_hysteresis,
+};
 use crate::serve::AppState;
 use crate::serve::body;
 use crate::serve::db::NOW;
@@ -42,6 +45,74 @@ fn unprocessable(field: &str, error: String, allowed: impl Into<String>) -> ApiE
     ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, error, allowed)
 }
 
+/// The fields both identification jobs share.
+struct Common {
+    recording_id: i64,
+    name: String,
+    input: Option<String>,
+    output: Option<String>,
+    fit_from_s: Option<f64>,
+    fit_to_s: Option<f64>,
+    base_model_id: Option<i64>,
+    stage_id: Option<i64>,
+}
+
+/// What a job computes, checked and ready to run.
+enum Work {
+    Hysteresis(
+        crate::recording::Recording,
+        Vec<f64>,
+        Vec<f64>,
+        HysteresisRequest,
+    ),
+    Dynamics(f64, Vec<f64>, Vec<f64>, DynamicsRequest),
+}
+
+impl Work {
+    /// Runs the procedure: the model file, its figures of merit, the procedure's name.
+    fn run(self) -> Result<(control::model::ModelFile, Value, &'static str), String> {
+        match self {
+            Work::Hysteresis(rec, u, y, req) => {
+                let o = identify_hysteresis(&rec, &u, &y, &req).map_err(|e| e.to_string())?;
+                let figures = json!({
+                    "fit_rmse_pct": o.fit_rmse_pct,
+                    "fit_max_pct": o.fit_max_pct,
+                    "validation_rmse_pct": o.validation_rmse_pct,
+                    "output_offset": o.offset,
+                });
+                Ok((
+                    o.file,
+                    figures,
+                    "identify hysteresis (P-I least squares, 000 §2.3.2)",
+                ))
+            }
+            Work::Dynamics(fs, u, y, req) => {
+                let o = identify_dynamics(fs, &u, &y, &req).map_err(|e| e.to_string())?;
+                let figures = json!({
+                    "segment": o.segment,
+                    "band_hz": [o.band_hz.0, o.band_hz.1],
+                    "min_coherence": o.min_coherence,
+                    "points_used": o.points_used,
+                    "delay_samples": o.delay_samples,
+                    "max_mag_error_db": o.max_mag_error_db,
+                    "max_phase_error_deg": o.max_phase_error_deg,
+                    "fit_percent_zero_state": o.fit_percent.0,
+                    "fit_percent_estimated_state": o.fit_percent.1,
+                });
+                Ok((
+                    o.file,
+                    figures,
+                    "identify dynamics (H1 estimate, frequency-domain fit, 000 §2.3.1)",
+                ))
+            }
+        }
+    }
+}
+
+fn option(e: impl std::fmt::Display) -> ApiError {
+    ApiError::invalid("", &e)
+}
+
 /// Starts a job; answers 202 with the job, whose progress `GET /api/jobs/{id}` follows.
 #[utoipa::path(post, path = "/api/jobs", request_body = JobIn,
     responses((status = 202, body = JobOut), (status = 400, body = api::lab::ErrorBody), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
@@ -50,27 +121,56 @@ pub async fn create_job(
     bytes: Bytes,
 ) -> ApiResult<(StatusCode, Json<JobOut>)> {
     let input: JobIn = body::json(&bytes)?;
-    let JobIn::IdentifyHysteresis {
-        recording_id,
-        name,
-        input: input_column,
-        output: output_column,
-        operators,
-        output_offset,
-        nonneg,
-        fit_from_s,
-        fit_to_s,
-        base_model_id,
-        stage_id,
-    } = input.clone();
-    let name = body::name("name", &name)?;
-    let operators = operators.unwrap_or(10);
-    check_operators(operators).map_err(|e| ApiError::invalid("", &e))?;
-    let offset: OutputOffset = output_offset
-        .as_deref()
-        .unwrap_or("auto")
-        .parse()
-        .map_err(|e| ApiError::invalid("", &e))?;
+    let (kind, common) = match input.clone() {
+        JobIn::IdentifyHysteresis {
+            recording_id,
+            name,
+            input,
+            output,
+            fit_from_s,
+            fit_to_s,
+            base_model_id,
+            stage_id,
+            ..
+        } => (
+            "identify_hysteresis",
+            Common {
+                recording_id,
+                name,
+                input,
+                output,
+                fit_from_s,
+                fit_to_s,
+                base_model_id,
+                stage_id,
+            },
+        ),
+        JobIn::IdentifyDynamics {
+            recording_id,
+            name,
+            input,
+            output,
+            fit_from_s,
+            fit_to_s,
+            base_model_id,
+            stage_id,
+            ..
+        } => (
+            "identify_dynamics",
+            Common {
+                recording_id,
+                name,
+                input,
+                output,
+                fit_from_s,
+                fit_to_s,
+                base_model_id,
+                stage_id,
+            },
+        ),
+    };
+    let name = body::name("name", &common.name)?;
+    let recording_id = common.recording_id;
     let rec = recordings::load(&s, recording_id).await.map_err(|e| {
         if e.status == StatusCode::NOT_FOUND {
             unprocessable(
@@ -95,8 +195,8 @@ pub async fn create_job(
             })?;
             Ok((col.unit().to_owned(), col.values().to_vec()))
         };
-    let (input_unit, u) = column("input", input_column, "u")?;
-    let (output_unit, y) = column("output", output_column, "y")?;
+    let (input_unit, u) = column("input", common.input.clone(), "u")?;
+    let (output_unit, y) = column("output", common.output.clone(), "y")?;
     let n = rec.len();
     let index = |t: Option<f64>, field: &str, default: usize| -> ApiResult<usize> {
         match t {
@@ -112,8 +212,8 @@ pub async fn create_job(
             )),
         }
     };
-    let start = index(fit_from_s, "fit_from_s", 0)?;
-    let end = index(fit_to_s, "fit_to_s", n)?;
+    let start = index(common.fit_from_s, "fit_from_s", 0)?;
+    let end = index(common.fit_to_s, "fit_to_s", n)?;
     if end < start + 2 {
         return Err(unprocessable(
             "fit_to_s",
@@ -128,7 +228,7 @@ pub async fn create_job(
             ),
         ));
     }
-    let base = match base_model_id {
+    let base = match common.base_model_id {
         Some(id) => {
             let json: String = sqlx::query_scalar("SELECT model_json FROM models WHERE id = ?")
                 .bind(id)
@@ -148,26 +248,108 @@ pub async fn create_job(
         }
         None => None,
     };
-    let req = HysteresisRequest {
-        operators,
-        window: start..end,
-        output_offset: offset,
-        nonneg,
-        base,
-        input_min: None,
-        input_max: None,
-        input_unit,
-        output_unit,
+    let work = match input.clone() {
+        JobIn::IdentifyHysteresis {
+            operators,
+            output_offset,
+            nonneg,
+            ..
+        } => {
+            let operators = operators.unwrap_or(10);
+            check_operators(operators).map_err(option)?;
+            let offset: OutputOffset = output_offset
+                .as_deref()
+                .unwrap_or("auto")
+                .parse()
+                .map_err(option)?;
+            Work::Hysteresis(
+                rec.clone(),
+                u,
+                y,
+                HysteresisRequest {
+                    operators,
+                    window: start..end,
+                    output_offset: offset,
+                    nonneg,
+                    base,
+                    input_min: None,
+                    input_max: None,
+                    input_unit,
+                    output_unit,
+                },
+            )
+        }
+        JobIn::IdentifyDynamics {
+            order,
+            relative_degree,
+            delay_samples,
+            min_coherence,
+            ..
+        } => {
+            let order = order.unwrap_or(6);
+            if !(1..=20).contains(&order) {
+                return Err(unprocessable(
+                    "order",
+                    format!("field `order`: {order} is not allowed"),
+                    "1..=20",
+                ));
+            }
+            let relative_degree = relative_degree.unwrap_or(1);
+            if relative_degree > 1 {
+                return Err(unprocessable(
+                    "relative_degree",
+                    format!("field `relative_degree`: {relative_degree} is not allowed"),
+                    "0 or 1",
+                ));
+            }
+            let min_coherence = min_coherence.unwrap_or(0.9);
+            if !(0.0..1.0).contains(&min_coherence) {
+                return Err(unprocessable(
+                    "min_coherence",
+                    format!("field `min_coherence`: {min_coherence} is not allowed"),
+                    "0 <= min_coherence < 1",
+                ));
+            }
+            if end - start < 64 {
+                return Err(unprocessable(
+                    "fit_to_s",
+                    format!(
+                        "fields `fit_from_s`/`fit_to_s`: the window holds {} samples",
+                        end - start
+                    ),
+                    "at least 64 samples",
+                ));
+            }
+            Work::Dynamics(
+                rec.sample_rate_hz(),
+                u,
+                y,
+                DynamicsRequest {
+                    window: start..end,
+                    order,
+                    relative_degree,
+                    delay_samples,
+                    max_delay_samples: 20,
+                    segment: None,
+                    band_hz: (None, None),
+                    min_coherence,
+                    base,
+                    input_unit,
+                    output_unit,
+                },
+            )
+        }
     };
     let request_json = serde_json::to_string(&input).unwrap_or_default();
     let row = sqlx::query(&format!(
-        "INSERT INTO jobs (kind, status, progress, request_json, created_at) VALUES ('identify_hysteresis', 'queued', 0, ?, {NOW}) RETURNING *"
+        "INSERT INTO jobs (kind, status, progress, request_json, created_at) VALUES (?, 'queued', 0, ?, {NOW}) RETURNING *"
     ))
+    .bind(kind)
     .bind(request_json)
     .fetch_one(&s.db)
     .await?;
     let job = job_row(&row)?;
-    let (pool, id) = (s.db.clone(), job.id);
+    let (pool, id, stage_id) = (s.db.clone(), job.id, common.stage_id);
     tokio::spawn(async move {
         let progress = |p: f64| {
             let pool = pool.clone();
@@ -181,12 +363,23 @@ pub async fn create_job(
             }
         };
         progress(0.1).await;
-        let outcome =
-            tokio::task::spawn_blocking(move || identify_hysteresis(&rec, &u, &y, &req)).await;
+        let outcome = tokio::task::spawn_blocking(move || work.run()).await;
         progress(0.9).await;
         let result = match outcome {
-            Ok(Ok(o)) => store_model(&pool, id, &name, stage_id, recording_id, o).await,
-            Ok(Err(e)) => Err(e.to_string()),
+            Ok(Ok((file, figures, procedure))) => {
+                store_model(
+                    &pool,
+                    id,
+                    &name,
+                    stage_id,
+                    recording_id,
+                    file,
+                    figures,
+                    procedure,
+                )
+                .await
+            }
+            Ok(Err(e)) => Err(e),
             Err(e) => Err(format!("the fit stopped unexpectedly: {e}")),
         };
         let q = match &result {
@@ -213,18 +406,13 @@ async fn store_model(
     name: &str,
     stage_id: Option<i64>,
     recording_id: i64,
-    o: crate::identify::HysteresisOutcome,
+    file: control::model::ModelFile,
+    figures: Value,
+    procedure: &str,
 ) -> Result<Value, String> {
-    let model =
-        Model::new(o.file).map_err(|e| format!("the fitted model does not validate: {e}"))?;
-    let figures = json!({
-        "fit_rmse_pct": o.fit_rmse_pct,
-        "fit_max_pct": o.fit_max_pct,
-        "validation_rmse_pct": o.validation_rmse_pct,
-        "output_offset": o.offset,
-    });
+    let model = Model::new(file).map_err(|e| format!("the fitted model does not validate: {e}"))?;
     let provenance = json!({
-        "procedure": "identify hysteresis (P-I least squares, 000 §2.3.2)",
+        "procedure": procedure,
         "recording_id": recording_id,
         "job_id": job_id,
         "figures": figures,

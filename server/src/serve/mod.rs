@@ -138,6 +138,7 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
             get(recordings::get_recording).delete(recordings::delete_recording),
         )
         .route("/recordings/{id}/data", get(recordings::download_recording))
+        .route("/recordings/{id}/bode", get(plots::recording_bode))
         .route("/shares", get(share::list_shares).post(share::create_share))
         .route("/shares/{id}", axum::routing::delete(share::revoke_share))
         .route("/share/{token}", get(share::shared_json))

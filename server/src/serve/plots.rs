@@ -179,6 +179,98 @@ pub async fn model_bode(
     )
 }
 
+#[derive(Debug, Deserialize)]
+struct MeasuredBodeQuery {
+    model_id: Option<i64>,
+    input: Option<String>,
+    output: Option<String>,
+    format: Option<String>,
+    min_coherence: Option<f64>,
+}
+
+/// A recording's measured frequency response (H1, the bins whose coherence reaches
+/// `min_coherence`, default 0.8) beside a stored model's: `?model_id=&format=svg|png`.
+#[utoipa::path(get, path = "/api/recordings/{id}/bode", params(("id" = i64, Path), ("model_id" = Option<i64>, Query), ("input" = Option<String>, Query), ("output" = Option<String>, Query), ("format" = Option<String>, Query), ("min_coherence" = Option<f64>, Query)),
+    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn recording_bode(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Response> {
+    let q: MeasuredBodeQuery = body::query(q.as_deref())?;
+    let format = image_format(q.format.as_deref().unwrap_or("svg"), "format")?;
+    let min_coh = q.min_coherence.unwrap_or(0.8);
+    let rec = crate::serve::recordings::load(&s, id).await?;
+    let col = |name: Option<&str>, default: &str, field: &str| -> ApiResult<Vec<f64>> {
+        let name = name.unwrap_or(default);
+        rec.values(name).map(<[f64]>::to_vec).ok_or_else(|| {
+            ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                field,
+                format!("`{field}`: the recording has no column `{name}`"),
+                rec.columns()
+                    .iter()
+                    .map(|c| c.name().to_owned())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            )
+        })
+    };
+    let u = col(q.input.as_deref(), "u", "input")?;
+    let y = col(q.output.as_deref(), "y", "output")?;
+    let fs = rec.sample_rate_hz();
+    let model = match q.model_id {
+        Some(mid) => {
+            let json: String = sqlx::query_scalar("SELECT model_json FROM models WHERE id = ?")
+                .bind(mid)
+                .fetch_optional(&s.db)
+                .await?
+                .ok_or_else(|| ApiError::not_found("model", mid))?;
+            Some(
+                Model::from_json(&json)
+                    .map_err(|e| ApiError::internal("reading a stored model", &e))?,
+            )
+        }
+        None => None,
+    };
+    let title = format!(
+        "Bode: recording {id}{}",
+        q.model_id
+            .map(|m| format!(" and model {m}"))
+            .unwrap_or_default()
+    );
+    tokio::task::spawn_blocking(move || {
+        let seg = crate::identify::default_segment(u.len(), 1 << 16);
+        let frf = control::metrics::h1_estimate(&u, &y, fs, seg)
+            .map_err(|e| ApiError::invalid("recording", &e))?;
+        let pts = frf
+            .freqs_hz
+            .iter()
+            .zip(&frf.h)
+            .zip(&frf.coherence)
+            .filter(|((f, _), c)| **f > 0.0 && **c >= min_coh)
+            .map(|((f, h), _)| (*f, *h));
+        let mut curves = vec![crate::bode_plot::Curve {
+            label: format!("measured (H1, coherence >= {min_coh})"),
+            points: crate::bode_plot::unwrap_deg(pts),
+            measured: true,
+        }];
+        if let Some(m) = &model {
+            curves.push(
+                model_curve(m, fs / seg as f64, fs / 2.0)
+                    .map_err(|e| ApiError::invalid("model_id", &e))?,
+            );
+        }
+        image(
+            format,
+            || bode_svg(&title, &curves),
+            || bode_png(&title, &curves),
+        )
+    })
+    .await
+    .map_err(|e| ApiError::internal("rendering a plot", &e))?
+}
+
 /// A plot of a shared run (`?run_id=` picks one run of a shared comparison).
 #[utoipa::path(get, path = "/api/share/{token}/plot/{file}", params(("token" = String, Path), ("file" = String, Path), ("run_id" = Option<i64>, Query)),
     responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody)))]
