@@ -327,6 +327,65 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
         .unwrap();
     shot(&c, "run-page").await;
 
+    // The models page: upload the real recording, identify its P-I, see the Bode image.
+    c.goto(&format!("{base}/#/models")).await.unwrap();
+    let file = c.wait().for_element(Locator::Id("file")).await.unwrap();
+    let recording = repo().join("server/tests/data/real-piezo-5khz/recording.csv");
+    file.send_keys(recording.canonicalize().unwrap().to_str().unwrap())
+        .await
+        .unwrap();
+    c.find(Locator::Id("upload"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(
+        &c,
+        "#models-message",
+        |t| t.contains("stored recording"),
+        "the upload",
+    )
+    .await;
+    set(&c, "fit_from_s", "3.2572").await;
+    set(&c, "fit_to_s", "6.2572").await;
+    c.find(Locator::Id("identify"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(
+        &c,
+        "#models-message",
+        |t| t.contains("done"),
+        "the identification job",
+    )
+    .await;
+    let figures = wait_text(
+        &c,
+        "#figures",
+        |t| t.contains("validation_rmse_pct"),
+        "the fit's figures",
+    )
+    .await;
+    assert!(figures.contains("fit_rmse_pct"), "{figures}");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let w = c
+            .execute("const i = document.getElementById('bode'); return i && i.complete ? i.naturalWidth : 0;", vec![])
+            .await
+            .unwrap()
+            .as_i64()
+            .unwrap_or(0);
+        if w > 0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the Bode image does not load");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    shot(&c, "models").await;
+
     // Pan/zoom frame time on a 1 M-sample record (reported, not asserted).
     c.goto(&base).await.unwrap();
     c.wait().for_element(Locator::Id("error")).await.unwrap();

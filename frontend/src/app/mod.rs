@@ -1,8 +1,10 @@
 //! The dashboard app (browser only): a hash-routed single page with the control page
-//! (`#/`), the runs list and comparison (`#/runs`) and a run's page (`#/run/ID`).
+//! (`#/`), the runs list and comparison (`#/runs`), a run's page (`#/run/ID`) and the
+//! models page (`#/models`: upload, identify, Bode measured versus model).
 
 mod control;
 mod live;
+mod models;
 mod net;
 mod runs;
 
@@ -19,6 +21,8 @@ pub enum Route {
     Runs,
     /// One run.
     Run(i64),
+    /// Recordings and identification.
+    Models,
 }
 
 impl Route {
@@ -29,6 +33,9 @@ impl Route {
         }
         if h.starts_with("/runs") {
             return Route::Runs;
+        }
+        if h.starts_with("/models") {
+            return Route::Models;
         }
         Route::Control
     }
@@ -55,6 +62,7 @@ fn App() -> impl IntoView {
             <nav>
                 <a href="#/" class:active=move || route.get() == Route::Control>"Control"</a>
                 <a href="#/runs" class:active=move || route.get() == Route::Runs>"Runs"</a>
+                <a href="#/models" class:active=move || route.get() == Route::Models>"Models"</a>
             </nav>
         </header>
         <main>
@@ -62,6 +70,7 @@ fn App() -> impl IntoView {
                 Route::Control => view! { <control::ControlPage/> }.into_any(),
                 Route::Runs => view! { <runs::RunsPage/> }.into_any(),
                 Route::Run(id) => view! { <runs::RunPage id=id/> }.into_any(),
+                Route::Models => view! { <models::ModelsPage/> }.into_any(),
             }}
         </main>
     }

@@ -1,0 +1,246 @@
+//! The models page: upload a recording (CSV with a column mapping, or `.mat`),
+//! identify a model from it as a job with a progress bar, and see the result: its
+//! figures of merit and the Bode diagram measured versus model. The identified model
+//! is stored with its provenance.
+
+use leptos::prelude::*;
+use serde_json::{Value, json};
+use wasm_bindgen::JsCast;
+use wasm_bindgen_futures::JsFuture;
+
+use super::net;
+
+/// Sends the chosen file as the body of `url`.
+async fn upload(url: &str, file: web_sys::File) -> Result<net::Answer, String> {
+    let opts = web_sys::RequestInit::new();
+    opts.set_method("POST");
+    opts.set_body(&file);
+    let req = web_sys::Request::new_with_str_and_init(url, &opts).map_err(|e| format!("{e:?}"))?;
+    let window = web_sys::window().ok_or("no window")?;
+    let resp: web_sys::Response = JsFuture::from(window.fetch_with_request(&req))
+        .await
+        .map_err(|e| format!("{e:?}"))?
+        .dyn_into()
+        .map_err(|e| format!("{e:?}"))?;
+    let text = JsFuture::from(resp.text().map_err(|e| format!("{e:?}"))?)
+        .await
+        .map_err(|e| format!("{e:?}"))?
+        .as_string()
+        .unwrap_or_default();
+    Ok(net::Answer {
+        status: resp.status(),
+        body: serde_json::from_str(&text).unwrap_or(Value::Null),
+    })
+}
+
+fn encode(s: &str) -> String {
+    js_sys::encode_uri_component(s)
+        .as_string()
+        .unwrap_or_default()
+}
+
+#[component]
+pub fn ModelsPage() -> impl IntoView {
+    let recordings = RwSignal::new(Vec::<Value>::new());
+    let chosen = RwSignal::new(None::<i64>);
+    let message = RwSignal::new(String::new());
+    let time_col = RwSignal::new("t".to_owned());
+    let rate = RwSignal::new(String::new());
+    let input_col = RwSignal::new("u".to_owned());
+    let output_col = RwSignal::new("y".to_owned());
+    let output_unit = RwSignal::new("um".to_owned());
+    let kind = RwSignal::new("identify_hysteresis".to_owned());
+    let operators = RwSignal::new("10".to_owned());
+    let offset = RwSignal::new("fit".to_owned());
+    let order = RwSignal::new("6".to_owned());
+    let from_s = RwSignal::new(String::new());
+    let to_s = RwSignal::new(String::new());
+    let model_name = RwSignal::new("identified".to_owned());
+    let progress = RwSignal::new(None::<f64>);
+    let result = RwSignal::new(None::<(i64, Value)>);
+    let file_ref = NodeRef::<leptos::html::Input>::new();
+
+    let reload = move || {
+        leptos::task::spawn_local(async move {
+            if let Ok(a) = net::get("/api/recordings?limit=500").await {
+                recordings.set(a.body["items"].as_array().cloned().unwrap_or_default());
+            }
+        });
+    };
+    reload();
+
+    let send = move |_| {
+        let Some(file) = file_ref
+            .get_untracked()
+            .and_then(|i| i.files())
+            .and_then(|f| f.get(0))
+        else {
+            message.set("choose a file first".into());
+            return;
+        };
+        let name = file.name();
+        let format = if name.to_lowercase().ends_with(".mat") {
+            "mat"
+        } else {
+            "csv"
+        };
+        let mut url = format!(
+            "/api/recordings?name={}&format={format}&input={}&output={}&output_unit={}",
+            encode(&name),
+            encode(&input_col.get_untracked()),
+            encode(&output_col.get_untracked()),
+            encode(&output_unit.get_untracked())
+        );
+        if rate.get_untracked().trim().is_empty() {
+            url.push_str(&format!("&time={}", encode(&time_col.get_untracked())));
+        } else {
+            url.push_str(&format!(
+                "&sample_rate_hz={}",
+                encode(rate.get_untracked().trim())
+            ));
+        }
+        leptos::task::spawn_local(async move {
+            match upload(&url, file).await {
+                Ok(a) if a.ok() => {
+                    chosen.set(a.body["id"].as_i64());
+                    message.set(format!(
+                        "stored recording {} ({} samples at {} Hz)",
+                        a.body["id"], a.body["n_samples"], a.body["sample_rate_hz"]
+                    ));
+                    reload();
+                }
+                Ok(a) => message.set(a.error()),
+                Err(e) => message.set(e),
+            }
+        });
+    };
+
+    let identify = move |_| {
+        let Some(rid) = chosen.get_untracked() else {
+            message.set("choose a recording first".into());
+            return;
+        };
+        let num = |s: String| {
+            serde_json::from_str::<Value>(s.trim())
+                .ok()
+                .filter(Value::is_number)
+        };
+        let mut body = json!({"kind": kind.get_untracked(), "recording_id": rid, "name": model_name.get_untracked(),
+                              "input": input_col.get_untracked(), "output": output_col.get_untracked()});
+        if let Some(v) = num(from_s.get_untracked()) {
+            body["fit_from_s"] = v;
+        }
+        if let Some(v) = num(to_s.get_untracked()) {
+            body["fit_to_s"] = v;
+        }
+        if kind.get_untracked() == "identify_hysteresis" {
+            body["operators"] =
+                num(operators.get_untracked()).unwrap_or(json!(operators.get_untracked()));
+            body["output_offset"] = json!(offset.get_untracked());
+        } else {
+            body["order"] = num(order.get_untracked()).unwrap_or(json!(order.get_untracked()));
+        }
+        result.set(None);
+        leptos::task::spawn_local(async move {
+            let job = match net::post("/api/jobs", &body).await {
+                Ok(a) if a.ok() => a.body,
+                Ok(a) => return message.set(a.error()),
+                Err(e) => return message.set(e),
+            };
+            let id = job["id"].as_i64().unwrap_or(0);
+            progress.set(Some(0.0));
+            loop {
+                let Ok(a) = net::get(&format!("/api/jobs/{id}")).await else {
+                    break;
+                };
+                progress.set(a.body["progress"].as_f64());
+                match a.body["status"].as_str() {
+                    Some("done") => {
+                        message.set(format!(
+                            "job {id} done: model {} stored",
+                            a.body["result"]["model_id"]
+                        ));
+                        result.set(Some((rid, a.body["result"].clone())));
+                        break;
+                    }
+                    Some("failed") => {
+                        message.set(format!(
+                            "job {id} failed: {}",
+                            a.body["error"].as_str().unwrap_or("")
+                        ));
+                        break;
+                    }
+                    _ => {}
+                }
+                // Poll again in a tenth of a second.
+                let wait = js_sys::Promise::new(&mut |resolve, _| {
+                    if let Some(w) = web_sys::window() {
+                        let _ =
+                            w.set_timeout_with_callback_and_timeout_and_arguments_0(&resolve, 100);
+                    }
+                });
+                let _ = JsFuture::from(wait).await;
+            }
+        });
+    };
+
+    let text_field = move |name: &'static str, label: &'static str, sig: RwSignal<String>| {
+        view! {
+            <label class="field"><span>{label}</span>
+                <input name=name prop:value=move || sig.get() on:input=move |ev| sig.set(event_target_value(&ev))/></label>
+        }
+    };
+
+    view! {
+        <section class="panel">
+            <h2>"Upload a recording"</h2>
+            <input type="file" id="file" accept=".csv,.mat" node_ref=file_ref/>
+            {text_field("time", "time column", time_col)}
+            {text_field("rate", "or sample rate (Hz)", rate)}
+            {text_field("input", "input column (V)", input_col)}
+            {text_field("output", "output column", output_col)}
+            {text_field("output_unit", "output unit", output_unit)}
+            <div class="buttons"><button id="upload" on:click=send>"Upload"</button></div>
+            <h2>"Recordings"</h2>
+            <table id="recordings">
+                {move || recordings.get().into_iter().rev().map(|r| {
+                    let id = r["id"].as_i64().unwrap_or(0);
+                    view! { <tr>
+                        <td><input type="radio" name="recording" prop:checked=move || chosen.get() == Some(id) on:change=move |_| chosen.set(Some(id))/></td>
+                        <td>{id}</td><td>{r["name"].as_str().unwrap_or("").to_owned()}</td>
+                        <td>{format!("{} samples, {} Hz", r["n_samples"], r["sample_rate_hz"])}</td>
+                    </tr> }
+                }).collect_view()}
+            </table>
+        </section>
+        <section class="live">
+            <h2>"Identify"</h2>
+            <select name="procedure" on:change=move |ev| kind.set(event_target_value(&ev))>
+                <option value="identify_hysteresis">"P-I hysteresis (000 §2.3.2, least squares)"</option>
+                <option value="identify_dynamics">"linear dynamics (H1 and a discrete model)"</option>
+            </select>
+            {text_field("model_name", "model name", model_name)}
+            {text_field("fit_from_s", "fit from (s)", from_s)}
+            {text_field("fit_to_s", "fit to (s)", to_s)}
+            <Show when=move || kind.get() == "identify_hysteresis" fallback=move || text_field("order", "order", order)>
+                {text_field("operators", "operators", operators)}
+                {text_field("output_offset", "output offset (auto, fit, number)", offset)}
+            </Show>
+            <div class="buttons"><button id="identify" on:click=identify>"Identify"</button>
+                {move || progress.get().map(|p| view! { <progress id="progress" max="1" value=p.to_string()></progress> })}
+            </div>
+            <p id="models-message">{move || message.get()}</p>
+            {move || result.get().map(|(rid, r)| {
+                let mid = r["model_id"].as_i64().unwrap_or(0);
+                let figures: Vec<(String, String)> = r.as_object().map(|o| o.iter()
+                    .filter(|(k, _)| k.as_str() != "model_id")
+                    .map(|(k, v)| (k.clone(), v.to_string())).collect()).unwrap_or_default();
+                view! {
+                    <table id="figures">{figures.into_iter().map(|(k, v)| view! { <tr><th>{k}</th><td>{v}</td></tr> }).collect_view()}</table>
+                    <p><a href=format!("/api/models/{mid}")>{format!("model {mid} (stored, with its provenance)")}</a></p>
+                    <img id="bode" class="plot" alt="Bode: measured and model" src=format!("/api/recordings/{rid}/bode?model_id={mid}")/>
+                }
+            })}
+        </section>
+    }
+}
