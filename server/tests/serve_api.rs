@@ -1059,3 +1059,55 @@ async fn a_dynamics_job_recovers_a_known_first_order_system() {
         "{svg:.300}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stored_recording_can_be_the_reference() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "ff-mpc-i").await;
+    // A 0.5 s ramp from 0.5 to 4.5 V (000's sensor reads volts), sampled at the model's 5 kHz.
+    let mut csv = String::from("r,y\n");
+    for k in 0..2500 {
+        csv.push_str(&format!("{},0\n", 0.5 + 4.0 * k as f64 / 2500.0));
+    }
+    let path = |rate: &str| {
+        format!("/api/recordings?name=ramp&format=csv&sample_rate_hz={rate}&input=r&output=y")
+    };
+    let (s, rec) = lab.post_raw(&path("5000"), csv.clone().into_bytes()).await;
+    assert_eq!(s, 201, "{rec}");
+    let (_, slow) = lab.post_raw(&path("1000"), csv.clone().into_bytes()).await;
+    let run = |reference: String, duration_s: f64| {
+        json!({"stage_id": stage, "model_id": model, "config_id": config,
+               "reference": reference, "duration_s": duration_s})
+    };
+    for (reference, why) in [
+        ("recording:999".to_owned(), "no recording"),
+        (format!("recording:{}:nope", rec["id"]), "no column `nope`"),
+        (format!("recording:{}", slow["id"]), "1000 Hz"),
+        ("recording:x".to_owned(), "not allowed"),
+    ] {
+        let (s, v) = lab.post("/api/runs", &run(reference.clone(), 1.0)).await;
+        assert_eq!((s, field(&v)), (422, "reference"), "{reference}: {v}");
+        assert!(
+            v["error"].as_str().unwrap().contains(why),
+            "{reference}: {v}"
+        );
+    }
+    // Longer than the recording: the run follows the recording to its end.
+    let (s, started) = lab
+        .post("/api/runs", &run(format!("recording:{}", rec["id"]), 5.0))
+        .await;
+    assert_eq!(s, 201, "{started}");
+    let done = lab.wait_run(started["id"].as_i64().unwrap()).await;
+    assert_eq!(done["status"], "completed", "{done}");
+    assert_eq!(done["reference"], format!("recording:{}:r", rec["id"]));
+    let tracked = done["samples"].as_i64().unwrap();
+    assert!((2500..2600).contains(&tracked), "{done}");
+    assert!(
+        done["metrics"]["rmse_um"].as_f64().unwrap() < 0.05,
+        "{done}"
+    );
+    assert!(
+        done["metrics"]["j_m_um"].is_null(),
+        "no periodic metrics for a recorded reference"
+    );
+}

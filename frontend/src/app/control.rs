@@ -201,6 +201,9 @@ pub fn ControlPage() -> impl IntoView {
     let offset = RwSignal::new("2.5".to_owned());
     let freq = RwSignal::new("5".to_owned());
     let duration = RwSignal::new("10".to_owned());
+    let backend = RwSignal::new("sim".to_owned());
+    let rec_ref = RwSignal::new("1:r".to_owned());
+    let dropped = RwSignal::new(0u32);
     let message = RwSignal::new(String::new());
     let run_id = RwSignal::new(None::<i64>);
     let running = RwSignal::new(false);
@@ -305,6 +308,7 @@ pub fn ControlPage() -> impl IntoView {
             "triangle" => format!("triangle:amps_um={a},freq_hz={f},offset_um={o}"),
             "cs" => "cs:f_max_hz=5,scale=1".to_owned(),
             "noise" => format!("noise:band_hz={f},rms_um={a},offset_um={o},seed=1"),
+            "recording" => format!("recording:{}", rec_ref.get()),
             _ => format!("sine:amp_um={a},offset_um={o},freq_hz={f},phase_rad=-1.5707963267948966"),
         }
     };
@@ -352,6 +356,7 @@ pub fn ControlPage() -> impl IntoView {
                 .as_f64()
                 .unwrap_or(f64::NAN);
             *record.borrow_mut() = LiveRecord::default();
+            dropped.set(0);
             version.update(|v| *v += 1);
             view_sig.set(View::Follow { span_s: 2.0 });
             let record = Rc::clone(&record);
@@ -369,7 +374,8 @@ pub fn ControlPage() -> impl IntoView {
                         Err(e) => return message.set(e),
                     };
                 let body = json!({"stage_id": stage.0, "model_id": stage.2, "config_id": c.body["id"],
-                                  "reference": reference, "duration_s": duration_s, "label": label});
+                                  "reference": reference, "duration_s": duration_s, "label": label,
+                                  "backend": backend.get_untracked()});
                 match net::post("/api/runs", &body).await {
                     Ok(a) if a.ok() => {
                         let id = a.body["id"].as_i64().unwrap_or(0);
@@ -380,6 +386,9 @@ pub fn ControlPage() -> impl IntoView {
                         let opened = net::open_live(id, move |frame| {
                             let mut r = rec.borrow_mut();
                             r.push(frame);
+                            if r.dropped_frames != dropped.get_untracked() {
+                                dropped.set(r.dropped_frames);
+                            }
                             if let Some(s) = &r.status {
                                 status_line.set(format!(
                                     "ticks {} · lateness p99 {:.1} µs, p99.9 {:.1} µs, max {:.0} µs · missed deadlines {} · clamped {} · slew-limited {} · dropped frames {}",
@@ -515,6 +524,9 @@ pub fn ControlPage() -> impl IntoView {
                     <option value=i.to_string() selected=move || stage_ix.get() == i>{format!("{} ({} Hz)", s.1, s.3)}</option>
                 }).collect_view()}
             </select>
+            <label class="field"><span>"backend"</span>
+                <input name="backend" prop:value=move || backend.get() on:input=move |ev| backend.set(event_target_value(&ev))/></label>
+            <p class="hint">"sim: the built-in simulator; udp://HOST:PORT: a device on the DAQ protocol"</p>
             <h2>"Controller"</h2>
             <select name="controller" on:change=move |ev| {
                 let i: usize = event_target_value(&ev).parse().unwrap_or(0);
@@ -559,7 +571,12 @@ pub fn ControlPage() -> impl IntoView {
                     <option value="step">"step"</option>
                     <option value="cs">"complex signal (000 eq 32)"</option>
                     <option value="noise">"band-limited noise"</option>
+                    <option value="recording">"a stored recording"</option>
                 </select>
+                <Show when=move || ref_kind.get() == "recording">
+                    <label class="field"><span>"recording ID:column"</span>
+                        <input name="recording_ref" prop:value=move || rec_ref.get() on:input=move |ev| rec_ref.set(event_target_value(&ev))/></label>
+                </Show>
                 <label class="field"><span>"amplitude"</span><input name="amp" prop:value=move || amp.get() on:input=move |ev| amp.set(event_target_value(&ev))/></label>
                 <label class="field"><span>"offset"</span><input name="offset" prop:value=move || offset.get() on:input=move |ev| offset.set(event_target_value(&ev))/></label>
                 <label class="field"><span>"frequency (Hz)"</span><input name="freq" prop:value=move || freq.get() on:input=move |ev| freq.set(event_target_value(&ev))/></label>
@@ -576,6 +593,9 @@ pub fn ControlPage() -> impl IntoView {
         </section>
         <section class="live">
             <p id="status">{move || status_line.get()}</p>
+            <Show when=move || { dropped.get() > 0 }>
+                <p id="dropped" class="dropped">{move || format!("{} live frames dropped on the way: the plots have gaps (the run and its recording do not)", dropped.get())}</p>
+            </Show>
             <div class="buttons">
                 <button id="pause" on:click=move |_| {
                     let latest = record_view.get_value().borrow().latest_s().unwrap_or(0.0);

@@ -74,8 +74,11 @@ pub struct Prepared {
     pub links: realtime::EngineLinks<ConfiguredController>,
     /// How the loop thread runs.
     pub options: LoopOptions,
-    /// The reference (for the metrics).
-    pub reference: Reference,
+    /// The reference, when it is one of the generated kinds (its kind picks the
+    /// metrics: J_m/J_e for periodic ones, step metrics, bandwidth for noise/sweeps).
+    pub reference: Option<Reference>,
+    /// The reference in its text form, as the run row keeps it.
+    pub reference_text: String,
     /// The controller's label.
     pub label: String,
     /// The backend in words.
@@ -183,6 +186,7 @@ impl RunManager {
             links,
             options,
             reference,
+            reference_text,
             label,
             backend,
         } = prepared;
@@ -218,6 +222,7 @@ impl RunManager {
             live: live_tx,
             writer: writer_tx,
             reference,
+            reference_text,
             label,
             backend,
         };
@@ -237,7 +242,8 @@ struct Recorder {
     commands: std_mpsc::Receiver<RunCommand>,
     live: broadcast::Sender<Bytes>,
     writer: mpsc::UnboundedSender<ToWriter>,
-    reference: Reference,
+    reference: Option<Reference>,
+    reference_text: String,
     label: String,
     backend: String,
 }
@@ -310,16 +316,25 @@ impl Recorder {
             format: RUN_REPORT_FORMAT.to_owned(),
             backend: self.backend.clone(),
             controller: self.label.clone(),
-            reference: self.reference.to_string(),
+            reference: self.reference_text.clone(),
             sample_rate_hz: fs_hz,
             samples: all.len() as u64,
             tracked_samples: tracked.len() as u64,
             end: outcome.reason.to_string(),
             aborted: !outcome.reason.is_normal(),
             tracking: run_metrics::tracking(&tracked),
-            delay_shifted: run_metrics::delay_shifted(&self.reference, &tracked, self.ts_s),
-            step: run_metrics::step(&self.reference, &tracked, self.ts_s),
-            bandwidth_hz: run_metrics::bandwidth(&self.reference, &tracked, self.ts_s),
+            delay_shifted: self
+                .reference
+                .as_ref()
+                .and_then(|r| run_metrics::delay_shifted(r, &tracked, self.ts_s)),
+            step: self
+                .reference
+                .as_ref()
+                .and_then(|r| run_metrics::step(r, &tracked, self.ts_s)),
+            bandwidth_hz: self
+                .reference
+                .as_ref()
+                .and_then(|r| run_metrics::bandwidth(r, &tracked, self.ts_s)),
             telemetry: run_metrics::telemetry(&self.links.telemetry, link),
             os: OsGrants {
                 priority: os.priority,

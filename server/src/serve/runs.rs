@@ -205,11 +205,15 @@ pub async fn start_run(
             "0 < duration_s <= 3600",
         ));
     }
-    let reference: Reference = input.reference.parse().map_err(|e| {
-        let mut err = ApiError::invalid("reference", &e);
-        err.body.field = Some("reference".to_owned());
-        err
-    })?;
+    let reference = if let Some(rest) = input.reference.trim().strip_prefix("recording:") {
+        RunReference::Recorded(recorded_reference(&s, rest).await?)
+    } else {
+        RunReference::Generated(input.reference.parse().map_err(|e| {
+            let mut err = ApiError::invalid("reference", &e);
+            err.body.field = Some("reference".to_owned());
+            err
+        })?)
+    };
     stored_json(
         &s,
         "SELECT name FROM stages WHERE id = ?",
@@ -255,7 +259,7 @@ pub async fn start_run(
     .bind(input.label.clone().unwrap_or_else(|| prepared.label.clone()))
     .bind(&model_json)
     .bind(&config_json)
-    .bind(prepared.reference.to_string())
+    .bind(&prepared.reference_text)
     .bind(input.duration_s)
     .bind(&prepared.backend)
     .bind(&input.extra_physics)
@@ -295,13 +299,67 @@ fn busy_error(stage_id: i64, run_id: i64) -> ApiError {
     )
 }
 
+/// A run's reference: one of the generated kinds, or a stored recording's column.
+enum RunReference {
+    Generated(Reference),
+    Recorded(Recorded),
+}
+
+/// A stored recording's column used as the reference.
+struct Recorded {
+    text: String,
+    sample_rate_hz: f64,
+    values: Vec<f64>,
+}
+
+/// `recording:ID[:COLUMN]` (column `r` by default): the column's samples.
+async fn recorded_reference(s: &AppState, rest: &str) -> ApiResult<Recorded> {
+    let allowed =
+        "recording:ID or recording:ID:COLUMN (a stored recording; the column defaults to r)";
+    let (id, column) = match rest.split_once(':') {
+        Some((id, col)) => (id, col.trim().to_owned()),
+        None => (rest, "r".to_owned()),
+    };
+    let id: i64 = id.trim().parse().map_err(|_| {
+        unprocessable(
+            "reference",
+            format!("field `reference`: `recording:{rest}` is not allowed"),
+            allowed,
+        )
+    })?;
+    let rec = crate::serve::recordings::load(s, id).await.map_err(|e| {
+        if e.status == StatusCode::NOT_FOUND {
+            unprocessable(
+                "reference",
+                format!("field `reference`: no recording with id {id}"),
+                allowed,
+            )
+        } else {
+            e
+        }
+    })?;
+    let values = rec.values(&column).map(<[f64]>::to_vec).ok_or_else(|| {
+        let names: Vec<&str> = rec.columns().iter().map(|c| c.name()).collect();
+        unprocessable(
+            "reference",
+            format!("field `reference`: recording {id} has no column `{column}`"),
+            &format!("one of its columns: {}", names.join(", ")),
+        )
+    })?;
+    Ok(Recorded {
+        text: format!("recording:{id}:{column}"),
+        sample_rate_hz: rec.sample_rate_hz(),
+        values,
+    })
+}
+
 /// Builds the engine: backend, controller, reference samples and safety limits.
 fn prepare(
     input: &RunIn,
     backend_text: &str,
     model: &Model,
     config: &ControllerConfig,
-    reference: Reference,
+    reference: RunReference,
 ) -> ApiResult<Prepared> {
     let controller = config
         .build(model)
@@ -310,13 +368,33 @@ fn prepare(
     let fs_hz = model.sample_rate_hz();
     let ts_s = 1.0 / fs_hz;
     let n = ((input.duration_s * fs_hz).round() as usize).max(1);
-    let r = reference.try_samples(ts_s, n).map_err(|e| {
-        unprocessable(
-            "reference",
-            format!("field `reference`: {e}"),
-            "a reference the model's rate can sample",
-        )
-    })?;
+    let (r, reference, reference_text) = match reference {
+        RunReference::Generated(g) => {
+            let r = g.try_samples(ts_s, n).map_err(|e| {
+                unprocessable(
+                    "reference",
+                    format!("field `reference`: {e}"),
+                    "a reference the model's rate can sample",
+                )
+            })?;
+            let text = g.to_string();
+            (r, Some(g), text)
+        }
+        RunReference::Recorded(rec) => {
+            if (rec.sample_rate_hz - fs_hz).abs() > 1e-6 * fs_hz {
+                return Err(unprocessable(
+                    "reference",
+                    format!(
+                        "field `reference`: {} is sampled at {} Hz, the model at {fs_hz} Hz",
+                        rec.text, rec.sample_rate_hz
+                    ),
+                    "a recording at the model's sample rate",
+                ));
+            }
+            let n = n.min(rec.values.len());
+            (rec.values[..n].to_vec(), None, rec.text)
+        }
+    };
     let b = backend_text.trim();
     if input.extra_physics.is_some() && b != "sim" {
         return Err(unprocessable(
@@ -396,6 +474,7 @@ fn prepare(
             ..LoopOptions::default()
         },
         reference,
+        reference_text,
         label,
         backend: backend_name,
     })
