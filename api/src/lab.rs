@@ -159,32 +159,14 @@ pub struct RunIn {
     pub label: Option<String>,
 }
 
-/// The papers' metrics of a finished run.
+/// The metrics of a finished run: the papers' (000 Table 2, 001 Tables 2-3) and the
+/// loop's timing.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(ToSchema))]
 pub struct RunMetricsOut {
-    /// RMSE of r − y, output unit (000 eq 30).
-    pub rmse_um: Option<f64>,
-    /// MAXE of r − y, output unit (000 eq 31).
-    pub maxe_um: Option<f64>,
-    /// RMSE, % of the reference range.
-    pub rmse_pct: Option<f64>,
-    /// MAXE, % of the reference range.
-    pub maxe_pct: Option<f64>,
-    /// 001 eq 21.
-    pub j_m_um: Option<f64>,
-    /// 001 eq 22.
-    pub j_e_um: Option<f64>,
-    /// Step rise time, s.
-    pub rise_time_s: Option<f64>,
-    /// Step settling time (±2 %), s.
-    pub settling_time_s: Option<f64>,
-    /// Step overshoot, %.
-    pub overshoot_pct: Option<f64>,
-    /// 001's N_v.
-    pub n_v: Option<f64>,
-    /// −3 dB closed-loop bandwidth, Hz.
-    pub bandwidth_hz: Option<f64>,
+    /// RMSE, MAXE, J_m/J_e, step metrics, bandwidth (the comparison table's rows).
+    #[serde(flatten)]
+    pub paper: crate::table::RunMetrics,
     /// Loop lateness, 99.9th percentile, µs.
     pub lateness_p999_us: Option<f64>,
     /// Missed deadlines.

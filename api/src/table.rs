@@ -10,6 +10,7 @@ use crate::run::RunReport;
 /// The metrics of one run that a comparison table can show; `None` where the run
 /// has no such metric (e.g. step metrics of a sine run).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub struct RunMetrics {
     /// RMSE of r − y, output unit (000 eq 30).

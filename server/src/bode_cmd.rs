@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use control::metrics::h1_estimate;
-use server::bode_plot::{Curve, bode_svg, model_curve, unwrap_deg};
+use server::bode_plot::{Curve, bode_svg, measured_points, model_curve};
 use std::path::PathBuf;
 
 use crate::cli_common::{MappingArgs, default_segment, read_model};
@@ -55,14 +55,7 @@ pub fn run(a: &BodeArgs) -> Result<()> {
             .unwrap_or_else(|| default_segment(u.len(), 1 << 16));
         let frf = h1_estimate(&u, &y, fs, seg).context("estimating the frequency response (H1)")?;
         let min_coh = 0.8;
-        let pts = frf
-            .freqs_hz
-            .iter()
-            .zip(&frf.h)
-            .zip(&frf.coherence)
-            .filter(|((f, _), c)| **f > 0.0 && **c >= min_coh)
-            .map(|((f, h), _)| (*f, *h));
-        let measured = unwrap_deg(pts);
+        let measured = measured_points(&frf, min_coh);
         say!(
             "H1: {} segments of {seg} samples, {} of {} bins with coherence >= {min_coh}",
             u.len().saturating_sub(seg) / (seg / 2) + 1,

@@ -388,3 +388,16 @@ pub fn model_curve(
         measured: false,
     })
 }
+
+/// The measured points of a Bode plot: the H1 estimate's bins above 0 Hz whose
+/// coherence reaches `min_coherence`.
+pub fn measured_points(frf: &control::metrics::FrfEstimate, min_coherence: f64) -> Vec<BodePoint> {
+    let pts = frf
+        .freqs_hz
+        .iter()
+        .zip(&frf.h)
+        .zip(&frf.coherence)
+        .filter(|((f, _), c)| **f > 0.0 && **c >= min_coherence)
+        .map(|((f, h), _)| (*f, *h));
+    unwrap_deg(pts)
+}

@@ -160,3 +160,28 @@ impl InputMappingArgs {
         Ok((rec, u))
     }
 }
+
+/// What a loop thread asks of the OS (`piezolab run` and `piezolab serve`).
+#[derive(Debug, Clone, Args)]
+pub struct RtArgs {
+    /// Ask for SCHED_FIFO at this priority (1..=99).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Pin the loop thread to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Lock the process's memory (no page faults in the loop).
+    #[arg(long)]
+    pub lock_memory: bool,
+}
+
+impl RtArgs {
+    /// The request these arguments make.
+    pub fn request(&self) -> realtime::RtRequest {
+        realtime::RtRequest {
+            priority: self.rt_priority,
+            cpu: self.cpu,
+            lock_memory: self.lock_memory,
+        }
+    }
+}

@@ -15,9 +15,7 @@ use realtime::comedi::{ComediChannel, ComediConfig};
 use realtime::rings::flags;
 use realtime::select::{AnyBackend, BackendSpec};
 use realtime::udp::UdpOptions;
-use realtime::{
-    Backend as _, Engine, EngineConfig, LoopOptions, LoopThread, RtRequest, SafetyLimits, Sample,
-};
+use realtime::{Backend as _, Engine, EngineConfig, LoopOptions, LoopThread, SafetyLimits, Sample};
 use server::recording::csv::RowWriter;
 use server::recording::{Mapping, read_recording};
 use server::run_metrics::{bandwidth, delay_shifted, step, telemetry, tracking};
@@ -70,15 +68,8 @@ pub struct RunArgs {
     /// How long a tick waits for a device reply, µs (udp only; default: a third of the period).
     #[arg(long)]
     reply_wait_us: Option<u64>,
-    /// Ask for SCHED_FIFO at this priority (1..=99).
-    #[arg(long)]
-    rt_priority: Option<i32>,
-    /// Pin the loop thread to this CPU.
-    #[arg(long)]
-    cpu: Option<usize>,
-    /// Lock the process's memory (no page faults in the loop).
-    #[arg(long)]
-    lock_memory: bool,
+    #[command(flatten)]
+    rt: crate::cli_common::RtArgs,
     /// Print the report as JSON (`piezolab.run-report/1`) instead of text.
     #[arg(long)]
     json: bool,
@@ -143,11 +134,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     };
     let options = LoopOptions {
         max_consecutive_overruns: a.max_overruns,
-        rt: RtRequest {
-            priority: a.rt_priority,
-            cpu: a.cpu,
-            lock_memory: a.lock_memory,
-        },
+        rt: a.rt.request(),
         ..LoopOptions::default()
     };
     // Ctrl-C or SIGTERM asks the loop to stop: the output ramps to the safe value and

@@ -111,11 +111,8 @@ pub fn bandwidth(reference: &Reference, s: &[&Sample], ts_s: f64) -> Option<f64>
     let r: Vec<f64> = s[skip..].iter().map(|s| s.r).collect();
     let y: Vec<f64> = s[skip..].iter().map(|s| s.y).collect();
     // At least four or five segments, as many samples each as that allows.
-    let mut seg = 64usize;
-    while seg * 2 <= 8192 && seg * 2 * 9 / 2 <= r.len() {
-        seg *= 2;
-    }
-    if seg > r.len() {
+    let seg = crate::identify::default_segment(r.len(), 8192);
+    if seg < 64 {
         return None;
     }
     let frf = control::metrics::h1_estimate(&r, &y, 1.0 / ts_s, seg).ok()?;

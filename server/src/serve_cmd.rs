@@ -23,15 +23,8 @@ pub struct ServeArgs {
     /// Ask for a bearer token even on loopback.
     #[arg(long)]
     require_token: bool,
-    /// Run each loop thread at SCHED_FIFO with this priority (1..=99).
-    #[arg(long)]
-    rt_priority: Option<i32>,
-    /// Pin each loop thread to this CPU.
-    #[arg(long)]
-    cpu: Option<usize>,
-    /// Lock the process's memory (no page faults in the loop).
-    #[arg(long)]
-    lock_memory: bool,
+    #[command(flatten)]
+    rt: crate::cli_common::RtArgs,
     /// Do not store the papers' two simulated stages in a new database.
     #[arg(long)]
     no_examples: bool,
@@ -47,11 +40,7 @@ pub fn run(a: &ServeArgs) -> Result<()> {
             static_dir: a.static_dir.clone(),
             require_token: a.require_token,
             seed_examples: !a.no_examples,
-            rt: realtime::RtRequest {
-                priority: a.rt_priority,
-                cpu: a.cpu,
-                lock_memory: a.lock_memory,
-            },
+            rt: a.rt.request(),
         };
         let running = bind(&config).await?;
         say!(

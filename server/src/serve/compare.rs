@@ -1,9 +1,7 @@
 //! Comparison tables of several runs in the papers' Table 2/3 form, as JSON, CSV or
 //! Markdown.
 
-use api::table::{
-    ComparisonColumn, ComparisonTable, RunMetrics, comparison_table, to_csv, to_markdown,
-};
+use api::table::{ComparisonColumn, ComparisonTable, comparison_table, to_csv, to_markdown};
 use axum::extract::{RawQuery, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -61,19 +59,7 @@ pub async fn table(s: &AppState, ids: &[i64]) -> ApiResult<ComparisonTable> {
             run_id: id,
             label: run.label,
             reference: run.reference,
-            metrics: RunMetrics {
-                rmse_um: m.rmse_um,
-                maxe_um: m.maxe_um,
-                rmse_pct: m.rmse_pct,
-                maxe_pct: m.maxe_pct,
-                j_m_um: m.j_m_um,
-                j_e_um: m.j_e_um,
-                rise_time_s: m.rise_time_s,
-                settling_time_s: m.settling_time_s,
-                overshoot_pct: m.overshoot_pct,
-                n_v: m.n_v,
-                bandwidth_hz: m.bandwidth_hz,
-            },
+            metrics: m.paper,
         });
     }
     Ok(comparison_table("Comparison of runs", &unit, &columns))

@@ -401,24 +401,13 @@ impl Recorder {
     }
 
     fn send_status(&self, seq: &mut u32) {
-        let t = &self.links.telemetry;
-        let c = t.counters();
-        let l = t.lateness.summary();
+        // The device link's counters stay with the engine on the loop thread; the
+        // live status carries the loop's own.
+        let t = run_metrics::telemetry(&self.links.telemetry, realtime::LinkCounters::default());
         let frame = LiveFrame::Status {
             seq: *seq,
             run_id: self.run_id,
-            status: LiveStatus {
-                ticks: c.ticks,
-                lateness_p99_us: l.p99_ns as f64 / 1000.0,
-                lateness_p999_us: l.p999_ns as f64 / 1000.0,
-                lateness_max_us: l.max_ns as f64 / 1000.0,
-                missed_deadlines: c.missed_deadlines,
-                clamped: c.clamped,
-                slew_limited: c.slew_limited,
-                missing_readings: c.missing_readings,
-                qp_fallbacks: c.qp_fallbacks,
-                samples_dropped: c.samples_dropped,
-            },
+            status: LiveStatus::from_telemetry(self.links.telemetry.counters().ticks, &t),
         };
         *seq = seq.wrapping_add(1);
         let _ = self.live.send(Bytes::from(api::live::encode(&frame)));

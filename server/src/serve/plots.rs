@@ -243,16 +243,9 @@ pub async fn recording_bode(
         let seg = crate::identify::default_segment(u.len(), 1 << 16);
         let frf = control::metrics::h1_estimate(&u, &y, fs, seg)
             .map_err(|e| ApiError::invalid("recording", &e))?;
-        let pts = frf
-            .freqs_hz
-            .iter()
-            .zip(&frf.h)
-            .zip(&frf.coherence)
-            .filter(|((f, _), c)| **f > 0.0 && **c >= min_coh)
-            .map(|((f, h), _)| (*f, *h));
         let mut curves = vec![crate::bode_plot::Curve {
             label: format!("measured (H1, coherence >= {min_coh})"),
-            points: crate::bode_plot::unwrap_deg(pts),
+            points: crate::bode_plot::measured_points(&frf, min_coh),
             measured: true,
         }];
         if let Some(m) = &model {

@@ -191,14 +191,7 @@ pub async fn delete_recording(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<StatusCode> {
-    let done = sqlx::query("DELETE FROM recordings WHERE id = ?")
-        .bind(id)
-        .execute(&s.db)
-        .await?;
-    if done.rows_affected() == 0 {
-        return Err(ApiError::not_found("recording", id));
-    }
-    Ok(StatusCode::NO_CONTENT)
+    crate::serve::resources::delete_by_id(&s, "recordings", "recording", id).await
 }
 
 /// A stored recording, rebuilt.
@@ -233,9 +226,11 @@ pub async fn load(s: &AppState, id: i64) -> ApiResult<Recording> {
         .map_err(|e| ApiError::internal("reading a recording", &e))
 }
 
+/// `?format=` of a download.
 #[derive(Debug, Deserialize)]
-struct FormatQuery {
-    format: Option<String>,
+pub struct FormatQuery {
+    /// csv, json or mat.
+    pub format: Option<String>,
 }
 
 /// A stored recording as `?format=csv|json|mat` (default csv).

@@ -267,7 +267,8 @@ pub async fn delete_model(State(s): State<AppState>, Path(id): Path<i64>) -> Api
     delete_by_id(&s, "models", "model", id).await
 }
 
-async fn delete_by_id(s: &AppState, table: &str, what: &str, id: i64) -> ApiResult<StatusCode> {
+/// Deletes row `id` of `table`; 404 naming `what` when there is none.
+pub async fn delete_by_id(s: &AppState, table: &str, what: &str, id: i64) -> ApiResult<StatusCode> {
     let done = sqlx::query(&format!("DELETE FROM {table} WHERE id = ?"))
         .bind(id)
         .execute(&s.db)

@@ -39,17 +39,19 @@ fn unprocessable(field: &str, error: String, allowed: &str) -> ApiError {
 pub fn run_row(r: &SqliteRow) -> ApiResult<RunOut> {
     let metrics = match r.try_get::<Option<i64>, _>("m_run_id")? {
         Some(_) => Some(RunMetricsOut {
-            rmse_um: r.try_get("rmse_um")?,
-            maxe_um: r.try_get("maxe_um")?,
-            rmse_pct: r.try_get("rmse_pct")?,
-            maxe_pct: r.try_get("maxe_pct")?,
-            j_m_um: r.try_get("j_m_um")?,
-            j_e_um: r.try_get("j_e_um")?,
-            rise_time_s: r.try_get("rise_time_s")?,
-            settling_time_s: r.try_get("settling_time_s")?,
-            overshoot_pct: r.try_get("overshoot_pct")?,
-            n_v: r.try_get("n_v")?,
-            bandwidth_hz: r.try_get("bandwidth_hz")?,
+            paper: api::table::RunMetrics {
+                rmse_um: r.try_get("rmse_um")?,
+                maxe_um: r.try_get("maxe_um")?,
+                rmse_pct: r.try_get("rmse_pct")?,
+                maxe_pct: r.try_get("maxe_pct")?,
+                j_m_um: r.try_get("j_m_um")?,
+                j_e_um: r.try_get("j_e_um")?,
+                rise_time_s: r.try_get("rise_time_s")?,
+                settling_time_s: r.try_get("settling_time_s")?,
+                overshoot_pct: r.try_get("overshoot_pct")?,
+                n_v: r.try_get("n_v")?,
+                bandwidth_hz: r.try_get("bandwidth_hz")?,
+            },
             lateness_p999_us: r.try_get("lateness_p999_us")?,
             missed_deadlines: r.try_get("missed_deadlines")?,
         }),
@@ -632,11 +634,6 @@ pub async fn samples(s: &AppState, id: i64) -> ApiResult<Vec<Sample>> {
     Ok(out)
 }
 
-#[derive(Debug, Deserialize)]
-struct FormatQuery {
-    format: Option<String>,
-}
-
 /// The recording of run `id` as a file in `format` (csv, json, mat).
 pub async fn recording_file(s: &AppState, id: i64, format: Option<&str>) -> ApiResult<Response> {
     let run = fetch_run(s, id).await?;
@@ -663,6 +660,6 @@ pub async fn download_recording(
     Path(id): Path<i64>,
     RawQuery(q): RawQuery,
 ) -> ApiResult<Response> {
-    let f: FormatQuery = body::query(q.as_deref())?;
+    let f: crate::serve::recordings::FormatQuery = body::query(q.as_deref())?;
     recording_file(&s, id, f.format.as_deref()).await
 }
