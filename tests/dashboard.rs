@@ -373,7 +373,11 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
         let w = c
-            .execute("const i = document.getElementById('bode'); return i && i.complete ? i.naturalWidth : 0;", vec![])
+            .execute(
+                "const w = id => { const i = document.getElementById(id); return i && i.complete ? i.naturalWidth : 0; };
+                 return Math.min(w('bode'), w('loop'));",
+                vec![],
+            )
             .await
             .unwrap()
             .as_i64()
@@ -381,7 +385,10 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
         if w > 0 {
             break;
         }
-        assert!(Instant::now() < deadline, "the Bode image does not load");
+        assert!(
+            Instant::now() < deadline,
+            "the Bode or loop image does not load"
+        );
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     shot(&c, "models").await;

@@ -13,7 +13,7 @@
 //! let r: Vec<f64> = t.iter().map(|t| (6.0 * t).sin()).collect();
 //! let y: Vec<f64> = t.iter().map(|t| 0.9 * (6.0 * t - 0.2).sin()).collect();
 //! let u: Vec<f64> = y.iter().map(|y| 10.0 * y + 1.0).collect();
-//! let trace = RunTrace { ts_s: 1e-3, t0_s: 0.0, r: &r, y: &y, u_v: &u, unit: "um", title: "run 7" };
+//! let trace = RunTrace { ts_s: 1e-3, t0_s: 0.0, r: &r, y: &y, u_v: &u, unit: "um", title: "run 7", model_y: None };
 //! let kind: RunPlotKind = "hysteresis".parse()?;
 //! let svg = run_plot_svg(kind, &trace, 800, 600)?;
 //! assert!(svg.contains("u (V)") && svg.contains("y (um)"));
@@ -63,6 +63,9 @@ pub struct RunTrace<'a> {
     pub unit: &'a str,
     /// Plot title (may be empty).
     pub title: &'a str,
+    /// A model's output for the same input, drawn beside `y` in the hysteresis loop
+    /// (measured versus model); as long as `y`.
+    pub model_y: Option<&'a [f64]>,
 }
 
 /// Which plot of a run.
@@ -447,7 +450,10 @@ impl<'a> Prepared<'a> {
                 .filter(|(u, y)| u.is_finite() && y.is_finite())
         };
         let u_range = padded(finite_range(pairs().map(|(u, _)| *u)).unwrap_or((0.0, 0.0)));
-        let y_range = padded(finite_range(pairs().map(|(_, y)| *y)).unwrap_or((0.0, 0.0)));
+        let model_values = t.model_y.into_iter().flatten().copied();
+        let y_range = padded(
+            finite_range(pairs().map(|(_, y)| *y).chain(model_values)).unwrap_or((0.0, 0.0)),
+        );
         let mut chart = self.chart(area, u_range, y_range)?;
         self.mesh(&mut chart, "u (V)", &format!("y ({})", t.unit))?;
         let (w, h) = chart.plotting_area().dim_in_pixel();
@@ -459,8 +465,45 @@ impl<'a> Prepared<'a> {
             MAX_LOOP_POINTS,
         );
         let points = kept.iter().map(|&i| (t.u_v[i], t.y[i])).collect();
-        draw_polyline(&mut chart, points, POSITION_COLOR, self.px(1.5), joins)?;
-        Ok(())
+        let stroke = self.px(1.5);
+        let swatch = self.px(20.0) as i32;
+        let Some(model) = t.model_y.filter(|m| m.len() == t.y.len()) else {
+            draw_polyline(&mut chart, points, POSITION_COLOR, stroke, joins)?;
+            return Ok(());
+        };
+        draw_polyline(&mut chart, points, POSITION_COLOR, stroke, joins)?
+            .label("measured")
+            .legend(move |(x, y)| {
+                PathElement::new(
+                    [(x, y), (x + swatch, y)],
+                    POSITION_COLOR.stroke_width(stroke),
+                )
+            });
+        let kept = decimate::path(
+            t.u_v,
+            model,
+            f64::from(w) / (u_range.1 - u_range.0),
+            f64::from(h) / (y_range.1 - y_range.0),
+            MAX_LOOP_POINTS,
+        );
+        let points = kept.iter().map(|&i| (t.u_v[i], model[i])).collect();
+        draw_polyline(&mut chart, points, REFERENCE_COLOR, stroke, joins)?
+            .label("model")
+            .legend(move |(x, y)| {
+                PathElement::new(
+                    [(x, y), (x + swatch, y)],
+                    REFERENCE_COLOR.stroke_width(stroke),
+                )
+            });
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font(self.font(13.0))
+            .legend_area_size(self.px(30.0))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)
     }
 }
 

@@ -34,6 +34,7 @@ impl Columns {
 
     fn trace<'a>(&'a self, ts_s: f64, title: &'a str) -> RunTrace<'a> {
         RunTrace {
+            model_y: None,
             ts_s,
             t0_s: 0.0,
             r: &self.r,
@@ -412,6 +413,7 @@ fn bad_data_are_errors_naming_the_column() {
     let e = message(run_plot_svg(RunPlotKind::Hysteresis, &trace, 800, 600));
     assert!(e.contains("u_v and y") && e.contains("got 0"), "{e}");
     let empty = RunTrace {
+        model_y: None,
         r: &[],
         y: &[],
         u_v: &[],

@@ -777,6 +777,21 @@ async fn an_identification_job_fits_a_stored_recording_and_stores_the_model() {
     assert_eq!(s, 200, "{model}");
     assert_eq!(model["provenance"]["recording_id"], rid);
     assert_eq!(model["model"]["hysteresis"]["kind"], "prandtl_ishlinskii");
+    let svg = lab
+        .http
+        .get(lab.url(&format!(
+            "/api/recordings/{rid}/hysteresis?model_id={}",
+            result["model_id"]
+        )))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(svg.status(), 200);
+    let svg = svg.text().await.unwrap();
+    assert!(
+        svg.contains("measured") && svg.contains("model") && svg.contains("u (V)"),
+        "{svg:.300}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,6 +1,6 @@
 //! The models page: upload a recording (CSV with a column mapping, or `.mat`),
 //! identify a model from it as a job with a progress bar, and see the result: its
-//! figures of merit and the Bode diagram measured versus model. The identified model
+//! figures of merit, the Bode diagram and the hysteresis loop measured versus model. The identified model
 //! is stored with its provenance.
 
 use leptos::prelude::*;
@@ -239,6 +239,7 @@ pub fn ModelsPage() -> impl IntoView {
                     <table id="figures">{figures.into_iter().map(|(k, v)| view! { <tr><th>{k}</th><td>{v}</td></tr> }).collect_view()}</table>
                     <p><a href=format!("/api/models/{mid}")>{format!("model {mid} (stored, with its provenance)")}</a></p>
                     <img id="bode" class="plot" alt="Bode: measured and model" src=format!("/api/recordings/{rid}/bode?model_id={mid}")/>
+                    <img id="loop" class="plot" alt="hysteresis loop: measured and model" src=format!("/api/recordings/{rid}/hysteresis?model_id={mid}")/>
                 }
             })}
         </section>

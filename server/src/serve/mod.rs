@@ -139,6 +139,7 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         )
         .route("/recordings/{id}/data", get(recordings::download_recording))
         .route("/recordings/{id}/bode", get(plots::recording_bode))
+        .route("/recordings/{id}/hysteresis", get(plots::recording_loop))
         .route("/shares", get(share::list_shares).post(share::create_share))
         .route("/shares/{id}", axum::routing::delete(share::revoke_share))
         .route("/share/{token}", get(share::shared_json))

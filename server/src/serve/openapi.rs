@@ -17,7 +17,7 @@ use crate::serve::{compare, jobs, live, plots, recordings, resources, runs, shar
         resources::list_configs, resources::create_config, resources::validate_config_handler, resources::get_config, resources::update_config, resources::delete_config,
         runs::list_runs, runs::start_run, runs::get_run, runs::delete_run, runs::stop_run, runs::estop_run, runs::swap_config, runs::run_events, runs::get_report,
         runs::download_recording, live::live, compare::comparison,
-        plots::run_plot_handler, plots::model_bode, plots::shared_plot, plots::recording_bode,
+        plots::run_plot_handler, plots::model_bode, plots::shared_plot, plots::recording_bode, plots::recording_loop,
         jobs::create_job, jobs::get_job, jobs::list_jobs,
         recordings::upload_recording, recordings::list_recordings, recordings::get_recording, recordings::delete_recording,
         recordings::download_recording,

@@ -100,6 +100,7 @@ pub async fn run_plot(s: &AppState, id: i64, file: &str, raw: Option<&str>) -> A
     // Rendering a million samples is CPU work: keep it off the async workers.
     tokio::task::spawn_blocking(move || {
         let trace = RunTrace {
+            model_y: None,
             ts_s,
             t0_s,
             r: &r,
@@ -258,6 +259,82 @@ pub async fn recording_bode(
             format,
             || bode_svg(&title, &curves),
             || bode_png(&title, &curves),
+        )
+    })
+    .await
+    .map_err(|e| ApiError::internal("rendering a plot", &e))?
+}
+
+/// A recording's hysteresis loop (y against u) beside a stored model's output for the
+/// same input: `?model_id=&input=u&output=y&format=svg|png&width=&height=`.
+#[utoipa::path(get, path = "/api/recordings/{id}/hysteresis", params(("id" = i64, Path), ("model_id" = i64, Query), ("input" = Option<String>, Query), ("output" = Option<String>, Query), ("format" = Option<String>, Query)),
+    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+pub async fn recording_loop(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+    RawQuery(q): RawQuery,
+) -> ApiResult<Response> {
+    #[derive(Debug, Deserialize)]
+    struct LoopQuery {
+        model_id: i64,
+        input: Option<String>,
+        output: Option<String>,
+        format: Option<String>,
+        width: Option<u32>,
+        height: Option<u32>,
+    }
+    let q: LoopQuery = body::query(q.as_deref())?;
+    let format = image_format(q.format.as_deref().unwrap_or("svg"), "format")?;
+    let rec = crate::serve::recordings::load(&s, id).await?;
+    let column = |name: Option<&str>, default: &str| -> ApiResult<Vec<f64>> {
+        let name = name.unwrap_or(default);
+        rec.values(name).map(<[f64]>::to_vec).ok_or_else(|| {
+            ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                if default == "u" { "input" } else { "output" },
+                format!("the recording has no column `{name}`"),
+                rec.columns()
+                    .iter()
+                    .map(|c| c.name().to_owned())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            )
+        })
+    };
+    let u = column(q.input.as_deref(), "u")?;
+    let y = column(q.output.as_deref(), "y")?;
+    let json: String = sqlx::query_scalar("SELECT model_json FROM models WHERE id = ?")
+        .bind(q.model_id)
+        .fetch_optional(&s.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("model", q.model_id))?;
+    let model =
+        Model::from_json(&json).map_err(|e| ApiError::internal("reading a stored model", &e))?;
+    let unit = rec
+        .column(q.output.as_deref().unwrap_or("y"))
+        .map(|c| c.unit().to_owned())
+        .unwrap_or_default();
+    let (ts_s, t0_s) = (rec.ts_s(), rec.t0_s());
+    let title = format!("recording {id} and model {}", q.model_id);
+    let (w, h) = (q.width.unwrap_or(700), q.height.unwrap_or(560));
+    tokio::task::spawn_blocking(move || {
+        let y_model = model
+            .simulate(&u)
+            .map_err(|e| ApiError::invalid("model_id", &e))?;
+        let trace = RunTrace {
+            model_y: Some(&y_model),
+            ts_s,
+            t0_s,
+            r: &y_model,
+            y: &y,
+            u_v: &u,
+            unit: &unit,
+            title: &title,
+        };
+        image(
+            format,
+            || run_plot_svg(RunPlotKind::Hysteresis, &trace, w, h),
+            || run_plot_png(RunPlotKind::Hysteresis, &trace, w, h),
         )
     })
     .await
