@@ -663,6 +663,21 @@ async fn off_loopback_changes_need_an_api_token_and_a_share_token_is_not_one() {
         .await
         .unwrap();
     assert_eq!(r.status(), 401);
+    // Where a header cannot be set (a browser's WebSocket), the query carries the token.
+    let r = lab
+        .http
+        .get(lab.url(&format!("/api/runs/{id}?access_token={token}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let r = lab
+        .http
+        .get(lab.url(&format!("/api/runs/{id}?access_token={share}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 401);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

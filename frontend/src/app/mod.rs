@@ -64,6 +64,9 @@ fn App() -> impl IntoView {
                 <a href="#/runs" class:active=move || route.get() == Route::Runs>"Runs"</a>
                 <a href="#/models" class:active=move || route.get() == Route::Models>"Models"</a>
             </nav>
+            <label class="token">"API token (off loopback) "
+                <input name="token" type="password" prop:value=net::token().unwrap_or_default()
+                    on:change=move |ev| net::set_token(&event_target_value(&ev))/></label>
         </header>
         <main>
             {move || match route.get() {

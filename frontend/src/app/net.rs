@@ -36,6 +36,28 @@ impl Answer {
     }
 }
 
+/// The API token the user gave (kept in the browser's local storage), for a server
+/// on a non-loopback address.
+pub fn token() -> Option<String> {
+    web_sys::window()?
+        .local_storage()
+        .ok()??
+        .get_item("piezolab-token")
+        .ok()?
+        .filter(|t| !t.trim().is_empty())
+}
+
+/// Keeps (or, empty, forgets) the API token.
+pub fn set_token(token: &str) {
+    if let Some(storage) = web_sys::window().and_then(|w| w.local_storage().ok().flatten()) {
+        let _ = if token.trim().is_empty() {
+            storage.remove_item("piezolab-token")
+        } else {
+            storage.set_item("piezolab-token", token.trim())
+        };
+    }
+}
+
 fn js_err(e: JsValue) -> String {
     e.as_string().unwrap_or_else(|| format!("{e:?}"))
 }
@@ -48,6 +70,11 @@ pub async fn call(method: &str, url: &str, body: Option<&Value>) -> Result<Answe
         opts.set_body(&JsValue::from_str(&b.to_string()));
     }
     let req = Request::new_with_str_and_init(url, &opts).map_err(js_err)?;
+    if let Some(t) = token() {
+        req.headers()
+            .set("authorization", &format!("Bearer {t}"))
+            .map_err(js_err)?;
+    }
     if body.is_some() {
         req.headers()
             .set("content-type", "application/json")

@@ -69,12 +69,21 @@ pub async fn require_token(State(state): State<AppState>, req: Request, next: Ne
     if !state.token_required || public(req.uri().path()) {
         return next.run(req).await;
     }
+    // Browsers cannot set headers on a WebSocket: `?access_token=` stands in for the
+    // header there (and anywhere else).
+    let from_query = req.uri().query().and_then(|q| {
+        q.split('&')
+            .find_map(|kv| kv.strip_prefix("access_token="))
+            .map(str::to_owned)
+    });
     let bearer = req
         .headers()
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.strip_prefix("Bearer "))
-        .map(str::trim);
+        .map(|v| v.trim().to_owned())
+        .or(from_query);
+    let bearer = bearer.as_deref();
     let unauthorized = |why: &str| {
         let mut e = ApiError::new(StatusCode::UNAUTHORIZED, why.to_owned());
         e.body.field = Some("Authorization".to_owned());
