@@ -409,10 +409,43 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
     let fresh = tempfile::tempdir().unwrap();
     let c2 = browser(&driver, fresh.path()).await;
     c2.goto(&link).await.unwrap();
-    let page = wait_text(&c2, "h1", |t| t.contains("read-only"), "the share page").await;
+    let page = wait_text(
+        &c2,
+        "section.share h1",
+        |t| t.contains("read-only"),
+        "the share page",
+    )
+    .await;
     assert!(page.contains("Shared run"), "{page}");
-    let body = text_of(&c2, "body").await;
+    let body = wait_text(
+        &c2,
+        "section.share",
+        |t| t.contains("RMSE"),
+        "the shared metrics",
+    )
+    .await;
     assert!(body.contains("FF+MPC+I"), "{body}");
+    // Read-only: no controls, and the plots load with the share token alone.
+    assert!(
+        c2.find(Locator::Id("start")).await.is_err(),
+        "a share page has no start button"
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let loaded = c2
+            .execute(
+                "const imgs = [...document.querySelectorAll('section.share img')];
+                 return imgs.length > 0 && imgs.every(i => i.complete && i.naturalWidth > 0);",
+                vec![],
+            )
+            .await
+            .unwrap();
+        if loaded == json!(true) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the shared plots do not load");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
     shot(&c2, "share").await;
     c2.close().await.unwrap();
 }

@@ -48,8 +48,24 @@ fn current_route() -> Route {
     Route::from_hash(&hash)
 }
 
+/// The share token of a `/share/TOKEN` page, if this is one.
+fn share_token() -> Option<String> {
+    let path = web_sys::window()?.location().pathname().ok()?;
+    path.strip_prefix("/share/")
+        .map(|t| t.trim_end_matches('/').to_owned())
+        .filter(|t| !t.is_empty())
+}
+
 #[component]
 fn App() -> impl IntoView {
+    if let Some(token) = share_token() {
+        // Read-only: no navigation, no controls.
+        return view! {
+            <header><h1>"piezolab"</h1></header>
+            <main><runs::ShareView token=token/></main>
+        }
+        .into_any();
+    }
     let route = RwSignal::new(current_route());
     let on_hash = Closure::<dyn FnMut()>::new(move || route.set(current_route()));
     if let Some(w) = web_sys::window() {
@@ -77,6 +93,7 @@ fn App() -> impl IntoView {
             }}
         </main>
     }
+    .into_any()
 }
 
 /// Frame time of the live plots on a long record, for the browser benchmark: draws a

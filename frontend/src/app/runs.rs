@@ -159,35 +159,127 @@ pub fn RunPage(id: i64) -> impl IntoView {
         <section>
             <h2>{format!("Run {id}")}</h2>
             <p class="message">{move || message.get()}</p>
-            {move || run.get().map(|r| {
-                let unit = r["output_unit"].as_str().unwrap_or("um").to_owned();
-                let m = r["metrics"].clone();
-                let rows: Vec<(&str, String)> = vec![
-                    ("controller", r["label"].as_str().unwrap_or("").to_owned()),
-                    ("reference", r["reference"].as_str().unwrap_or("").to_owned()),
-                    ("status", r["end_reason"].as_str().or(r["status"].as_str()).unwrap_or("").to_owned()),
-                    ("samples", r["samples"].to_string()),
-                    ("RMSE", format!("{} {unit} ({} %)", number(&m["rmse_um"]), number(&m["rmse_pct"]))),
-                    ("MAXE", format!("{} {unit} ({} %)", number(&m["maxe_um"]), number(&m["maxe_pct"]))),
-                    ("J_m / J_e", format!("{} / {} {unit}", number(&m["j_m_um"]), number(&m["j_e_um"]))),
-                    ("−3 dB bandwidth", format!("{} Hz", number(&m["bandwidth_hz"]))),
-                    ("loop lateness p99.9", format!("{} µs", number(&m["lateness_p999_us"]))),
-                    ("missed deadlines", m["missed_deadlines"].to_string()),
-                ];
-                view! {
-                    <table id="metrics">{rows.into_iter().map(|(k, v)| view! { <tr><th>{k}</th><td>{v}</td></tr> }).collect_view()}</table>
-                    <p>
-                        <a href=format!("/api/runs/{id}/recording?format=csv")>"recording (CSV)"</a>" · "
-                        <a href=format!("/api/runs/{id}/recording?format=mat")>".mat"</a>" · "
-                        <a href=format!("/api/runs/{id}/report")>"report (JSON)"</a>
-                    </p>
-                    <img class="plot" alt="trace" src=format!("/api/runs/{id}/plot/trace.svg")/>
-                    <img class="plot" alt="error" src=format!("/api/runs/{id}/plot/error.svg")/>
-                    <img class="plot" alt="hysteresis" src=format!("/api/runs/{id}/plot/hysteresis.svg")/>
-                }
+            {move || run.get().map(|r| view! {
+                <RunView run=r base=format!("/api/runs/{id}") query=String::new()/>
             })}
             <button id="share" on:click=make_share>"Share link"</button>
             {move || share.get().map(|url| view! { <p>"Read-only link: "<a id="share-url" href=url.clone()>{url.clone()}</a></p> })}
+        </section>
+    }
+}
+
+/// One run's metrics, downloads and plots; `base` is where its recording and plots
+/// are (`/api/runs/ID`, or `/api/share/TOKEN` with `query` = `run_id=ID` for a share).
+#[component]
+pub fn RunView(run: Value, base: String, query: String) -> impl IntoView {
+    let r = run;
+    let unit = r["output_unit"].as_str().unwrap_or("um").to_owned();
+    let m = r["metrics"].clone();
+    let rows: Vec<(&str, String)> = vec![
+        ("controller", r["label"].as_str().unwrap_or("").to_owned()),
+        (
+            "reference",
+            r["reference"].as_str().unwrap_or("").to_owned(),
+        ),
+        (
+            "status",
+            r["end_reason"]
+                .as_str()
+                .or(r["status"].as_str())
+                .unwrap_or("")
+                .to_owned(),
+        ),
+        ("samples", r["samples"].to_string()),
+        (
+            "RMSE",
+            format!(
+                "{} {unit} ({} %)",
+                number(&m["rmse_um"]),
+                number(&m["rmse_pct"])
+            ),
+        ),
+        (
+            "MAXE",
+            format!(
+                "{} {unit} ({} %)",
+                number(&m["maxe_um"]),
+                number(&m["maxe_pct"])
+            ),
+        ),
+        (
+            "J_m / J_e",
+            format!("{} / {} {unit}", number(&m["j_m_um"]), number(&m["j_e_um"])),
+        ),
+        (
+            "−3 dB bandwidth",
+            format!("{} Hz", number(&m["bandwidth_hz"])),
+        ),
+        (
+            "loop lateness p99.9",
+            format!("{} µs", number(&m["lateness_p999_us"])),
+        ),
+        ("missed deadlines", m["missed_deadlines"].to_string()),
+    ];
+    let q = |extra: &str| {
+        let mut parts: Vec<&str> = Vec::new();
+        if !query.is_empty() {
+            parts.push(&query);
+        }
+        if !extra.is_empty() {
+            parts.push(extra);
+        }
+        if parts.is_empty() {
+            String::new()
+        } else {
+            format!("?{}", parts.join("&"))
+        }
+    };
+    view! {
+        <table class="metrics" id="metrics">{rows.into_iter().map(|(k, v)| view! { <tr><th>{k}</th><td>{v}</td></tr> }).collect_view()}</table>
+        <p>
+            <a href=format!("{base}/recording{}", q("format=csv"))>"recording (CSV)"</a>" · "
+            <a href=format!("{base}/recording{}", q("format=mat"))>".mat"</a>
+        </p>
+        <img class="plot" alt="trace" src=format!("{base}/plot/trace.svg{}", q(""))/>
+        <img class="plot" alt="error" src=format!("{base}/plot/error.svg{}", q(""))/>
+        <img class="plot" alt="hysteresis" src=format!("{base}/plot/hysteresis.svg{}", q(""))/>
+    }
+}
+
+/// The read-only page of a share link (`/share/TOKEN`): the shared run or the shared
+/// comparison with each of its runs, readable without a login.
+#[component]
+pub fn ShareView(token: String) -> impl IntoView {
+    let shared = RwSignal::new(None::<Value>);
+    let message = RwSignal::new(String::new());
+    let t = token.clone();
+    leptos::task::spawn_local(async move {
+        match net::get(&format!("/api/share/{t}")).await {
+            Ok(a) if a.ok() => shared.set(Some(a.body)),
+            Ok(a) => message.set(a.error()),
+            Err(e) => message.set(e),
+        }
+    });
+    view! {
+        <section class="share">
+            {move || shared.get().map(|v| {
+                let kind = v["kind"].as_str().unwrap_or("run").to_owned();
+                let runs = v["runs"].as_array().cloned().unwrap_or_default();
+                let table = v["table"].clone();
+                let token = token.clone();
+                view! {
+                    <h1>{format!("Shared {kind} (read-only)")}</h1>
+                    {(!table.is_null()).then(|| view! { <ComparisonTable table=table.clone()/> })}
+                    {runs.into_iter().map(|r| {
+                        let id = r["id"].as_i64().unwrap_or(0);
+                        view! {
+                            <h2>{format!("Run {id}: {}", r["label"].as_str().unwrap_or(""))}</h2>
+                            <RunView run=r base=format!("/api/share/{token}") query=format!("run_id={id}")/>
+                        }
+                    }).collect_view()}
+                }
+            })}
+            <p class="message">{move || message.get()}</p>
         </section>
     }
 }
