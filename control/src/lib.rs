@@ -18,6 +18,7 @@
 
 pub mod controller;
 pub mod controller_config;
+pub mod diagnose;
 pub mod hysteresis;
 pub mod identify;
 pub mod linear;

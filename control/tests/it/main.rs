@@ -2,6 +2,7 @@
 
 mod controller_config;
 mod controllers;
+mod diagnose;
 mod dynamics;
 mod examples;
 mod extra;

@@ -1,0 +1,240 @@
+//! The mismatch finder on concealed effects: a simulated "true" stage (000's stage
+//! model plus one hidden effect, or none) recorded under a multi-sine with 10 nm of
+//! sensor noise and 16-bit quantisation. The right effect must come first, its
+//! parameters near the true ones, a second recording with another excitation must be
+//! predicted better by the augmented model, and the null case must say "no mismatch".
+
+use control::diagnose::{DiagnoseOptions, diagnose};
+use control::model::{ExtensionSpec, Model};
+
+const TS_S: f64 = 2e-4;
+
+fn stage() -> Model {
+    Model::from_json(include_str!("../../../examples/ming2018-stage.json")).unwrap()
+}
+
+/// A multi-sine command around mid-range (000's stage: 0-10 V in, sensor in V).
+fn excitation(seconds: f64, freqs_hz: &[f64], seed_phase: f64) -> Vec<f64> {
+    let n = (seconds / TS_S) as usize;
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * TS_S;
+            let s: f64 = freqs_hz
+                .iter()
+                .enumerate()
+                .map(|(i, f)| {
+                    (2.0 * std::f64::consts::PI * f * t + seed_phase * (i + 1) as f64).sin()
+                })
+                .sum::<f64>()
+                / freqs_hz.len() as f64;
+            5.0 + 4.0 * s
+        })
+        .collect()
+}
+
+/// The recording of `truth` under `u`: 10 nm of noise (0.001 V of 000's sensor at
+/// 10 um/V) and 16-bit quantisation over the sensor's 0-10 V.
+fn record(truth: &Model, u: &[f64], seed: u64) -> Vec<f64> {
+    let noisy = truth
+        .with_extra(&[ExtensionSpec::SensorNoise { rms: 0.001, seed }])
+        .unwrap();
+    let lsb = 10.0 / 65536.0;
+    noisy
+        .simulate(u)
+        .unwrap()
+        .iter()
+        .map(|y| (y / lsb).round() * lsb)
+        .collect()
+}
+
+fn rmse(a: &[f64], b: &[f64]) -> f64 {
+    (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+}
+
+/// `u` plus ±`amp` of white noise (xorshift, fixed seed): broadband content.
+fn with_noise(mut u: Vec<f64>, amp: f64) -> Vec<f64> {
+    let mut s = 0x9e37_79b9_7f4a_7c15u64;
+    for v in &mut u {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        *v += amp * (2.0 * ((s >> 11) as f64 / (1u64 << 53) as f64) - 1.0);
+    }
+    u
+}
+
+/// The first finding's name and parameters, and the RMSE on a second recording
+/// before and after the findings are added.
+type Outcome = (Option<&'static str>, Vec<(&'static str, f64)>, f64, f64);
+
+/// Diagnoses a recording of `stage + hidden`.
+fn case(hidden: Option<ExtensionSpec>) -> Outcome {
+    case_with(hidden.into_iter().collect(), 0.0).0
+}
+
+/// The same for any hidden effects and broadband excitation of ±`noise_v`; also the
+/// names of every finding.
+fn case_with(hidden: Vec<ExtensionSpec>, noise_v: f64) -> (Outcome, Vec<&'static str>) {
+    let model = stage();
+    let truth = model.with_extra(&hidden).unwrap();
+    let u = with_noise(excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0), noise_v);
+    let y = record(&truth, &u, 1);
+    let d = diagnose(
+        &model,
+        TS_S,
+        &u,
+        &y,
+        DiagnoseOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    // A second recording, another excitation, other noise.
+    let u2 = with_noise(excitation(4.0, &[0.7, 1.9, 3.1], 1.3), noise_v);
+    let y2 = record(&truth, &u2, 2);
+    let before = rmse(&model.simulate(&u2).unwrap(), &y2);
+    let after = rmse(&d.model.simulate(&u2).unwrap(), &y2);
+    let first = d.findings.first();
+    assert_eq!(d.mismatch, first.is_some());
+    (
+        (
+            first.map(|f| f.effect),
+            first.map(|f| f.parameters.clone()).unwrap_or_default(),
+            before,
+            after,
+        ),
+        d.findings.iter().map(|f| f.effect).collect(),
+    )
+}
+
+fn param(p: &[(&str, f64)], name: &str) -> f64 {
+    p.iter().find(|(n, _)| *n == name).unwrap().1
+}
+
+#[test]
+fn a_hidden_delay_of_two_samples_is_named_and_fitted() {
+    let (name, p, before, after) = case(Some(ExtensionSpec::InputDelay { samples: 2 }));
+    assert_eq!(name, Some("time_delay"));
+    assert_eq!(param(&p, "samples"), 2.0);
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn hidden_creep_of_three_percent_is_named_and_fitted() {
+    let (name, p, before, after) = case(Some(ExtensionSpec::Creep {
+        tau_s: 2.0,
+        gain: 0.03,
+    }));
+    assert_eq!(name, Some("creep"), "{p:?}");
+    let tau = param(&p, "tau_s");
+    assert!((tau - 2.0).abs() < 0.2, "tau {tau}");
+    assert!((param(&p, "gain") - 0.03).abs() < 0.01, "{p:?}");
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn a_hidden_gain_error_of_three_percent_is_named_and_fitted() {
+    let (name, p, before, after) = case(Some(ExtensionSpec::GainError { factor: 1.03 }));
+    assert_eq!(name, Some("gain_error"), "{p:?}");
+    assert!((param(&p, "factor") - 1.03).abs() < 0.003, "{p:?}");
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn a_drifting_sensor_is_named_and_fitted() {
+    let (name, p, before, after) = case(Some(ExtensionSpec::SensorDrift {
+        um_per_s: 0.002,
+        initial_um: 0.0,
+    }));
+    assert_eq!(name, Some("sensor_drift"), "{p:?}");
+    assert!((param(&p, "um_per_s") - 0.002).abs() < 0.0005, "{p:?}");
+    assert!(after < before, "{before} -> {after}");
+}
+
+#[test]
+fn a_faithful_model_gives_no_mismatch() {
+    let (name, p, _, _) = case(None);
+    assert_eq!(name, None, "{p:?}");
+}
+
+#[test]
+fn bad_recordings_are_refused_with_a_reason() {
+    let model = stage();
+    let opts = DiagnoseOptions::default();
+    let e = diagnose(&model, TS_S, &[1.0; 100], &[1.0; 100], opts, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("at least 2 blocks"), "{e}");
+    let e = diagnose(
+        &model,
+        TS_S,
+        &[1.0; 20_000],
+        &[0.5; 20_000],
+        opts,
+        &mut |_| {},
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("flat"), "{e}");
+    let e = diagnose(
+        &model,
+        TS_S,
+        &[1.0; 20_000],
+        &[0.5; 19_999],
+        opts,
+        &mut |_| {},
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("same number"), "{e}");
+}
+
+#[test]
+fn a_hidden_resonance_above_the_main_band_is_named_and_fitted() {
+    // A 600 Hz mode, ζ 0.02, gain 0.005: the multi-sine's main band ends at 4.7 Hz;
+    // ±0.1 V of broadband command reaches the mode.
+    let hidden = ExtensionSpec::UnmodeledResonance {
+        freq_hz: 600.0,
+        zeta: 0.02,
+        gain: 0.005,
+    };
+    let ((name, p, before, after), _) = case_with(vec![hidden], 0.1);
+    assert_eq!(name, Some("unmodeled_resonance"), "{p:?}");
+    assert!((param(&p, "freq_hz") - 600.0).abs() < 60.0, "{p:?}");
+    assert!(after < before, "{before} -> {after}");
+}
+
+#[test]
+fn two_hidden_effects_are_both_named() {
+    let ((_, _, before, after), names) = case_with(
+        vec![
+            ExtensionSpec::InputDelay { samples: 3 },
+            ExtensionSpec::Creep {
+                tau_s: 5.0,
+                gain: 0.04,
+            },
+        ],
+        0.0,
+    );
+    assert!(
+        names.contains(&"time_delay") && names.contains(&"creep"),
+        "{names:?}"
+    );
+    assert!(after < 0.5 * before, "{before} -> {after}");
+    let ((_, _, before, after), names) = case_with(
+        vec![
+            ExtensionSpec::GainError { factor: 0.97 },
+            ExtensionSpec::SensorDrift {
+                um_per_s: -0.003,
+                initial_um: 0.01,
+            },
+        ],
+        0.0,
+    );
+    assert!(
+        names.contains(&"gain_error") && names.contains(&"sensor_drift"),
+        "{names:?}"
+    );
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn a_faithful_model_under_broadband_excitation_gives_no_mismatch() {
+    let ((name, p, _, _), _) = case_with(vec![], 0.1);
+    assert_eq!(name, None, "{p:?}");
+}
