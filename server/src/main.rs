@@ -18,6 +18,7 @@ macro_rules! say {
 
 mod bode_cmd;
 mod cli_common;
+mod diagnose_cmd;
 mod emulate_cmd;
 mod identify_cmd;
 mod reproduce;
@@ -51,6 +52,8 @@ enum Command {
     Emulate(emulate_cmd::EmulateArgs),
     /// Run a controller in closed loop on the simulator or a device, recording t,r,u,y.
     Run(run_cmd::RunArgs),
+    /// Find where a model and a recording differ and the physics the model lacks.
+    Diagnose(diagnose_cmd::DiagnoseArgs),
     /// The lab server: dashboard, REST API, live WebSocket streams, share links.
     Serve(serve_cmd::ServeArgs),
     /// API tokens for a server bound to a non-loopback address.
@@ -67,6 +70,7 @@ fn main() -> Result<()> {
         Command::Simulate(args) => simulate_cmd::run(&args),
         Command::Emulate(args) => emulate_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args),
+        Command::Diagnose(args) => diagnose_cmd::run(&args),
         Command::Serve(args) => serve_cmd::run(&args),
         Command::Token(cmd) => serve_cmd::token(&cmd),
     }

@@ -241,3 +241,63 @@ fn identify_dynamics_from_a_sweep_recording() {
         );
     }
 }
+
+/// `piezolab diagnose` on the real recording with a P-I fitted on its sine cycles:
+/// a report in `piezolab.diagnosis/1` form with ranked findings, and an augmented
+/// model file that reads back; a model at another rate is refused with the reason.
+#[test]
+fn diagnose_writes_a_report_and_the_augmented_model() {
+    let model = tmp("diag-pi.json");
+    let o = piezolab(&[
+        "identify",
+        "hysteresis",
+        "--recording",
+        REC,
+        "--fit-from-s",
+        "3.2572",
+        "--fit-to-s",
+        "6.2572",
+        "--output-offset",
+        "fit",
+        "--out-model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (report, out) = (tmp("diag-report.json"), tmp("diag-model.json"));
+    let o = piezolab(&[
+        "diagnose",
+        "--model",
+        model.to_str().unwrap(),
+        "--recording",
+        REC,
+        "--report",
+        report.to_str().unwrap(),
+        "--out-model",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["format"], "piezolab.diagnosis/1");
+    let findings = r["findings"].as_array().unwrap();
+    assert_eq!(r["mismatch"], !findings.is_empty());
+    for f in findings {
+        assert!(f["rmse_after_um"].as_f64().unwrap() < f["rmse_before_um"].as_f64().unwrap());
+        assert!(!f["explanation"].as_str().unwrap().is_empty());
+    }
+    Model::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    // A model at 20 kHz against the 5 kHz recording.
+    let examples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let o = piezolab(&[
+        "diagnose",
+        "--model",
+        examples.join("yang2014-stage.json").to_str().unwrap(),
+        "--recording",
+        REC,
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("5000") && err.contains("20000"), "{err}");
+}

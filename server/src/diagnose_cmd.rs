@@ -1,0 +1,114 @@
+//! `piezolab diagnose`: where a model and a recording differ, which left-out physics
+//! explains it, fitted and proven on held-out samples; writes the report
+//! (`piezolab.diagnosis/1`) and the augmented model.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use control::diagnose::{DiagnoseOptions, diagnose};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::{Map, Value, json};
+
+use crate::cli_common::{MappingArgs, read_model};
+
+/// Arguments of `piezolab diagnose`.
+#[derive(Debug, Args)]
+pub struct DiagnoseArgs {
+    /// The model file (`piezolab.model/1`).
+    #[arg(long)]
+    model: PathBuf,
+    /// The recording (.csv, .mat or .json) at the model's sample rate.
+    #[arg(long)]
+    recording: PathBuf,
+    #[command(flatten)]
+    mapping: MappingArgs,
+    /// Where to write the report (`piezolab.diagnosis/1`, JSON).
+    #[arg(long)]
+    report: PathBuf,
+    /// Where to write the model with the findings added.
+    #[arg(long)]
+    out_model: Option<PathBuf>,
+}
+
+/// Runs `diagnose`.
+pub fn run(a: &DiagnoseArgs) -> Result<()> {
+    let model = read_model(&a.model)?;
+    let (rec, u, y) = a.mapping.read(&a.recording)?;
+    let fs = model.sample_rate_hz();
+    if (rec.sample_rate_hz() - fs).abs() > 1e-6 * fs {
+        bail!(
+            "the recording is sampled at {} Hz and the model at {fs} Hz (allowed: the same rate; resample one of them)",
+            rec.sample_rate_hz()
+        );
+    }
+    let pb = ProgressBar::new(100);
+    if let Ok(style) = ProgressStyle::with_template("{bar:30} {percent:>3} % {msg} {elapsed}") {
+        pb.set_style(style);
+    }
+    pb.set_message("trying the candidate effects");
+    let d = diagnose(
+        &model,
+        1.0 / fs,
+        &u,
+        &y,
+        DiagnoseOptions::default(),
+        &mut |p| pb.set_position((p * 100.0) as u64),
+    );
+    pb.finish_and_clear();
+    let d = d.context("diagnosing the model against the recording")?;
+    let unit = model.file().output.unit.clone();
+    let findings: Vec<Value> = d
+        .findings
+        .iter()
+        .map(|f| {
+            let parameters: Map<String, Value> =
+                f.parameters.iter().map(|(k, v)| ((*k).to_owned(), json!(v))).collect();
+            json!({
+                "effect": f.effect,
+                "explanation": f.explanation,
+                "time_windows_s": f.time_windows_s.iter().map(|(a, b)| json!([a, b])).collect::<Vec<_>>(),
+                "band_hz": f.band_hz.map(|(a, b)| json!([a, b])),
+                "parameters": parameters,
+                "extension": f.extension,
+                "rmse_before_um": f.rmse_before,
+                "rmse_after_um": f.rmse_after,
+            })
+        })
+        .collect();
+    let report = json!({
+        "format": "piezolab.diagnosis/1",
+        "mismatch": d.mismatch,
+        "unit": unit,
+        "rmse_before_um": d.rmse_before,
+        "rmse_after_um": d.rmse_after,
+        "noise_rms_um": d.noise_rms,
+        "findings": findings,
+    });
+    std::fs::write(&a.report, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing the report {}", a.report.display()))?;
+    if d.mismatch {
+        say!(
+            "mismatch: held-out RMSE {:.4} {unit} -> {:.4} {unit} (sensor noise {:.4} {unit})",
+            d.rmse_before,
+            d.rmse_after,
+            d.noise_rms
+        );
+        for (i, f) in d.findings.iter().enumerate() {
+            say!("{}. {}: {}", i + 1, f.effect, f.explanation);
+        }
+    } else {
+        say!(
+            "no significant mismatch: the residual ({:.4} {unit} RMS held out) is at the sensor's noise ({:.4} {unit}) or no candidate explains 10 % of it",
+            d.rmse_before,
+            d.noise_rms
+        );
+    }
+    if let Some(path) = &a.out_model {
+        std::fs::write(path, d.model.to_json() + "\n")
+            .with_context(|| format!("writing the model {}", path.display()))?;
+        say!("wrote {}", path.display());
+    }
+    say!("wrote {}", a.report.display());
+    Ok(())
+}
