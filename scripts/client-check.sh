@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# Runs examples/client.py against a live `piezolab serve` (the debug build), on a free
-# loopback port with a fresh data directory; fails if the script fails.
+# Runs examples/client.py against a live `piezolab serve`, on a free loopback port with a
+# fresh data directory; fails if the script fails. The binary is the one `cargo test`
+# builds (the test profile), so after the tests this builds nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-cargo build -p server --locked
+cargo build -p server --profile test --locked
 data=$(mktemp -d)
 log="$data/serve.log"
 ./target/debug/piezolab serve --addr 127.0.0.1:0 --data "$data" >"$log" 2>&1 &
