@@ -343,6 +343,23 @@ impl<'a> Prepared<'a> {
             .map_err(draw_err)
     }
 
+    /// The series labels, boxed, at `position`.
+    fn legend<'b, DB: DrawingBackend + 'b>(
+        &self,
+        chart: &mut ChartContext<'b, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+        position: SeriesLabelPosition,
+    ) -> Result<(), PlotError> {
+        chart
+            .configure_series_labels()
+            .position(position)
+            .label_font(self.font(13.0))
+            .legend_area_size(self.px(30.0))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)
+    }
+
     fn mesh<DB: DrawingBackend>(
         &self,
         chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
@@ -425,15 +442,7 @@ impl<'a> Prepared<'a> {
                     PathElement::new([(x, y), (x + swatch, y)], color.stroke_width(stroke))
                 });
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(self.font(13.0))
-            .legend_area_size(self.px(30.0))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(draw_err)
+        self.legend(&mut chart, SeriesLabelPosition::UpperRight)
     }
 
     /// The hysteresis plot: y against u, in time order.
@@ -495,15 +504,7 @@ impl<'a> Prepared<'a> {
                     REFERENCE_COLOR.stroke_width(stroke),
                 )
             });
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font(self.font(13.0))
-            .legend_area_size(self.px(30.0))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(draw_err)
+        self.legend(&mut chart, SeriesLabelPosition::UpperLeft)
     }
 }
 
