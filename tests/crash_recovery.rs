@@ -3,53 +3,14 @@
 //! run must be marked interrupted, keep at least two seconds of samples, and the
 //! SQLite file must pass `PRAGMA integrity_check`.
 
-use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use serde_json::{Value, json};
 
-/// A `piezolab serve` process on a free loopback port.
-struct Server {
-    child: Child,
-    base: String,
-}
+#[path = "support/serve_process.rs"]
+mod serve_process;
 
-impl Server {
-    fn start(data: &Path) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_piezolab"))
-            .args(["serve", "--addr", "127.0.0.1:0", "--data"])
-            .arg(data)
-            .arg("--static-dir")
-            .arg(data.join("static"))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("piezolab serve starts");
-        let stdout = child.stdout.take().unwrap();
-        let mut line = String::new();
-        BufReader::new(stdout).read_line(&mut line).unwrap();
-        let base = line
-            .split_whitespace()
-            .find(|w| w.starts_with("http://"))
-            .unwrap_or_else(|| panic!("no address in {line:?}"))
-            .to_owned();
-        Self { child, base }
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn example(name: &str) -> Value {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../examples/{name}.json"));
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
+use serve_process::{Server, example};
 
 async fn post(http: &reqwest::Client, url: String, body: Value) -> Value {
     let r = http.post(url).json(&body).send().await.unwrap();
@@ -61,7 +22,7 @@ async fn post(http: &reqwest::Client, url: String, body: Value) -> Value {
 async fn a_killed_server_leaves_an_interrupted_run_with_its_samples_and_a_sound_database() {
     let dir = tempfile::tempdir().unwrap();
     let http = reqwest::Client::new();
-    let mut server = Server::start(dir.path());
+    let mut server = Server::start(dir.path(), &dir.path().join("static"));
     let b = server.base.clone();
     let stage = post(&http, format!("{b}/api/stages"), json!({"name": "P-753"})).await;
     let model = post(
@@ -89,7 +50,7 @@ async fn a_killed_server_leaves_an_interrupted_run_with_its_samples_and_a_sound_
     server.child.kill().unwrap(); // SIGKILL: no shutdown, no flush.
     server.child.wait().unwrap();
 
-    let server = Server::start(dir.path());
+    let server = Server::start(dir.path(), &dir.path().join("static"));
     let b = server.base.clone();
     let run: Value = http
         .get(format!("{b}/api/runs/{id}"))

@@ -11,14 +11,18 @@
 //! Needs the bundle (`scripts/build-frontend.sh`, run by the README's commands) and
 //! Debian's `chromium` and `chromium-driver` (installed by `scripts/setup.sh`).
 
-use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fantoccini::{Client, ClientBuilder, Locator};
+
+#[path = "support/serve_process.rs"]
+mod serve_process;
+
 use serde_json::{Value, json};
+use serve_process::Server;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -40,27 +44,6 @@ fn free_port() -> u16 {
         .local_addr()
         .unwrap()
         .port()
-}
-
-fn serve(data: &Path) -> (Proc, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_piezolab"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--data"])
-        .arg(data)
-        .arg("--static-dir")
-        .arg(repo().join("static"))
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("piezolab serve starts");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let base = line
-        .split_whitespace()
-        .find(|w| w.starts_with("http://"))
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .to_owned();
-    (Proc(child), base)
 }
 
 fn chromedriver() -> (Proc, String) {
@@ -173,7 +156,8 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
         bundle.display()
     );
     let data = tempfile::tempdir().unwrap();
-    let (_server, base) = serve(data.path());
+    let server = Server::start(data.path(), &repo().join("static"));
+    let base = server.base.clone();
     let (_driver, driver) = chromedriver();
     let profile = tempfile::tempdir().unwrap();
     let c = browser(&driver, profile.path()).await;

@@ -10,7 +10,6 @@
 //!
 //! `cargo bench -p server --bench load`
 
-use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -25,10 +24,10 @@ fn env_s(name: &str, default: f64) -> f64 {
         .unwrap_or(default)
 }
 
-fn example(name: &str) -> Value {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../examples/{name}.json"));
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
+#[path = "../../tests/support/serve_process.rs"]
+mod serve_process;
+
+use serve_process::example;
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
