@@ -3,6 +3,7 @@
 //! Everything here is plain data with `serde` derives, plus the few encoders and
 //! renderers both ends need to agree on:
 //!
+//! - [`diagnosis`]: the mismatch finder's report (`piezolab.diagnosis/1`);
 //! - [`lab`]: the REST API's request and response bodies;
 //! - [`run`]: the report of one closed-loop run;
 //! - [`reproduce`]: the report of `piezolab reproduce`, the papers' tables beside the
@@ -24,6 +25,7 @@
 //! assert_eq!(decode(&encode(&end)), Ok(end));
 //! ```
 
+pub mod diagnosis;
 pub mod lab;
 pub mod live;
 pub mod reproduce;

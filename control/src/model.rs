@@ -25,6 +25,7 @@ use thiserror::Error;
 
 use crate::hysteresis::{
     Hysteresis, HysteresisError, ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii,
+    step_operators_widened,
 };
 use crate::linear::{C2dError, DiscreteSs, SsError, TfError, TransferFunction, c2d_zoh};
 use crate::stage::SimulatedStage;
@@ -129,9 +130,10 @@ pub enum DynamicsSpec {
 /// An effect beyond the Hammerstein structure.
 ///
 /// Each acts at a fixed place in the signal chain, whatever the order of the entries
-/// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis →
-/// input_delay → dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset,
-/// sensor_drift, sensor_noise → y`.
+/// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis
+/// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → input_delay →
+/// dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset, sensor_drift,
+/// sensor_noise → y`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ExtensionSpec {
@@ -195,6 +197,23 @@ pub enum ExtensionSpec {
     GainError {
         /// The factor, finite and > 0.
         factor: f64,
+    },
+    /// Rate-dependent hysteresis: every play threshold widens with the amplifier's
+    /// rate, `r_i + rate_s·|v(k) − v(k−1)|/T_s` (0 at the first sample), so the loop
+    /// grows wider as the input moves faster.
+    RateDependentHysteresis {
+        /// Widening per unit of rate, s (input unit per input unit per second), `0..=1`.
+        rate_s: f64,
+    },
+    /// The asymmetry a symmetric P-I lacks: `quadratic·(v − centre_v)² +
+    /// cubic·(v − centre_v)³` added to the hysteresis output.
+    AsymmetricHysteresis {
+        /// Centre of the polynomial, input unit (finite).
+        centre_v: f64,
+        /// Quadratic coefficient, `w` unit per input unit² (finite).
+        quadratic: f64,
+        /// Cubic coefficient, `w` unit per input unit³ (finite).
+        cubic: f64,
     },
 }
 
@@ -272,6 +291,20 @@ impl HysteresisModel {
             Self::Modified(h) => Hysteresis::step(h, s, u),
         }
     }
+
+    /// One sample with every play threshold widened by `dr` (rate-dependent
+    /// hysteresis): advances the operators in `s` and returns `w(k)`.
+    #[inline]
+    pub fn step_widened(&self, s: &mut PlayState, u: f64, dr: f64) -> f64 {
+        match self {
+            Self::Classical(h) => step_operators_widened(h.thresholds(), h.weights(), s, u, dr),
+            Self::Modified(h) => {
+                h.a1() * u * u * u
+                    + h.a2() * u
+                    + step_operators_widened(h.thresholds(), h.weights(), s, u, dr)
+            }
+        }
+    }
 }
 
 /// A validated stage model, read from or written to a `piezolab.model/1` file.
@@ -327,6 +360,17 @@ pub struct Noise {
     pub seed: u64,
 }
 
+/// A validated asymmetry polynomial: `quadratic·(v − centre_v)² + cubic·(v − centre_v)³`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Asymmetry {
+    /// Centre, input unit.
+    pub centre_v: f64,
+    /// Quadratic coefficient.
+    pub quadratic: f64,
+    /// Cubic coefficient.
+    pub cubic: f64,
+}
+
 /// A model's extensions, validated and grouped by where they act (in signal order).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Extensions {
@@ -334,6 +378,10 @@ pub struct Extensions {
     pub saturation: Option<(f64, f64)>,
     /// Amplifier slew-rate bound, input unit per second.
     pub slew_v_per_s: Option<f64>,
+    /// Widening of the play thresholds per unit of input rate, s.
+    pub rate_s: Option<f64>,
+    /// Polynomial added to the hysteresis output.
+    pub asymmetry: Option<Asymmetry>,
     /// Delay between hysteresis and dynamics, samples (the sum of the entries).
     pub input_delay: usize,
     /// Extra modes in parallel with the dynamics.
@@ -355,6 +403,8 @@ impl Extensions {
     pub fn is_empty(&self) -> bool {
         self.saturation.is_none()
             && self.slew_v_per_s.is_none()
+            && self.rate_s.is_none()
+            && self.asymmetry.is_none()
             && self.input_delay == 0
             && self.resonances.is_empty()
             && self.creep.is_empty()
@@ -370,10 +420,13 @@ impl Extensions {
         specs: impl IntoIterator<Item = (String, &'a ExtensionSpec)>,
         sample_rate_hz: f64,
         input: (f64, f64),
+        has_hysteresis: bool,
     ) -> Result<Self, ModelError> {
         let mut x = Self {
             saturation: None,
             slew_v_per_s: None,
+            rate_s: None,
+            asymmetry: None,
             input_delay: 0,
             resonances: Vec::new(),
             creep: Vec::new(),
@@ -385,7 +438,7 @@ impl Extensions {
         let once = |at: &str, kind: &'static str| ModelError::Value {
             field: at.to_string(),
             value: format!("a second `{kind}`"),
-            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise",
+            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis",
         };
         for (at, e) in specs {
             match e {
@@ -532,6 +585,39 @@ impl Extensions {
                     }
                     x.gain *= factor;
                 }
+                ExtensionSpec::RateDependentHysteresis { rate_s } => {
+                    if !(0.0..=1.0).contains(rate_s) {
+                        return Err(value_error(format!("{at}.rate_s"), *rate_s, "0..=1"));
+                    }
+                    if !has_hysteresis {
+                        return Err(ModelError::Value {
+                            field: at,
+                            value: "rate_dependent_hysteresis without a hysteresis model".into(),
+                            allowed: "only in a model whose `hysteresis` is not null",
+                        });
+                    }
+                    if x.rate_s.is_some() {
+                        return Err(once(&at, "rate_dependent_hysteresis"));
+                    }
+                    x.rate_s = Some(*rate_s);
+                }
+                ExtensionSpec::AsymmetricHysteresis {
+                    centre_v,
+                    quadratic,
+                    cubic,
+                } => {
+                    finite(&at, "centre_v", *centre_v)?;
+                    finite(&at, "quadratic", *quadratic)?;
+                    finite(&at, "cubic", *cubic)?;
+                    if x.asymmetry.is_some() {
+                        return Err(once(&at, "asymmetric_hysteresis"));
+                    }
+                    x.asymmetry = Some(Asymmetry {
+                        centre_v: *centre_v,
+                        quadratic: *quadratic,
+                        cubic: *cubic,
+                    });
+                }
             }
         }
         Ok(x)
@@ -647,6 +733,7 @@ impl Model {
                 .map(|(i, e)| (format!("extensions[{i}]"), e)),
             fs,
             (lo, hi),
+            hysteresis.is_some(),
         )?;
         Ok(Self {
             file,
@@ -669,8 +756,12 @@ impl Model {
             .iter()
             .enumerate()
             .map(|(j, e)| (format!("extra[{j}]"), e));
-        let extensions =
-            Extensions::collect(own.chain(added), self.sample_rate_hz(), self.input_range())?;
+        let extensions = Extensions::collect(
+            own.chain(added),
+            self.sample_rate_hz(),
+            self.input_range(),
+            self.hysteresis.is_some(),
+        )?;
         let mut file = self.file.clone();
         file.extensions.extend_from_slice(extra);
         Ok(Self {

@@ -5,7 +5,8 @@
 //! `docs/model-format.md`:
 //!
 //! ```text
-//! u → saturation → slew limit → v → hysteresis → w → input delay → w_d
+//! u → saturation → slew limit → v → hysteresis (widened by the rate, plus the
+//!     asymmetry polynomial) → w → input delay → w_d
 //! w_d → [dynamics + Σ modes + Σ creep terms] → y_lin     (parallel branches, one sum)
 //! y = gain · y_lin + offset + drift(k) + noise(k)
 //! ```
@@ -40,7 +41,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::hysteresis::PlayState;
 use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
-use crate::model::{HysteresisModel, Model, Resonance};
+use crate::model::{Asymmetry, HysteresisModel, Model, Resonance};
 use crate::scenario::Plant;
 
 /// The linear part's state: fixed-size and unrolled up to order 8, general above.
@@ -136,6 +137,9 @@ pub struct SimulatedStage {
     v_last: f64,
     hysteresis: Option<HysteresisModel>,
     play: Option<PlayState>,
+    /// Threshold widening per unit of `|v(k) − v(k−1)|`: `rate_s / T_s`.
+    widen_per_step: Option<f64>,
+    asymmetry: Option<Asymmetry>,
     /// The last `d` hysteresis outputs, oldest at `pos`.
     ring: Vec<f64>,
     pos: usize,
@@ -197,6 +201,8 @@ impl SimulatedStage {
             v_last: 0.0,
             hysteresis,
             play,
+            widen_per_step: x.rate_s.map(|r| r / ts_s),
+            asymmetry: x.asymmetry,
             ring: vec![0.0; x.input_delay],
             pos: 0,
             d: dynamics.d(),
@@ -261,11 +267,18 @@ impl SimulatedStage {
                 v = self.v_last - step;
             }
         }
+        let dv = v - self.v_last;
         self.v_last = v;
-        let w = match (&self.hysteresis, &mut self.play) {
-            (Some(h), Some(s)) => h.step(s, v),
+        let mut w = match (&self.hysteresis, &mut self.play, self.widen_per_step) {
+            // The rate is 0 at the first sample (the stage starts from rest at v(0)).
+            (Some(h), Some(s), Some(f)) if self.k > 0 => h.step_widened(s, v, f * dv.abs()),
+            (Some(h), Some(s), _) => h.step(s, v),
             _ => v,
         };
+        if let Some(a) = &self.asymmetry {
+            let x = v - a.centre_v;
+            w += x * x * (a.quadratic + a.cubic * x);
+        }
         if self.ring.is_empty() {
             w
         } else {

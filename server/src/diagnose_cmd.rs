@@ -4,11 +4,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
-use control::diagnose::{DiagnoseOptions, diagnose};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::{Map, Value, json};
+use server::diagnosis;
 
 use crate::cli_common::{MappingArgs, read_model};
 
@@ -35,56 +34,18 @@ pub struct DiagnoseArgs {
 pub fn run(a: &DiagnoseArgs) -> Result<()> {
     let model = read_model(&a.model)?;
     let (rec, u, y) = a.mapping.read(&a.recording)?;
-    let fs = model.sample_rate_hz();
-    if (rec.sample_rate_hz() - fs).abs() > 1e-6 * fs {
-        bail!(
-            "the recording is sampled at {} Hz and the model at {fs} Hz (allowed: the same rate; resample one of them)",
-            rec.sample_rate_hz()
-        );
-    }
     let pb = ProgressBar::new(100);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} {percent:>3} % {msg} {elapsed}") {
         pb.set_style(style);
     }
     pb.set_message("trying the candidate effects");
-    let d = diagnose(
-        &model,
-        1.0 / fs,
-        &u,
-        &y,
-        DiagnoseOptions::default(),
-        &mut |p| pb.set_position((p * 100.0) as u64),
-    );
+    let d = diagnosis::run(&model, rec.sample_rate_hz(), &u, &y, &mut |p| {
+        pb.set_position((p * 100.0) as u64)
+    });
     pb.finish_and_clear();
     let d = d.context("diagnosing the model against the recording")?;
     let unit = model.file().output.unit.clone();
-    let findings: Vec<Value> = d
-        .findings
-        .iter()
-        .map(|f| {
-            let parameters: Map<String, Value> =
-                f.parameters.iter().map(|(k, v)| ((*k).to_owned(), json!(v))).collect();
-            json!({
-                "effect": f.effect,
-                "explanation": f.explanation,
-                "time_windows_s": f.time_windows_s.iter().map(|(a, b)| json!([a, b])).collect::<Vec<_>>(),
-                "band_hz": f.band_hz.map(|(a, b)| json!([a, b])),
-                "parameters": parameters,
-                "extension": f.extension,
-                "rmse_before_um": f.rmse_before,
-                "rmse_after_um": f.rmse_after,
-            })
-        })
-        .collect();
-    let report = json!({
-        "format": "piezolab.diagnosis/1",
-        "mismatch": d.mismatch,
-        "unit": unit,
-        "rmse_before_um": d.rmse_before,
-        "rmse_after_um": d.rmse_after,
-        "noise_rms_um": d.noise_rms,
-        "findings": findings,
-    });
+    let report = diagnosis::report(&d, &model, y.len());
     std::fs::write(&a.report, serde_json::to_string_pretty(&report)? + "\n")
         .with_context(|| format!("writing the report {}", a.report.display()))?;
     if d.mismatch {
@@ -99,7 +60,7 @@ pub fn run(a: &DiagnoseArgs) -> Result<()> {
         }
     } else {
         say!(
-            "no significant mismatch: the residual ({:.4} {unit} RMS held out) is at the sensor's noise ({:.4} {unit}) or no candidate explains 10 % of it",
+            "no significant mismatch: the residual ({:.4} {unit} RMS held out) is at the sensor's noise ({:.4} {unit}) or no candidate explains 10 % of it, and it is white",
             d.rmse_before,
             d.noise_rms
         );

@@ -3,7 +3,8 @@
 //!
 //! That is [`recording`] (lab recordings in and out of CSV, MATLAB `.mat` v5 and JSON
 //! files), [`bode_plot`] and [`run_plot`] (Bode plots and run plots as SVG or PNG),
-//! [`run_metrics`] (the papers' metrics of a run) and [`serve`] (the lab server).
+//! [`run_metrics`] (the papers' metrics of a run), [`diagnosis`] (the mismatch finder
+//! on a model and a recording, and its report) and [`serve`] (the lab server).
 //!
 //! ```
 //! use server::recording::{Column, Recording, csv};
@@ -23,6 +24,7 @@
 //! ```
 
 pub mod bode_plot;
+pub mod diagnosis;
 pub mod identify;
 pub mod recording;
 pub mod run_metrics;

@@ -279,13 +279,71 @@ fn diagnose_writes_a_report_and_the_augmented_model() {
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(r["format"], "piezolab.diagnosis/1");
+    let schema: serde_json::Value = serde_json::from_str(include_str!(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/diagnosis.schema.json"
+    )))
+    .unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    let errors: Vec<String> = validator.iter_errors(&r).map(|e| e.to_string()).collect();
+    assert!(errors.is_empty(), "{errors:?}");
     let findings = r["findings"].as_array().unwrap();
     assert_eq!(r["mismatch"], !findings.is_empty());
     for f in findings {
-        assert!(f["rmse_after_um"].as_f64().unwrap() < f["rmse_before_um"].as_f64().unwrap());
+        let (before, after) = (
+            f["rmse_before_um"].as_f64().unwrap(),
+            f["rmse_after_um"].as_f64().unwrap(),
+        );
+        if f["effect"] == "unexplained" {
+            assert_eq!(before, after);
+            assert!(f["extension"].is_null());
+        } else {
+            assert!(after < before, "{f}");
+        }
         assert!(!f["explanation"].as_str().unwrap().is_empty());
     }
     Model::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    // `simulate` on the augmented model reproduces the improved fit: its held-out
+    // RMSE (odd 1 s blocks) against the recording is the report's `rmse_after_um`.
+    let sim = tmp("diag-sim.csv");
+    let o = piezolab(&[
+        "simulate",
+        "--model",
+        out.to_str().unwrap(),
+        "--input",
+        REC,
+        "--out",
+        sim.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let column = |path: &str, name: &str| -> Vec<f64> {
+        let text = std::fs::read_to_string(path).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let i = header.iter().position(|h| *h == name).unwrap();
+        lines
+            .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
+            .collect()
+    };
+    let (y_sim, y_rec) = (column(sim.to_str().unwrap(), "y"), column(REC, "y"));
+    let block = 5000;
+    let (s2, n) = y_sim
+        .iter()
+        .zip(&y_rec)
+        .enumerate()
+        .filter(|(k, _)| (k / block) % 2 == 1)
+        .fold((0.0, 0usize), |(s, n), (_, (a, b))| {
+            (s + (a - b) * (a - b), n + 1)
+        });
+    let held_out = (s2 / n as f64).sqrt();
+    let after = r["rmse_after_um"].as_f64().unwrap();
+    assert!(
+        (held_out - after).abs() <= 1e-6 * after.max(1e-9),
+        "simulate on M2: {held_out} against the report's {after}"
+    );
+    if findings.iter().any(|f| f["effect"] != "unexplained") {
+        assert!(after < r["rmse_before_um"].as_f64().unwrap());
+    }
     // A model at 20 kHz against the 5 kHz recording.
     let examples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
     let o = piezolab(&[

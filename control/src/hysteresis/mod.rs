@@ -441,6 +441,26 @@ impl Hysteresis for ModifiedPrandtlIshlinskii {
     }
 }
 
+/// Advances every operator with its threshold widened by `dr >= 0` and returns
+/// `Σ q_i F_{r_i + dr}[u](k)`: the rate-dependent P-I of the model file's
+/// `rate_dependent_hysteresis` extension, where `dr` grows with the input's rate.
+#[inline]
+pub fn step_operators_widened(
+    thresholds: &[f64],
+    weights: &[f64],
+    state: &mut PlayState,
+    u: f64,
+    dr: f64,
+) -> f64 {
+    debug_assert_eq!(state.w.len(), thresholds.len(), "state from another model");
+    let mut s = 0.0;
+    for ((w, &r), &q) in state.w.iter_mut().zip(thresholds).zip(weights) {
+        *w = play(u, *w, r + dr);
+        s += q * *w;
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

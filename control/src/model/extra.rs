@@ -134,7 +134,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 9] = [
+const ALL: [Kind; 11] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -174,6 +174,18 @@ const ALL: [Kind; 9] = [
         "rms, seed",
     ),
     kind("gain_error", &[("factor", true)], "factor", "factor"),
+    kind(
+        "rate_dependent_hysteresis",
+        &[("rate_s", true)],
+        "rate_s",
+        "rate_s",
+    ),
+    kind(
+        "asymmetric_hysteresis",
+        &[("centre_v", true), ("quadratic", true), ("cubic", true)],
+        "centre_v, quadratic, cubic",
+        "centre_v, quadratic, cubic",
+    ),
 ];
 
 /// The checked `key=value` pairs of one item.
@@ -308,6 +320,14 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
             rms: f.num("rms")?,
             seed: f.parsed("seed", 0, "an integer 0..=18446744073709551615")?,
         },
+        "rate_dependent_hysteresis" => ExtensionSpec::RateDependentHysteresis {
+            rate_s: f.num("rate_s")?,
+        },
+        "asymmetric_hysteresis" => ExtensionSpec::AsymmetricHysteresis {
+            centre_v: f.num("centre_v")?,
+            quadratic: f.num("quadratic")?,
+            cubic: f.num("cubic")?,
+        },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
             factor: f.num("factor")?,
@@ -381,6 +401,17 @@ impl fmt::Display for ExtensionSpec {
             ),
             Self::SensorNoise { rms, seed } => write!(f, "sensor_noise:rms={rms},seed={seed}"),
             Self::GainError { factor } => write!(f, "gain_error:factor={factor}"),
+            Self::RateDependentHysteresis { rate_s } => {
+                write!(f, "rate_dependent_hysteresis:rate_s={rate_s}")
+            }
+            Self::AsymmetricHysteresis {
+                centre_v,
+                quadratic,
+                cubic,
+            } => write!(
+                f,
+                "asymmetric_hysteresis:centre_v={centre_v},quadratic={quadratic},cubic={cubic}"
+            ),
         }
     }
 }

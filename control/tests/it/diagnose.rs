@@ -238,3 +238,141 @@ fn a_faithful_model_under_broadband_excitation_gives_no_mismatch() {
     let ((name, p, _, _), _) = case_with(vec![], 0.1);
     assert_eq!(name, None, "{p:?}");
 }
+
+#[test]
+fn rate_dependent_hysteresis_is_named_and_fitted() {
+    // Each threshold widens by 1 ms × the rate: 0.05 V at 50 V/s, the multi-sine's
+    // fast parts; the loop at rest is the model's.
+    let ((name, p, before, after), _) = case_with(
+        vec![ExtensionSpec::RateDependentHysteresis { rate_s: 1e-3 }],
+        0.0,
+    );
+    assert_eq!(name, Some("rate_dependent_hysteresis"), "{p:?}");
+    let rate = param(&p, "rate_s");
+    assert!((rate - 1e-3).abs() < 2e-4, "{p:?}");
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn asymmetric_hysteresis_is_named_and_fitted() {
+    let ((name, p, before, after), _) = case_with(
+        vec![ExtensionSpec::AsymmetricHysteresis {
+            centre_v: 5.0,
+            quadratic: 0.002,
+            cubic: 0.0005,
+        }],
+        0.0,
+    );
+    assert_eq!(name, Some("asymmetric_hysteresis"), "{p:?}");
+    // The fit centres on the command's range (≈ 5 V); compare the polynomial there.
+    let poly = |v: f64| {
+        let x = v - param(&p, "centre_v");
+        param(&p, "quadratic") * x * x + param(&p, "cubic") * x * x * x
+    };
+    for v in [2.0, 8.0] {
+        let truth = 0.002 * (v - 5.0f64).powi(2) + 0.0005 * (v - 5.0f64).powi(3);
+        assert!((poly(v) - poly(5.0) - truth).abs() < 0.004, "{v}: {p:?}");
+    }
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn an_amplifier_that_clips_early_is_named_and_fitted() {
+    // The command's peaks reach 7.5-9 V in six of the eight seconds (fitting and
+    // judging blocks both); the amplifier gives at most 7.5 V.
+    let ((name, p, before, after), _) = case_with(
+        vec![ExtensionSpec::InputSaturation { min: 0.0, max: 7.5 }],
+        0.0,
+    );
+    assert_eq!(name, Some("input_saturation"), "{p:?}");
+    assert!((param(&p, "max") - 7.5).abs() < 0.05, "{p:?}");
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn a_slew_limited_amplifier_is_named_and_fitted() {
+    // The multi-sine moves at up to about 50 V/s; the amplifier follows 30 V/s.
+    let ((name, p, before, after), _) =
+        case_with(vec![ExtensionSpec::SlewRateLimit { v_per_s: 30.0 }], 0.0);
+    assert_eq!(name, Some("slew_rate_limit"), "{p:?}");
+    assert!((param(&p, "v_per_s") - 30.0).abs() < 1.5, "{p:?}");
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn mains_hum_on_the_sensor_is_unexplained_and_located_in_its_band() {
+    // 5 mV of 50 Hz on the sensor (3.5 × its noise): no candidate acts there, since
+    // the command has nothing near 50 Hz.
+    let model = stage();
+    let u = excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
+    let mut y = record(&model, &u, 1);
+    for (k, v) in y.iter_mut().enumerate() {
+        *v += 0.005 * (2.0 * std::f64::consts::PI * 50.0 * k as f64 * TS_S).sin();
+    }
+    let d = diagnose(
+        &model,
+        TS_S,
+        &u,
+        &y,
+        DiagnoseOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(d.mismatch);
+    let names: Vec<_> = d.findings.iter().map(|f| f.effect).collect();
+    assert_eq!(names, ["unexplained"], "{:?}", d.findings);
+    let f = &d.findings[0];
+    assert!(f.extension.is_none());
+    let (a, b) = f.band_hz.unwrap();
+    assert!(a <= 50.0 && 50.0 <= b, "{:?}", f.band_hz);
+    assert!(f.explanation.contains("Hz"), "{}", f.explanation);
+    assert!(!d.residual_before.whiteness.passed);
+}
+
+#[test]
+fn the_residual_tests_pass_for_a_faithful_model_and_fail_for_a_delayed_stage() {
+    let model = stage();
+    let u = excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
+    let y = record(&model, &u, 1);
+    let d = diagnose(
+        &model,
+        TS_S,
+        &u,
+        &y,
+        DiagnoseOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let t = &d.residual_before;
+    assert!(t.whiteness.passed, "{:?}", t.whiteness);
+    assert!(t.excess_bands_hz.is_empty(), "{:?}", t.bands);
+    // The noise estimate: 10 nm of noise in a sensor of 10 um/V is 0.001 V.
+    assert!((d.noise_rms - 0.001).abs() < 1e-4, "{}", d.noise_rms);
+    let truth = model
+        .with_extra(&[ExtensionSpec::InputDelay { samples: 2 }])
+        .unwrap();
+    let y = record(&truth, &u, 1);
+    let d = diagnose(
+        &model,
+        TS_S,
+        &u,
+        &y,
+        DiagnoseOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let (before, after) = (&d.residual_before, &d.residual_after);
+    assert!(!before.whiteness.passed && !before.input_correlation.passed);
+    // Fast moves carry a delay's error, holds do not.
+    let phase = |t: &control::diagnose::ResidualTests, name: &str| {
+        t.motion.iter().find(|m| m.phase == name).unwrap().rmse
+    };
+    assert!(phase(before, "fast") > 2.0 * phase(before, "hold").max(1e-12));
+    assert!(
+        after.rmse < 0.3 * before.rmse,
+        "{} -> {}",
+        before.rmse,
+        after.rmse
+    );
+    assert!(d.findings[0].band_hz.is_some());
+}

@@ -191,7 +191,17 @@ fn any_extension() -> impl Strategy<Value = ExtensionSpec> {
         }),
         (num.clone(), any::<u64>())
             .prop_map(|(rms, seed)| ExtensionSpec::SensorNoise { rms, seed }),
-        num.prop_map(|factor| ExtensionSpec::GainError { factor }),
+        num.clone()
+            .prop_map(|factor| ExtensionSpec::GainError { factor }),
+        num.clone()
+            .prop_map(|rate_s| ExtensionSpec::RateDependentHysteresis { rate_s }),
+        (num.clone(), num.clone(), num).prop_map(|(centre_v, quadratic, cubic)| {
+            ExtensionSpec::AsymmetricHysteresis {
+                centre_v,
+                quadratic,
+                cubic,
+            }
+        }),
     ]
 }
 

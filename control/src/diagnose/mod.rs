@@ -1,0 +1,392 @@
+//! The mismatch finder: given a model and a recording (u, y), where do simulation
+//! and measurement differ, which left-out physics explains it, and how much better
+//! the model gets with it, judged on samples the fit did not see.
+//!
+//! The recording is cut into blocks of one second; even blocks fit, odd blocks judge
+//! (cross-validation within the recording rather than an information criterion: it
+//! needs no noise model and no count of effective parameters for the grid-searched
+//! ones; the simulation always runs over the whole record, so the stage's state is
+//! continuous). A candidate effect is kept when it cuts the judged RMSE by at least
+//! [`DiagnoseOptions::min_gain`] and the residual is not already at the sensor's noise.
+//! Candidates ([`CANDIDATES`], fitted in [`candidates`]) are tried greedily: the best
+//! one is added to the model and the others are tried again on top of it.
+//!
+//! The residual of the model as given and of the augmented model are tested
+//! ([`residual`]: whiteness, cross-correlation with the input, spectrum against the
+//! noise floor, motion phase, trend). When a structured residual well above the noise
+//! remains that no candidate explains, the finder reports it as `unexplained`, with
+//! where it is, rather than force a name on it.
+
+mod candidates;
+pub mod residual;
+
+use thiserror::Error;
+
+pub use candidates::CANDIDATES;
+use candidates::{Data, Fitted, extended};
+pub use residual::{ResidualTests, residual_tests};
+
+use crate::model::{ExtensionSpec, Model};
+
+/// A remainder this many times the sensor noise, and not white, is `unexplained`.
+pub const UNEXPLAINED_RATIO: f64 = 1.5;
+
+/// How the finder judges.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiagnoseOptions {
+    /// Smallest relative cut of the judged RMSE that makes an effect significant.
+    pub min_gain: f64,
+    /// Block length of the cross-validation, s.
+    pub block_s: f64,
+    /// At most this many effects are named.
+    pub max_effects: usize,
+}
+
+impl Default for DiagnoseOptions {
+    /// 10 % cut, 1 s blocks, at most 3 effects.
+    fn default() -> Self {
+        Self {
+            min_gain: 0.10,
+            block_s: 1.0,
+            max_effects: 3,
+        }
+    }
+}
+
+/// Why a recording cannot be diagnosed.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum DiagnoseError {
+    /// Input and output differ in length.
+    #[error("the recording's input has {u} samples and its output {y} (allowed: the same number)")]
+    Lengths {
+        /// Input samples.
+        u: usize,
+        /// Output samples.
+        y: usize,
+    },
+    /// Too short to judge on held-out blocks.
+    #[error(
+        "the recording has {samples} samples, {seconds:.3} s (allowed: at least 2 blocks of {block_s} s to fit on one and judge on the other)"
+    )]
+    TooShort {
+        /// Samples.
+        samples: usize,
+        /// Duration, s.
+        seconds: f64,
+        /// Block length, s.
+        block_s: f64,
+    },
+    /// The output does not move: nothing to compare.
+    #[error("the recording's output is flat (peak-to-peak {range}): there is nothing to explain")]
+    FlatOutput {
+        /// Peak-to-peak of the output.
+        range: f64,
+    },
+    /// The model cannot run on this input.
+    #[error("simulating the model: {0}")]
+    Model(String),
+}
+
+/// One named effect, fitted (or the `unexplained` remainder).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Finding {
+    /// The candidate's name, e.g. `creep`, or `unexplained`.
+    pub effect: &'static str,
+    /// Plain words, with numbers.
+    pub explanation: String,
+    /// Where the residual it explains is largest, s.
+    pub time_windows_s: Vec<(f64, f64)>,
+    /// The frequency band it acts in, Hz, for frequency effects.
+    pub band_hz: Option<(f64, f64)>,
+    /// Its fitted parameters, by name.
+    pub parameters: Vec<(&'static str, f64)>,
+    /// The model extension that adds it (`None` for `unexplained`).
+    pub extension: Option<ExtensionSpec>,
+    /// Judged RMSE before adding it, output unit.
+    pub rmse_before: f64,
+    /// Judged RMSE after, output unit.
+    pub rmse_after: f64,
+}
+
+/// The finder's answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Diagnosis {
+    /// Whether anything significant is missing.
+    pub mismatch: bool,
+    /// Judged RMSE of the model as given.
+    pub rmse_before: f64,
+    /// Judged RMSE with every finding added.
+    pub rmse_after: f64,
+    /// The sensor noise estimated from the residual, output unit.
+    pub noise_rms: f64,
+    /// The findings, most important first.
+    pub findings: Vec<Finding>,
+    /// The model with the findings added.
+    pub model: Model,
+    /// The residual tests of the model as given.
+    pub residual_before: ResidualTests,
+    /// The residual tests of the augmented model.
+    pub residual_after: ResidualTests,
+}
+
+/// The sensor noise, from the residual's second difference: white noise of σ gives
+/// a second difference of σ√6, a smooth residual hardly any. The median absolute
+/// value (÷ 0.6745 for a Gaussian) keeps a transient, e.g. a start from rest that
+/// rings, from passing for noise.
+fn noise_rms(e: &[f64]) -> f64 {
+    if e.len() < 3 {
+        return 0.0;
+    }
+    let mut d: Vec<f64> = e
+        .windows(3)
+        .map(|w| (w[2] - 2.0 * w[1] + w[0]).abs())
+        .collect();
+    let mid = d.len() / 2;
+    let (_, median, _) = d.select_nth_unstable_by(mid, f64::total_cmp);
+    *median / 0.6745 / 6f64.sqrt()
+}
+
+fn explain(f: &Fitted, before: f64, after: f64, unit: &str) -> String {
+    let cut = 100.0 * (1.0 - after / before);
+    let what = match f.extension {
+        ExtensionSpec::InputDelay { samples } => format!(
+            "the stage responds {samples} sample(s) later than the model ({:.3} ms more delay)",
+            f.parameters.get(1).map_or(0.0, |p| p.1 * 1e3)
+        ),
+        ExtensionSpec::GainError { factor } => format!(
+            "the output is {:.2} % {} than the model's (a static gain of {factor:.4}: load, sensor or stroke calibration)",
+            (factor - 1.0).abs() * 100.0,
+            if factor > 1.0 { "larger" } else { "smaller" }
+        ),
+        ExtensionSpec::SensorDrift {
+            um_per_s,
+            initial_um,
+        } => format!(
+            "the sensor's offset drifts by {um_per_s:.4} {unit}/s (from {initial_um:.4} {unit} at the start)"
+        ),
+        ExtensionSpec::Creep { tau_s, gain } => format!(
+            "after each change of level the output keeps creeping, with a time constant of {tau_s:.2} s and {:.2} % of the hysteresis output",
+            gain * 100.0
+        ),
+        ExtensionSpec::UnmodeledResonance {
+            freq_hz,
+            zeta,
+            gain,
+        } => format!(
+            "a lightly damped mode the model lacks, at {freq_hz:.1} Hz (damping {zeta:.3}, gain {gain:.4})"
+        ),
+        ExtensionSpec::RateDependentHysteresis { rate_s } => format!(
+            "the hysteresis loop widens as the input moves faster: each play threshold grows by {rate_s:.3e} s × the input's rate (the loop is rate dependent)"
+        ),
+        ExtensionSpec::AsymmetricHysteresis {
+            centre_v,
+            quadratic,
+            cubic,
+        } => format!(
+            "the loop is asymmetric in a way the symmetric P-I cannot follow: a term {quadratic:.3e}·(v − {centre_v:.3})² + {cubic:.3e}·(v − {centre_v:.3})³ adds to its output"
+        ),
+        ExtensionSpec::InputSaturation { min, max } => format!(
+            "the amplifier clips the command to {min:.3}..{max:.3} (inside the model's nominal input range)"
+        ),
+        ExtensionSpec::SlewRateLimit { v_per_s } => format!(
+            "the amplifier cannot follow the command faster than {v_per_s:.4e} per second (slew-rate limit)"
+        ),
+        _ => String::new(),
+    };
+    format!(
+        "{what}; adding it cuts the held-out RMSE from {before:.4} to {after:.4} {unit} ({cut:.0} %)"
+    )
+}
+
+/// The `unexplained` finding for a structured remainder, if there is one.
+fn unexplained(t: &ResidualTests, rmse_now: f64, noise: f64, unit: &str) -> Option<Finding> {
+    let structured = !t.whiteness.passed || !t.excess_bands_hz.is_empty();
+    if !(structured && rmse_now > UNEXPLAINED_RATIO * noise) {
+        return None;
+    }
+    // The loudest band over the floor, and the part of the motion where it is worst.
+    let band = t
+        .bands
+        .iter()
+        .filter(|b| b.ratio_to_noise > residual::EXCESS_RATIO)
+        .max_by(|a, b| a.ratio_to_noise.total_cmp(&b.ratio_to_noise))
+        .map(|b| b.band_hz);
+    let worst = t
+        .motion
+        .iter()
+        .filter(|m| m.fraction > 0.01)
+        .max_by(|a, b| a.rmse.total_cmp(&b.rmse))
+        .filter(|m| m.rmse > 1.5 * t.rmse);
+    let mut where_ = Vec::new();
+    if let Some(w) = t.hot_windows_s.first() {
+        where_.push(format!(
+            "largest in {} window(s), the first {:.2}-{:.2} s",
+            t.hot_windows_s.len(),
+            w.0,
+            w.1
+        ));
+    }
+    if let Some((a, b)) = band {
+        where_.push(format!("strongest at {a:.1}-{b:.1} Hz"));
+    }
+    if let Some(m) = worst {
+        where_.push(format!(
+            "worst during {} ({:.4} {unit} RMS there)",
+            match m.phase {
+                "reversal" => "direction reversals",
+                "hold" => "holds",
+                "fast" => "fast moves",
+                _ => "the rest of the motion",
+            },
+            m.rmse
+        ));
+    }
+    let mut explanation = format!(
+        "a structured residual of {rmse_now:.4} {unit} RMS remains ({:.1} × the sensor noise of {noise:.4} {unit}) that none of the candidate effects explains",
+        rmse_now / noise.max(f64::MIN_POSITIVE)
+    );
+    if !where_.is_empty() {
+        explanation.push_str(": ");
+        explanation.push_str(&where_.join("; "));
+    }
+    Some(Finding {
+        effect: "unexplained",
+        explanation,
+        time_windows_s: t.hot_windows_s.clone(),
+        band_hz: band,
+        parameters: vec![
+            ("rmse_um", rmse_now),
+            ("noise_rms_um", noise),
+            ("whiteness_max_abs", t.whiteness.max_abs),
+        ],
+        extension: None,
+        rmse_before: rmse_now,
+        rmse_after: rmse_now,
+    })
+}
+
+/// The band where adding a finding removed the most residual power, for frequency
+/// effects whose fit does not give one (the octave bands of [`residual`]).
+fn band_of_change(before: &ResidualTests, after: &ResidualTests) -> Option<(f64, f64)> {
+    before
+        .bands
+        .iter()
+        .zip(&after.bands)
+        .map(|(b, a)| (b.residual_psd - a.residual_psd, b.band_hz))
+        .filter(|(d, _)| *d > 0.0)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, band)| band)
+}
+
+/// Diagnoses `model` against the recording (`u`, `y`) sampled every `ts_s`;
+/// `progress` is told the fraction done.
+pub fn diagnose(
+    model: &Model,
+    ts_s: f64,
+    u: &[f64],
+    y: &[f64],
+    options: DiagnoseOptions,
+    progress: &mut dyn FnMut(f64),
+) -> Result<Diagnosis, DiagnoseError> {
+    if u.len() != y.len() {
+        return Err(DiagnoseError::Lengths {
+            u: u.len(),
+            y: y.len(),
+        });
+    }
+    let n = y.len();
+    let block = ((options.block_s / ts_s).round() as usize).max(1);
+    if n < 2 * block {
+        return Err(DiagnoseError::TooShort {
+            samples: n,
+            seconds: n as f64 * ts_s,
+            block_s: options.block_s,
+        });
+    }
+    let (lo, hi) = y
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let range = hi - lo;
+    if range.is_nan() || range <= 0.0 {
+        return Err(DiagnoseError::FlatOutput { range });
+    }
+    let unit = model.file().output.unit.clone();
+    let data = Data::new(u, y, ts_s, block);
+    let mut current = model.clone();
+    let e0 = model
+        .simulate(u)
+        .map(|s| y.iter().zip(&s).map(|(a, b)| a - b).collect::<Vec<f64>>())
+        .map_err(|e| DiagnoseError::Model(e.to_string()))?;
+    let noise = noise_rms(&e0);
+    let residual_before = residual_tests(&e0, u, ts_s, noise, block);
+    let rmse_before = data.rmse(&e0, true);
+    let mut rmse_now = rmse_before;
+    let mut tests_now = residual_before.clone();
+    let mut findings = Vec::new();
+    let mut remaining: Vec<&'static str> = CANDIDATES.to_vec();
+    let steps = (options.max_effects * CANDIDATES.len()).max(1) as f64;
+    let mut done = 0.0;
+    while findings.len() < options.max_effects && !remaining.is_empty() {
+        // Already at the sensor's noise: nothing more can be told apart from it.
+        if rmse_now <= 1.2 * noise {
+            break;
+        }
+        let mut best: Option<(Fitted, f64)> = None;
+        for &c in &remaining {
+            if let Some(f) = candidates::fit(c, &current, &data)
+                && let Some((_, judged_rmse)) = data.judged(&current, &f.extension)
+                && best.as_ref().is_none_or(|b| judged_rmse < b.1)
+            {
+                best = Some((f, judged_rmse));
+            }
+            done += 1.0;
+            progress((done / steps).min(0.99));
+        }
+        let Some((f, after)) = best else { break };
+        let significant = after < rmse_now * (1.0 - options.min_gain);
+        if !significant {
+            break;
+        }
+        let Some(next) = extended(&current, &f.extension) else {
+            break;
+        };
+        let Some(e_next) = data.residual(&next) else {
+            break;
+        };
+        let tests_next = residual_tests(&e_next, u, ts_s, noise, block);
+        let band_hz = match f.effect {
+            "time_delay" => band_of_change(&tests_now, &tests_next),
+            _ => f.band_hz,
+        };
+        findings.push(Finding {
+            effect: f.effect,
+            explanation: explain(&f, rmse_now, after, &unit),
+            time_windows_s: tests_now.hot_windows_s.clone(),
+            band_hz,
+            parameters: f.parameters.clone(),
+            extension: Some(f.extension.clone()),
+            rmse_before: rmse_now,
+            rmse_after: after,
+        });
+        remaining.retain(|c| *c != f.effect);
+        current = next;
+        rmse_now = after;
+        tests_now = tests_next;
+    }
+    if let Some(u) = unexplained(&tests_now, rmse_now, noise, &unit) {
+        findings.push(u);
+    }
+    progress(1.0);
+    Ok(Diagnosis {
+        mismatch: !findings.is_empty(),
+        rmse_before,
+        rmse_after: rmse_now,
+        noise_rms: noise,
+        findings,
+        model: current,
+        residual_before,
+        residual_after: tests_now,
+    })
+}
