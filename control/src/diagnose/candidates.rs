@@ -303,7 +303,36 @@ pub(crate) fn fit(effect: &'static str, model: &Model, data: &Data) -> Option<Fi
                     }
                 }
             }
-            let (_, freq_hz, zeta, gain) = best?;
+            let (_, f0, z0, _) = best?;
+            // Refine the frequency between the grid's neighbours, then the damping
+            // within a factor of 3, each by golden section with the gain by least squares.
+            let fit_mode = |freq_hz: f64, zeta: f64| -> Option<(f64, f64)> {
+                let unit = ExtensionSpec::UnmodeledResonance {
+                    freq_hz,
+                    zeta,
+                    gain: 1.0,
+                };
+                let c = basis(model, &unit, u, &base)?;
+                let g = data.ls(&e, &[&c])?;
+                Some((data.fit_sse(&e, &[&c], &g), g[0]))
+            };
+            let step = (0.45 * fs / 20.0).powf(1.0 / 40.0);
+            let sse = |r: Option<(f64, f64)>| r.map_or(f64::INFINITY, |(s, _)| s);
+            let freq_hz = golden(
+                |l| sse(fit_mode(l.exp(), z0)),
+                (f0 / step).ln(),
+                (f0 * step).min(0.49 * fs).ln(),
+                15,
+            )
+            .exp();
+            let zeta = golden(
+                |l| sse(fit_mode(freq_hz, l.exp())),
+                (z0 / 3.0).ln(),
+                (z0 * 3.0).min(0.9).ln(),
+                15,
+            )
+            .exp();
+            let (_, gain) = fit_mode(freq_hz, zeta)?;
             Some(Fitted {
                 band_hz: Some((freq_hz * (1.0 - 2.0 * zeta), freq_hz * (1.0 + 2.0 * zeta))),
                 ..fitted(

@@ -324,6 +324,7 @@ pub fn diagnose(
     let rmse_before = data.rmse(&e0, true);
     let mut rmse_now = rmse_before;
     let mut tests_now = residual_before.clone();
+    let mut e_now = e0;
     let mut findings = Vec::new();
     let mut remaining: Vec<&'static str> = CANDIDATES.to_vec();
     let steps = (options.max_effects * CANDIDATES.len()).max(1) as f64;
@@ -360,10 +361,12 @@ pub fn diagnose(
             "time_delay" => band_of_change(&tests_now, &tests_next),
             _ => f.band_hz,
         };
+        // Where the part of the residual it explains is largest.
+        let explained: Vec<f64> = e_now.iter().zip(&e_next).map(|(a, b)| a - b).collect();
         findings.push(Finding {
             effect: f.effect,
             explanation: explain(&f, rmse_now, after, &unit),
-            time_windows_s: tests_now.hot_windows_s.clone(),
+            time_windows_s: residual::hot_windows(&explained, ts_s, (block / 4).max(1)),
             band_hz,
             parameters: f.parameters.clone(),
             extension: Some(f.extension.clone()),
@@ -374,6 +377,7 @@ pub fn diagnose(
         current = next;
         rmse_now = after;
         tests_now = tests_next;
+        e_now = e_next;
     }
     if let Some(u) = unexplained(&tests_now, rmse_now, noise, &unit) {
         findings.push(u);

@@ -95,6 +95,12 @@ fn case_with(hidden: Vec<ExtensionSpec>, noise_v: f64) -> (Outcome, Vec<&'static
     let after = rmse(&d.model.simulate(&u2).unwrap(), &y2);
     let first = d.findings.first();
     assert_eq!(d.mismatch, first.is_some());
+    // The table of the issue note: `cargo test -p control --test it diagnose -- --nocapture`.
+    eprintln!(
+        "| {hidden:?} | {:?} | {:?} | {before:.5} | {after:.5} |",
+        d.findings.iter().map(|f| f.effect).collect::<Vec<_>>(),
+        first.map(|f| &f.parameters)
+    );
     (
         (
             first.map(|f| f.effect),
@@ -195,7 +201,9 @@ fn a_hidden_resonance_above_the_main_band_is_named_and_fitted() {
     };
     let ((name, p, before, after), _) = case_with(vec![hidden], 0.1);
     assert_eq!(name, Some("unmodeled_resonance"), "{p:?}");
-    assert!((param(&p, "freq_hz") - 600.0).abs() < 60.0, "{p:?}");
+    assert!((param(&p, "freq_hz") - 600.0).abs() < 6.0, "{p:?}");
+    assert!((param(&p, "zeta") - 0.02).abs() < 0.003, "{p:?}");
+    assert!((param(&p, "gain") - 0.005).abs() < 0.0005, "{p:?}");
     assert!(after < before, "{before} -> {after}");
 }
 
