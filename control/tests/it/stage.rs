@@ -551,3 +551,68 @@ fn out_of_range_extra_physics_names_the_field_and_the_range() {
     let back = Model::from_json(&t.to_json()).unwrap();
     assert_eq!(back, t);
 }
+
+#[test]
+fn rate_dependent_play_lags_a_ramp_by_its_threshold_plus_the_widening() {
+    // One play of threshold 0.5 V, weight 1, a static unit gain: on a ramp of ρ V/s
+    // the output settles at u − (0.5 + rate_s·ρ); at rest (first sample) and for
+    // rate_s = 0 it is the classical play's u − 0.5.
+    let h = json!({"kind": "prandtl_ishlinskii", "thresholds": [0.5], "weights": [1.0]});
+    let (fs, rho, rate_s) = (1000.0, 20.0, 0.01);
+    let u: Vec<f64> = (0..200).map(|k| rho * k as f64 / fs).collect();
+    let plain = model(fs, h.clone(), unit_gain(), json!([]));
+    let fast = model(
+        fs,
+        h,
+        unit_gain(),
+        json!([{"kind": "rate_dependent_hysteresis", "rate_s": rate_s}]),
+    );
+    let (y0, y1) = (plain.simulate(&u).unwrap(), fast.simulate(&u).unwrap());
+    for k in 100..200 {
+        assert!((y0[k] - (u[k] - 0.5)).abs() < 1e-12, "{k}");
+        assert!((y1[k] - (u[k] - 0.5 - rate_s * rho)).abs() < 1e-12, "{k}");
+    }
+    // A model without hysteresis cannot carry it.
+    let text = json!({
+        "format": "piezolab.model/1", "sample_rate_hz": fs,
+        "input": {"unit": "V", "min": 0.0, "max": 10.0}, "output": {"unit": "um"},
+        "hysteresis": null, "dynamics": unit_gain(),
+        "extensions": [{"kind": "rate_dependent_hysteresis", "rate_s": 0.01}],
+    })
+    .to_string();
+    let e = Model::from_json(&text).unwrap_err().to_string();
+    assert!(
+        e.contains("extensions[0]") && e.contains("hysteresis"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_asymmetry_polynomial_adds_to_the_hysteresis_output() {
+    // Table 1's P-I, a static unit gain: y = H[v] + q (v − c)² + k (v − c)³ exactly.
+    let ext = json!([{"kind": "asymmetric_hysteresis", "centre_v": 5.0, "quadratic": 0.01, "cubic": -0.002}]);
+    let m = model(5000.0, table1(), unit_gain(), ext);
+    let u: Vec<f64> = (0..5000)
+        .map(|k| 5.0 + 4.0 * (2.0 * PI * k as f64 / 5000.0).sin())
+        .collect();
+    let h = PrandtlIshlinskii::ming2018_table1().evaluate(&u);
+    let y = m.simulate(&u).unwrap();
+    for k in 0..u.len() {
+        let x = u[k] - 5.0;
+        let expect = h[k] + 0.01 * x * x - 0.002 * x * x * x;
+        assert!((y[k] - expect).abs() < 1e-12, "{k}: {} vs {expect}", y[k]);
+    }
+    // The inline form of the command line reads both kinds.
+    let extra = parse_extra_physics(
+        "rate_dependent_hysteresis:rate_s=0.001;asymmetric_hysteresis:centre_v=5,quadratic=0.01,cubic=0",
+    )
+    .unwrap();
+    assert_eq!(
+        extra[0],
+        ExtensionSpec::RateDependentHysteresis { rate_s: 0.001 }
+    );
+    assert!(m.with_extra(&extra[..1]).is_ok());
+    // At most one of each.
+    let e = m.with_extra(&extra[1..]).unwrap_err().to_string();
+    assert!(e.contains("extra[0]") && e.contains("at most one"), "{e}");
+}
