@@ -304,7 +304,7 @@ fn diagnose_writes_a_report_and_the_augmented_model() {
     }
     Model::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
     // `simulate` on the augmented model reproduces the improved fit: its held-out
-    // RMSE (odd 1 s blocks) against the recording is the report's `rmse_after_um`.
+    // RMSE (odd 50 ms blocks) against the recording is the report's `rmse_after_um`.
     let sim = tmp("diag-sim.csv");
     let o = piezolab(&[
         "simulate",
@@ -326,7 +326,7 @@ fn diagnose_writes_a_report_and_the_augmented_model() {
             .collect()
     };
     let (y_sim, y_rec) = (column(sim.to_str().unwrap(), "y"), column(REC, "y"));
-    let block = 5000;
+    let block = 250;
     let (s2, n) = y_sim
         .iter()
         .zip(&y_rec)

@@ -2,11 +2,14 @@
 //! and measurement differ, which left-out physics explains it, and how much better
 //! the model gets with it, judged on samples the fit did not see.
 //!
-//! The recording is cut into blocks of one second; even blocks fit, odd blocks judge
+//! The recording is cut into short blocks (50 ms); even blocks fit, odd blocks judge
 //! (cross-validation within the recording rather than an information criterion: it
 //! needs no noise model and no count of effective parameters for the grid-searched
 //! ones; the simulation always runs over the whole record, so the stage's state is
-//! continuous). A candidate effect is kept when it cuts the judged RMSE by at least
+//! continuous). Short blocks let an effect that shows only now and then (a clipped
+//! peak, the ring after a step) be seen by both halves; the candidates have at most
+//! three parameters each, too few to learn the residual of one block and carry it to
+//! the next. A candidate effect is kept when it cuts the judged RMSE by at least
 //! [`DiagnoseOptions::min_gain`] and the residual is not already at the sensor's noise.
 //! Candidates ([`CANDIDATES`], fitted in [`candidates`]) are tried greedily: the best
 //! one is added to the model and the others are tried again on top of it.
@@ -38,16 +41,22 @@ pub struct DiagnoseOptions {
     pub min_gain: f64,
     /// Block length of the cross-validation, s.
     pub block_s: f64,
+    /// Shortest recording that can be diagnosed, s.
+    pub min_duration_s: f64,
+    /// Chunk length of the located time windows, s.
+    pub window_s: f64,
     /// At most this many effects are named.
     pub max_effects: usize,
 }
 
 impl Default for DiagnoseOptions {
-    /// 10 % cut, 1 s blocks, at most 3 effects.
+    /// 10 % cut, 50 ms blocks, at least 2 s, windows in 0.25 s chunks, at most 3 effects.
     fn default() -> Self {
         Self {
             min_gain: 0.10,
-            block_s: 1.0,
+            block_s: 0.05,
+            min_duration_s: 2.0,
+            window_s: 0.25,
             max_effects: 3,
         }
     }
@@ -66,13 +75,15 @@ pub enum DiagnoseError {
     },
     /// Too short to judge on held-out blocks.
     #[error(
-        "the recording has {samples} samples, {seconds:.3} s (allowed: at least 2 blocks of {block_s} s to fit on one and judge on the other)"
+        "the recording has {samples} samples, {seconds:.3} s: too short to say anything (allowed: at least {min_s} s, and at least 2 blocks of {block_s} s to fit on one and judge on the other)"
     )]
     TooShort {
         /// Samples.
         samples: usize,
         /// Duration, s.
         seconds: f64,
+        /// The shortest allowed, s.
+        min_s: f64,
         /// Block length, s.
         block_s: f64,
     },
@@ -296,13 +307,16 @@ pub fn diagnose(
     }
     let n = y.len();
     let block = ((options.block_s / ts_s).round() as usize).max(1);
-    if n < 2 * block {
+    if n < 2 * block || (n as f64) * ts_s < options.min_duration_s {
         return Err(DiagnoseError::TooShort {
             samples: n,
             seconds: n as f64 * ts_s,
+            min_s: options.min_duration_s,
             block_s: options.block_s,
         });
     }
+    // Chunks of the located windows (a quarter of them make a test's hot windows).
+    let chunk = ((options.window_s / ts_s).round() as usize).max(1);
     let (lo, hi) = y
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
@@ -320,7 +334,7 @@ pub fn diagnose(
         .map(|s| y.iter().zip(&s).map(|(a, b)| a - b).collect::<Vec<f64>>())
         .map_err(|e| DiagnoseError::Model(e.to_string()))?;
     let noise = noise_rms(&e0);
-    let residual_before = residual_tests(&e0, u, ts_s, noise, block);
+    let residual_before = residual_tests(&e0, u, ts_s, noise, chunk);
     let rmse_before = data.rmse(&e0, true);
     let mut rmse_now = rmse_before;
     let mut tests_now = residual_before.clone();
@@ -356,7 +370,7 @@ pub fn diagnose(
         let Some(e_next) = data.residual(&next) else {
             break;
         };
-        let tests_next = residual_tests(&e_next, u, ts_s, noise, block);
+        let tests_next = residual_tests(&e_next, u, ts_s, noise, chunk);
         let band_hz = match f.effect {
             "time_delay" => band_of_change(&tests_now, &tests_next),
             _ => f.band_hz,
@@ -366,7 +380,7 @@ pub fn diagnose(
         findings.push(Finding {
             effect: f.effect,
             explanation: explain(&f, rmse_now, after, &unit),
-            time_windows_s: residual::hot_windows(&explained, ts_s, (block / 4).max(1)),
+            time_windows_s: residual::hot_windows(&explained, ts_s, chunk),
             band_hz,
             parameters: f.parameters.clone(),
             extension: Some(f.extension.clone()),

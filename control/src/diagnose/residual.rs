@@ -79,18 +79,18 @@ pub struct ResidualTests {
     pub motion: Vec<Motion>,
     /// Least-squares slope of the residual against time, output unit per second.
     pub trend_per_s: f64,
-    /// Where the moving RMS over a quarter block exceeds twice its median, s.
+    /// Where the RMS over chunks exceeds twice the median chunk's, s.
     pub hot_windows_s: Vec<(f64, f64)>,
 }
 
 /// Runs every test on the residual `e` of the input `u`, sampled every `ts_s`, with
-/// the sensor noise `noise_rms`; `block` is the cross-validation block, samples.
+/// the sensor noise `noise_rms`; the hot windows are found in chunks of `chunk` samples.
 pub fn residual_tests(
     e: &[f64],
     u: &[f64],
     ts_s: f64,
     noise_rms: f64,
-    block: usize,
+    chunk: usize,
 ) -> ResidualTests {
     let n = e.len();
     let bands = bands(e, u, ts_s, noise_rms);
@@ -103,7 +103,7 @@ pub fn residual_tests(
         motion: motion(e, u, ts_s),
         trend_per_s: slope(e, ts_s),
         hot_windows_s: if n > 0 {
-            hot_windows(e, ts_s, (block / 4).max(1))
+            hot_windows(e, ts_s, chunk)
         } else {
             Vec::new()
         },

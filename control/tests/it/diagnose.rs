@@ -167,7 +167,8 @@ fn bad_recordings_are_refused_with_a_reason() {
     let model = stage();
     let opts = DiagnoseOptions::default();
     let e = diagnose(&model, TS_S, &[1.0; 100], &[1.0; 100], opts, &mut |_| {}).unwrap_err();
-    assert!(e.to_string().contains("at least 2 blocks"), "{e}");
+    assert!(e.to_string().contains("too short to say anything"), "{e}");
+    assert!(e.to_string().contains("at least 2 s"), "{e}");
     let e = diagnose(
         &model,
         TS_S,
