@@ -30,3 +30,4 @@ pub mod qp;
 pub mod reference;
 pub mod scenario;
 pub mod stage;
+mod tree;

@@ -7,7 +7,7 @@
 //! clamped to the stage's safe input range, and the plant advances.
 
 use crate::controller::Controller;
-use crate::hysteresis::{PlayState, PrandtlIshlinskii};
+use crate::hysteresis::{PlayBank, PrandtlIshlinskii};
 use crate::linear::{DiscreteSs, PaddedSs, SsState};
 use crate::metrics::{maxe, rmse};
 use thiserror::Error;
@@ -27,8 +27,8 @@ pub trait Plant {
 /// `u → H → w → G → y`, with zero initial state (`F_r[u](0) = f_r(u(0), 0)`, `x(0) = 0`).
 #[derive(Debug, Clone)]
 pub struct HammersteinPlant {
-    hysteresis: Option<PrandtlIshlinskii>,
-    play: Option<PlayState>,
+    /// The operators of H (fixed-size arrays and a tree sum), or `None` for `w = u`.
+    play: Option<PlayBank>,
     dynamics: DiscreteSs,
     state: Dynamics,
     /// `y(k)`, the reading at the current sample.
@@ -49,13 +49,14 @@ enum Dynamics {
 impl HammersteinPlant {
     /// A stage with hysteresis `hysteresis` (or none: `w = u`) and dynamics `dynamics`.
     pub fn new(hysteresis: Option<PrandtlIshlinskii>, dynamics: DiscreteSs) -> Self {
-        let play = hysteresis.as_ref().map(|h| h.new_state());
+        let play = hysteresis
+            .as_ref()
+            .map(|h| PlayBank::new(h.thresholds(), h.weights()));
         let state = match PaddedSs::new(&dynamics) {
             Some(p) => Dynamics::Padded(p),
             None => Dynamics::General(dynamics.zero_state()),
         };
         Self {
-            hysteresis,
             play,
             dynamics,
             state,
@@ -77,9 +78,9 @@ impl Plant for HammersteinPlant {
 
     #[inline]
     fn apply(&mut self, u: f64) {
-        let w = match (&self.hysteresis, &mut self.play) {
-            (Some(h), Some(s)) => h.step(s, u),
-            _ => u,
+        let w = match &mut self.play {
+            Some(b) => b.step(u),
+            None => u,
         };
         self.y = match &mut self.state {
             Dynamics::Padded(p) => p.advance(w),
@@ -91,8 +92,8 @@ impl Plant for HammersteinPlant {
     }
 
     fn reset(&mut self) {
-        if let (Some(h), Some(s)) = (&self.hysteresis, &mut self.play) {
-            *s = h.new_state();
+        if let Some(b) = &mut self.play {
+            b.reset();
         }
         match &mut self.state {
             Dynamics::Padded(p) => p.reset(),

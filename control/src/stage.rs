@@ -38,7 +38,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::hysteresis::PlayState;
+use crate::hysteresis::PlayBank;
 use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
 use crate::model::{HysteresisModel, Model, Resonance};
 use crate::scenario::Plant;
@@ -108,6 +108,38 @@ struct Creep {
     s: f64,
 }
 
+/// The model's hysteresis as a [`PlayBank`] (fixed-size arrays and a tree sum), with
+/// the modified P-I's polynomial `a1 v³ + a2 v` (001 eq 1) if it has one.
+#[derive(Debug, Clone)]
+struct StageHysteresis {
+    ops: PlayBank,
+    cubic_linear: Option<(f64, f64)>,
+}
+
+impl StageHysteresis {
+    fn new(h: &HysteresisModel) -> Self {
+        match h {
+            HysteresisModel::Classical(h) => Self {
+                ops: PlayBank::new(h.thresholds(), h.weights()),
+                cubic_linear: None,
+            },
+            HysteresisModel::Modified(h) => Self {
+                ops: PlayBank::new(h.thresholds(), h.weights()),
+                cubic_linear: Some((h.a1(), h.a2())),
+            },
+        }
+    }
+
+    /// `w(k)` for `v(k)`: eq 3 of 000, or eq 3 of 001 in the model's order of sums.
+    #[inline]
+    fn step(&mut self, v: f64) -> f64 {
+        match self.cubic_linear {
+            None => self.ops.step(v),
+            Some((a1, a2)) => a1 * v * v * v + a2 * v + self.ops.step(v),
+        }
+    }
+}
+
 /// The sensor noise generator and the draw for the current sample's reading.
 #[derive(Debug, Clone)]
 struct NoiseGen {
@@ -134,8 +166,7 @@ pub struct SimulatedStage {
     slew_step: Option<f64>,
     /// `v(k−1)`, the amplifier's last output (0 before the first sample).
     v_last: f64,
-    hysteresis: Option<HysteresisModel>,
-    play: Option<PlayState>,
+    hysteresis: Option<StageHysteresis>,
     /// The last `d` hysteresis outputs, oldest at `pos`.
     ring: Vec<f64>,
     pos: usize,
@@ -169,8 +200,7 @@ impl SimulatedStage {
             Some(p) => Linear::Padded(p),
             None => Linear::General(dynamics.zero_state()),
         };
-        let hysteresis = model.hysteresis().cloned();
-        let play = hysteresis.as_ref().map(HysteresisModel::new_state);
+        let hysteresis = model.hysteresis().map(StageHysteresis::new);
         let creep = x
             .creep
             .iter()
@@ -196,7 +226,6 @@ impl SimulatedStage {
             slew_step: x.slew_v_per_s.map(|r| r * ts_s),
             v_last: 0.0,
             hysteresis,
-            play,
             ring: vec![0.0; x.input_delay],
             pos: 0,
             d: dynamics.d(),
@@ -262,9 +291,9 @@ impl SimulatedStage {
             }
         }
         self.v_last = v;
-        let w = match (&self.hysteresis, &mut self.play) {
-            (Some(h), Some(s)) => h.step(s, v),
-            _ => v,
+        let w = match &mut self.hysteresis {
+            Some(h) => h.step(v),
+            None => v,
         };
         if self.ring.is_empty() {
             w
@@ -363,8 +392,8 @@ impl Plant for SimulatedStage {
     /// Back to rest: every state zero, sample 0, the noise generator re-seeded.
     fn reset(&mut self) {
         self.v_last = 0.0;
-        if let Some(s) = &mut self.play {
-            s.reset();
+        if let Some(h) = &mut self.hysteresis {
+            h.ops.reset();
         }
         self.ring.fill(0.0);
         self.pos = 0;

@@ -7,7 +7,7 @@
 use thiserror::Error;
 
 use super::loops::Handover;
-use crate::hysteresis::{ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii, play};
+use crate::hysteresis::{ModifiedPrandtlIshlinskii, PlayBank, PlayState, PrandtlIshlinskii};
 
 /// Why an [`InverseMultiplicativeFf`] was refused.
 #[derive(Debug, Error, Clone, Copy, PartialEq)]
@@ -37,20 +37,13 @@ pub enum InverseMultiplicativeFfError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct InverseMultiplicativeFf {
     model: PrandtlIshlinskii,
-    /// Each operator's threshold, weight and output `F_{r_i}[u](k−1)`, side by side and
-    /// stepped here rather than through [`PrandtlIshlinskii::step`] so the hot loop
-    /// reads one array and uses the compare-based [`play`].
-    ops: Vec<Operator>,
+    /// The model's operators, stepped here as a [`PlayBank`] (fixed-size arrays and a
+    /// tree sum) rather than through [`PrandtlIshlinskii::step`].
+    ops: PlayBank,
+    /// `u(k−1) − H[u](k−1)`, formed after the last step so that the next `u` is one add after `v`.
+    u_minus_h: f64,
     u_prev: f64,
     h_prev: f64,
-}
-
-/// One play operator of the FF's model: threshold `r_i`, weight `q_i`, output `w_i`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Operator {
-    r: f64,
-    q: f64,
-    w: f64,
 }
 
 impl InverseMultiplicativeFf {
@@ -63,15 +56,11 @@ impl InverseMultiplicativeFf {
                 return Err(InverseMultiplicativeFfError::Slope { count: i + 1, sum });
             }
         }
-        let ops = model
-            .thresholds()
-            .iter()
-            .zip(model.weights())
-            .map(|(&r, &q)| Operator { r, q, w: 0.0 })
-            .collect();
+        let ops = PlayBank::new(model.thresholds(), model.weights());
         Ok(Self {
             model,
             ops,
+            u_minus_h: 0.0,
             u_prev: 0.0,
             h_prev: 0.0,
         })
@@ -87,27 +76,30 @@ impl InverseMultiplicativeFf {
         self.h_prev
     }
 
+    /// `u(k−1) − H[u](k−1)`: the next output is `v(k)` plus this (eq 6).
+    #[inline]
+    pub fn offset(&self) -> f64 {
+        self.u_minus_h
+    }
+
     /// Returns the actuator input `u(k)` for the desired hysteresis output `v(k)`.
     #[inline]
     pub fn apply(&mut self, v: f64) -> f64 {
-        let u = v + self.u_prev - self.h_prev;
-        // Eq. (3) of 000 with two partial sums, which halves the add chain that the
-        // next sample's `u` waits for.
-        let (mut h0, mut h1) = (0.0, 0.0);
-        let mut pairs = self.ops.chunks_exact_mut(2);
-        for p in &mut pairs {
-            p[0].w = play(u, p[0].w, p[0].r);
-            p[1].w = play(u, p[1].w, p[1].r);
-            h0 += p[0].q * p[0].w;
-            h1 += p[1].q * p[1].w;
-        }
-        for o in pairs.into_remainder() {
-            o.w = play(u, o.w, o.r);
-            h0 += o.q * o.w;
-        }
-        self.h_prev = h0 + h1;
-        self.u_prev = u;
+        let u = v + self.u_minus_h;
+        self.advance(u);
         u
+    }
+
+    /// Steps the model with the output `u(k)` that [`apply`](Self::apply) returned for `v(k)`.
+    ///
+    /// For a loop that formed `u(k) = v(k) +` [`offset`](Self::offset) itself, earlier
+    /// than `v(k)` alone was ready.
+    #[inline]
+    pub fn advance(&mut self, u: f64) {
+        let h = self.ops.step(u);
+        self.h_prev = h;
+        self.u_prev = u;
+        self.u_minus_h = u - h;
     }
 
     /// Takes over `old`'s last input `u(k−1)` and operator outputs for a parameter swap; returns whether the thresholds matched.
@@ -119,31 +111,28 @@ impl InverseMultiplicativeFf {
     /// earlier reversals is lost. No allocation.
     pub fn adopt_state(&mut self, old: &InverseMultiplicativeFf) -> bool {
         self.u_prev = old.u_prev;
-        let same = self.ops.len() == old.ops.len()
-            && self.ops.iter().zip(&old.ops).all(|(a, b)| a.r == b.r);
+        let same = self.model.thresholds() == old.model.thresholds();
         if same {
-            for (a, b) in self.ops.iter_mut().zip(&old.ops) {
-                a.w = b.w;
-            }
-            if self.ops.iter().zip(&old.ops).all(|(a, b)| a.q == b.q) {
+            self.ops.set_outputs(old.ops.outputs());
+            if self.model.weights() == old.model.weights() {
                 self.h_prev = old.h_prev;
+                self.u_minus_h = old.u_minus_h;
                 return true;
             }
         } else {
-            let u = self.u_prev;
-            for o in &mut self.ops {
-                o.w = play(u, 0.0, o.r);
-            }
+            // From rest, one step to u(k−1) puts every operator on its loading curve.
+            self.ops.reset();
+            self.ops.step(self.u_prev);
         }
-        self.h_prev = self.ops.iter().map(|o| o.q * o.w).sum();
+        self.h_prev = self.ops.output();
+        self.u_minus_h = self.u_prev - self.h_prev;
         same
     }
 
     /// Returns to `u(−1) = 0`, `H[u](−1) = 0` and zero operator outputs.
     pub fn reset(&mut self) {
-        for o in &mut self.ops {
-            o.w = 0.0;
-        }
+        self.ops.reset();
+        self.u_minus_h = 0.0;
         self.u_prev = 0.0;
         self.h_prev = 0.0;
     }
@@ -196,7 +185,11 @@ impl DirectInverse {
 }
 
 /// Either hysteresis compensator, as an input stage of a loop.
+///
+/// Both variants are kept inline (the feedforward's operators sit in fixed-size
+/// arrays), so that a sample does not chase a pointer.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum HysteresisCompensator {
     /// 000's inverse multiplicative feedforward (eq 6).
     InverseMultiplicative(InverseMultiplicativeFf),
@@ -278,6 +271,7 @@ impl From<DirectInverse> for HysteresisCompensator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::hysteresis::play;
 
     /// The operator equals eq 2 written with `f64::max`/`min`, and the hot-loop sum equals the hysteresis module's model.
     #[test]

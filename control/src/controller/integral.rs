@@ -80,6 +80,12 @@ impl IntegralCompensator {
         self.ui
     }
 
+    /// `K_i·Ts`, the gain on each sample's error.
+    #[inline]
+    pub fn ki_ts(&self) -> f64 {
+        self.ki_ts
+    }
+
     /// `u_i` after the last update.
     pub fn value(&self) -> f64 {
         self.ui

@@ -234,6 +234,8 @@ pub struct MpcLoop {
     mpc: Mpc,
     integral: Option<IntegralCompensator>,
     comp: Option<HysteresisCompensator>,
+    /// `Ψ F_2 + K_i·Ts`: without constraints, `v(k) = v_0(k) − y_gain·y(k)` (see [`MpcLoop::step`]).
+    y_gain: f64,
     v: f64,
 }
 
@@ -252,10 +254,12 @@ impl MpcLoop {
                 expected: mpc.ts_s(),
             });
         }
+        let y_gain = mpc.psi_f2() + integral.as_ref().map_or(0.0, |i| i.ki_ts());
         Ok(Self {
             mpc,
             integral,
             comp,
+            y_gain,
             v: 0.0,
         })
     }
@@ -335,17 +339,60 @@ impl MpcLoop {
     }
 }
 
+impl MpcLoop {
+    /// The unconstrained step as one affine map of `y(k)` (see [`MpcLoop::step`]).
+    #[inline(always)]
+    fn step_affine(&mut self, r0: f64, rs: &[f64], y: f64) -> f64 {
+        let free = self.mpc.free_increment(rs);
+        let (ui, ki_ts) = match &self.integral {
+            Some(i) => (i.value(), i.ki_ts()),
+            None => (0.0, 0.0),
+        };
+        let v0 = (self.mpc.previous_output() + free) + (ui + ki_ts * r0);
+        let gy = self.y_gain * y;
+        let v = v0 - gy;
+        let u = match &mut self.comp {
+            Some(HysteresisCompensator::InverseMultiplicative(ff)) => {
+                let u = (v0 + ff.offset()) - gy;
+                ff.advance(u);
+                u
+            }
+            Some(c) => c.apply(v),
+            None => v,
+        };
+        self.mpc.commit_increment(free - self.mpc.psi_f2() * y);
+        if let Some(i) = &mut self.integral {
+            i.update(r0, y);
+        }
+        self.mpc.apply_input(v);
+        self.v = v;
+        u
+    }
+}
+
 impl Controller for MpcLoop {
     fn preview(&self) -> usize {
         self.mpc.config().np()
     }
 
+    /// Without constraints, eqs 26 and 29 (and eq 6 of the inverse multiplicative
+    /// feedforward) are affine in the reading: `v(k) = v_0(k) − (Ψ F_2 + K_i·Ts) y(k)`
+    /// with `v_0 = u(k−1) + Ψ R_s − Ψ F_1 Δx̂(k) + u_i(k−1) + K_i·Ts·r(k)`, and
+    /// `u(k) = (v_0(k) + u(k−1) − H[u](k−1)) − (Ψ F_2 + K_i·Ts) y(k)`. Everything but
+    /// the last product and difference is formed before `y(k)` is needed, so the
+    /// command waits on two operations after the reading. The parts' own states
+    /// (`u(k)` of the MPC, `u_i(k)`) are updated as their equations say, off that
+    /// path; the results differ from evaluating the parts one after the other by
+    /// rounding only.
     #[inline]
     fn step(&mut self, r: &[f64], y: f64) -> f64 {
         let (r0, rs) = match r.split_first() {
             Some((r0, rs)) => (*r0, rs),
             None => (0.0, r),
         };
+        if !self.mpc.is_constrained() {
+            return self.step_affine(r0, rs, y);
+        }
         let bias = match &mut self.integral {
             Some(i) => i.update(r0, y),
             None => 0.0,

@@ -22,7 +22,7 @@ use thiserror::Error;
 
 use super::mpc_qp::ConstrainedQp;
 pub use super::mpc_qp::{MpcConstraints, MpcConstraintsError, QpBackend};
-use crate::linear::DiscreteSs;
+use crate::linear::{DiscreteSs, PaddedSs};
 use crate::qp::QpStatus;
 
 /// Largest prediction horizon accepted by [`MpcConfig::new`].
@@ -147,6 +147,10 @@ pub struct Mpc {
     ad_row: Vec<usize>,
     ad_nz: Vec<(usize, f64)>,
     bd: Vec<f64>,
+    /// The model copy `Δx̂(k+1) = Ad Δx̂ + Bd Δu` with output `Ψ F_1 Δx̂` in fixed-size
+    /// arrays (orders ≤ 8), its advance returning the next `s`; `None` for larger
+    /// models, which run on `dx` and the compressed rows.
+    copy: Option<PaddedSs>,
     dx: Vec<f64>,
     scratch: Vec<f64>,
     /// `Ψ F_1 Δx̂(k)`, formed one sample ahead so that only one product waits for `Δu`.
@@ -249,6 +253,20 @@ impl Mpc {
             );
             ad_row.push(ad_nz.len());
         }
+        let rows: Vec<Vec<f64>> = model
+            .a_flat()
+            .chunks_exact(n)
+            .map(<[f64]>::to_vec)
+            .collect();
+        let copy = DiscreteSs::new(
+            rows,
+            model.b_flat().to_vec(),
+            psi_f1.clone(),
+            0.0,
+            model.ts_s(),
+        )
+        .ok()
+        .and_then(|m| PaddedSs::new(&m));
         let qp = constraints.map(|c| ConstrainedQp::new(c, &hess, cfg.q0, &phi, &f, n));
         let outcome = match qp {
             None => MpcStepOutcome::Unconstrained,
@@ -260,6 +278,7 @@ impl Mpc {
             ad_row,
             ad_nz,
             bd: model.b_flat().to_vec(),
+            copy,
             dx: vec![0.0; n],
             scratch: vec![0.0; n],
             s: 0.0,
@@ -312,7 +331,20 @@ impl Mpc {
 
     /// `Δx̂(k)`, the increment of the controller's model copy.
     pub fn delta_state(&self) -> &[f64] {
-        &self.dx
+        match &self.copy {
+            Some(p) => p.state(),
+            None => &self.dx,
+        }
+    }
+
+    /// `Ψ F_2` of eq 26, the gain on the measurement `y(k)`.
+    pub fn psi_f2(&self) -> f64 {
+        self.psi_f2
+    }
+
+    /// Whether the MPC solves the QP of eq 25 (else it applies the closed form of eq 26).
+    pub fn is_constrained(&self) -> bool {
+        self.qp.is_some()
     }
 
     /// The MPC's own previous output `u(k−1)`.
@@ -330,12 +362,29 @@ impl Mpc {
     /// `rs` holds `r(k+1) ..= r(k+np)`; a shorter window holds its last value (or 0 if empty).
     #[inline]
     pub fn unconstrained_increment(&self, rs: &[f64], y: f64) -> f64 {
+        self.free_increment(rs) - self.psi_f2 * y
+    }
+
+    /// `Ψ R_s − Ψ F_1 Δx̂(k)`: the part of eq 26 that does not wait for the measurement.
+    ///
+    /// `rs` as in [`Mpc::unconstrained_increment`], which subtracts `Ψ F_2 y(k)` from it.
+    #[inline]
+    pub fn free_increment(&self, rs: &[f64]) -> f64 {
         let mut acc = dot(&self.psi, rs);
         if rs.len() < self.psi.len() {
             let last = rs.last().copied().unwrap_or(0.0);
             acc += last * self.psi_tail[rs.len()];
         }
-        acc - self.psi_f2 * y - self.s
+        acc - self.s
+    }
+
+    /// Adds the move `Δu(k)` to `u(k−1)` and returns `u(k)`, for a caller that formed eq 26 itself.
+    ///
+    /// Without constraints, [`Mpc::compute`] is `commit_increment(unconstrained_increment(rs, y))`.
+    #[inline]
+    pub fn commit_increment(&mut self, du: f64) -> f64 {
+        self.u_prev += du;
+        self.u_prev
     }
 
     /// Computes `u(k) = u(k−1) + Δu(k)` from `rs = r(k+1) ..= r(k+np)` and the measurement `y(k)`.
@@ -350,7 +399,11 @@ impl Mpc {
         let du = match &mut self.qp {
             None => du_free,
             Some(qp) => {
-                let (du, status) = qp.solve(rs, y, &self.dx, self.u_prev, bias, du_free);
+                let dx = match &self.copy {
+                    Some(p) => p.state(),
+                    None => &self.dx,
+                };
+                let (du, status) = qp.solve(rs, y, dx, self.u_prev, bias, du_free);
                 self.outcome = MpcStepOutcome::Qp(status);
                 du
             }
@@ -364,6 +417,10 @@ impl Mpc {
     pub fn apply_input(&mut self, u_applied: f64) {
         let du = u_applied - self.v_prev;
         self.v_prev = u_applied;
+        if let Some(p) = &mut self.copy {
+            self.s = p.advance(du);
+            return;
+        }
         self.s = dot(&self.psi_f1_ad, &self.dx) + self.psi_f1_bd * du;
         for ((out, bi), span) in self
             .scratch
@@ -429,15 +486,22 @@ impl Mpc {
         self.v_prev = old.v_prev;
         let same_model = self.ad_row == old.ad_row && self.ad_nz == old.ad_nz && self.bd == old.bd;
         if same_model {
-            self.dx.copy_from_slice(&old.dx);
+            let dx = old.delta_state();
+            match &mut self.copy {
+                Some(p) => p.set_state(dx),
+                None => self.dx.copy_from_slice(dx),
+            }
             // s = Ψ F_1 Δx̂(k): the same bits as `old`'s when the gains are too.
             self.s = if self.psi_f1_ad == old.psi_f1_ad && self.psi_f1_bd == old.psi_f1_bd {
                 old.s
             } else {
-                dot(&self.psi_f1, &self.dx)
+                dot(&self.psi_f1, dx)
             };
         } else {
             self.dx.fill(0.0);
+            if let Some(p) = &mut self.copy {
+                p.reset();
+            }
             self.s = 0.0;
         }
         if let Some(qp) = &mut self.qp {
@@ -450,6 +514,9 @@ impl Mpc {
     /// Returns the model copy, the previous move and the counters to their initial values.
     pub fn reset(&mut self) {
         self.dx.fill(0.0);
+        if let Some(p) = &mut self.copy {
+            p.reset();
+        }
         self.s = 0.0;
         self.u_prev = 0.0;
         self.v_prev = 0.0;

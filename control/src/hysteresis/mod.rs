@@ -17,6 +17,9 @@
 use nalgebra::DMatrix;
 use thiserror::Error;
 
+mod bank;
+pub use bank::{BANK_MAX_OPERATORS, PlayBank};
+
 /// Eq. (2) of 000: the one-sided play operator `f_r(u, w) = max(u − r, min(u, w))`.
 ///
 /// `w_prev` is the operator's previous output (0 at the first sample, eq. 1 of 000);
@@ -229,11 +232,11 @@ impl PlayState {
 /// A state with another operator count is a programming error: debug builds
 /// assert, release builds use the common operators only.
 #[inline]
-fn step_operators(thresholds: &[f64], weights: &[f64], state: &mut PlayState, u: f64) -> f64 {
-    debug_assert_eq!(state.w.len(), thresholds.len(), "state from another model");
+fn step_operators(thresholds: &[f64], weights: &[f64], state: &mut [f64], u: f64) -> f64 {
+    debug_assert_eq!(state.len(), thresholds.len(), "state from another model");
     // Two partial sums halve the add chain that the output waits for.
     let (mut s0, mut s1) = (0.0, 0.0);
-    let mut w2 = state.w.chunks_exact_mut(2);
+    let mut w2 = state.chunks_exact_mut(2);
     let mut r2 = thresholds.chunks_exact(2);
     let mut q2 = weights.chunks_exact(2);
     for ((w, r), q) in (&mut w2).zip(&mut r2).zip(&mut q2) {
@@ -321,7 +324,7 @@ impl PrandtlIshlinskii {
     /// Advances `state` by one input sample `u(k)` and returns `w(k)`.
     #[inline]
     pub fn step(&self, state: &mut PlayState, u: f64) -> f64 {
-        step_operators(&self.thresholds, &self.weights, state, u)
+        step_operators(&self.thresholds, &self.weights, &mut state.w, u)
     }
 
     /// The response to a whole input signal from the zero state.
@@ -422,7 +425,7 @@ impl ModifiedPrandtlIshlinskii {
     pub fn step(&self, state: &mut PlayState, y: f64) -> f64 {
         self.a1 * y * y * y
             + self.a2 * y
-            + step_operators(&self.thresholds, &self.weights, state, y)
+            + step_operators(&self.thresholds, &self.weights, &mut state.w, y)
     }
 
     /// The response to a whole input signal from the zero state.

@@ -4,21 +4,39 @@
 //! [`DiscreteSs::advance`] loops over the model's order, which is known only at run
 //! time; for the orders of the papers' stages (4-6) the loop bookkeeping costs more
 //! than the arithmetic. [`PaddedSs`] holds any model of order ≤ [`PADDED_MAX_ORDER`]
-//! in `[f64; 8]` arrays padded with zeros, so every loop has a compile-time length,
-//! unrolls, and runs on SIMD lanes. The padded states stay exactly zero, so the
-//! result is that of the model itself; only the order of floating-point additions
-//! differs from [`DiscreteSs::advance`] (by a few ulps).
+//! in arrays of 4, 6 or 8 entries (the smallest that fits) padded with zeros, so
+//! every loop has a compile-time length, unrolls, and runs on SIMD lanes, and every
+//! sum is a balanced tree. The padded states stay exactly zero, so the result is that
+//! of the model itself; only the order of floating-point additions differs from
+//! [`DiscreteSs::advance`] (by a few ulps).
 
 use super::DiscreteSs;
+use crate::tree::tree_dot;
 
 /// Largest model order that [`PaddedSs`] holds.
 pub const PADDED_MAX_ORDER: usize = 8;
-const M: usize = PADDED_MAX_ORDER;
 
 /// A model of order ≤ 8 and its state `x(k)`, with the output convention of the
 /// closed loop: [`PaddedSs::advance`] returns `y(k+1) = C x(k+1) + D w(k)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PaddedSs {
+    n: usize,
+    fixed: Sized3,
+}
+
+/// The three array sizes; the match per call is on a value that never changes.
+/// Inline, not boxed, so that a sample does not chase a pointer.
+#[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
+enum Sized3 {
+    M4(Fixed<4>),
+    M6(Fixed<6>),
+    M8(Fixed<8>),
+}
+
+/// The model in `M`-entry arrays.
+#[derive(Debug, Clone, PartialEq)]
+struct Fixed<const M: usize> {
     /// Columns of `A`: `a_cols[j][i] = A[i][j]`, zero outside the model's order.
     a_cols: [[f64; M]; M],
     b: [f64; M],
@@ -30,13 +48,9 @@ pub struct PaddedSs {
     x: [f64; M],
 }
 
-impl PaddedSs {
-    /// The padded copy of `sys` at `x = 0`, or `None` if its order exceeds [`PADDED_MAX_ORDER`].
-    pub fn new(sys: &DiscreteSs) -> Option<Self> {
+impl<const M: usize> Fixed<M> {
+    fn new(sys: &DiscreteSs) -> Self {
         let n = sys.order();
-        if n > M {
-            return None;
-        }
         let (a, b, c) = (sys.a_flat(), sys.b_flat(), sys.c_flat());
         let mut s = Self {
             a_cols: [[0.0; M]; M],
@@ -55,51 +69,101 @@ impl PaddedSs {
             s.c[i] = c[i];
             s.cb_d += c[i] * b[i];
         }
-        Some(s)
+        s
+    }
+
+    #[inline(always)]
+    fn advance(&mut self, w: f64) -> f64 {
+        let y_next = tree_dot(&self.ca, &self.x) + self.cb_d * w;
+        // `A x(k)` sums its columns as a tree and `B w(k)` comes last, so `x(k+1)`
+        // waits on one product and one add after `w`. Each step works on whole
+        // columns, lane by lane.
+        let mut p = [[0.0; M]; M];
+        for (pj, (col, &xj)) in p.iter_mut().zip(self.a_cols.iter().zip(&self.x)) {
+            for (pij, a) in pj.iter_mut().zip(col) {
+                *pij = a * xj;
+            }
+        }
+        let mut len = M;
+        while len > 1 {
+            let upper = len.div_ceil(2);
+            for j in 0..len / 2 {
+                for i in 0..M {
+                    p[j][i] += p[j + upper][i];
+                }
+            }
+            len = upper;
+        }
+        let mut next = [0.0; M];
+        for ((n, ax), b) in next.iter_mut().zip(&p[0]).zip(&self.b) {
+            *n = ax + b * w;
+        }
+        self.x = next;
+        y_next
+    }
+}
+
+impl PaddedSs {
+    /// The padded copy of `sys` at `x = 0`, or `None` if its order exceeds [`PADDED_MAX_ORDER`].
+    pub fn new(sys: &DiscreteSs) -> Option<Self> {
+        let n = sys.order();
+        let fixed = match n {
+            0..=4 => Sized3::M4(Fixed::new(sys)),
+            5..=6 => Sized3::M6(Fixed::new(sys)),
+            7..=PADDED_MAX_ORDER => Sized3::M8(Fixed::new(sys)),
+            _ => return None,
+        };
+        Some(Self { n, fixed })
     }
 
     /// `C x(k)` of the current state.
     #[inline]
     pub fn output_strict(&self) -> f64 {
-        tree_dot(&self.c, &self.x)
+        match &self.fixed {
+            Sized3::M4(f) => tree_dot(&f.c, &f.x),
+            Sized3::M6(f) => tree_dot(&f.c, &f.x),
+            Sized3::M8(f) => tree_dot(&f.c, &f.x),
+        }
     }
 
     /// Advances `x(k) → x(k+1) = A x(k) + B w(k)` and returns `C x(k+1) + D w(k)`.
-    #[inline]
+    #[inline(always)]
     pub fn advance(&mut self, w: f64) -> f64 {
-        let y_next = tree_dot(&self.ca, &self.x) + self.cb_d * w;
-        let mut next = [0.0; M];
-        for (n, b) in next.iter_mut().zip(&self.b) {
-            *n = b * w;
+        match &mut self.fixed {
+            Sized3::M4(f) => f.advance(w),
+            Sized3::M6(f) => f.advance(w),
+            Sized3::M8(f) => f.advance(w),
         }
-        for (col, &xj) in self.a_cols.iter().zip(&self.x) {
-            for (n, a) in next.iter_mut().zip(col) {
-                *n += a * xj;
-            }
-        }
-        self.x = next;
-        y_next
     }
 
     /// Returns the state to `x = 0`.
     pub fn reset(&mut self) {
-        self.x = [0.0; M];
+        match &mut self.fixed {
+            Sized3::M4(f) => f.x = [0.0; 4],
+            Sized3::M6(f) => f.x = [0.0; 6],
+            Sized3::M8(f) => f.x = [0.0; 8],
+        }
     }
 
-    /// The state `x(k)` (the model's order first, then zeros).
-    pub fn state(&self) -> &[f64; M] {
-        &self.x
+    /// The state `x(k)`, of the model's order.
+    pub fn state(&self) -> &[f64] {
+        match &self.fixed {
+            Sized3::M4(f) => &f.x[..self.n],
+            Sized3::M6(f) => &f.x[..self.n],
+            Sized3::M8(f) => &f.x[..self.n],
+        }
     }
-}
 
-/// `Σ a_i b_i` summed as a balanced tree: three dependent adds instead of seven.
-#[inline(always)]
-fn tree_dot(a: &[f64; M], b: &[f64; M]) -> f64 {
-    let mut p = [0.0; M];
-    for ((p, a), b) in p.iter_mut().zip(a).zip(b) {
-        *p = a * b;
+    /// Sets `x(k)` to the first entries of `x` (up to the model's order; the rest is zero).
+    pub fn set_state(&mut self, x: &[f64]) {
+        let n = self.n.min(x.len());
+        self.reset();
+        match &mut self.fixed {
+            Sized3::M4(f) => f.x[..n].copy_from_slice(&x[..n]),
+            Sized3::M6(f) => f.x[..n].copy_from_slice(&x[..n]),
+            Sized3::M8(f) => f.x[..n].copy_from_slice(&x[..n]),
+        }
     }
-    ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]))
 }
 
 #[cfg(test)]
@@ -131,7 +195,7 @@ mod tests {
                 assert!((a - b).abs() <= 1e-10 * (1.0 + b.abs()));
             }
         }
-        assert!(p.state()[sys.order()..].iter().all(|&v| v == 0.0));
+        assert_eq!(p.state().len(), sys.order());
     }
 
     #[test]
