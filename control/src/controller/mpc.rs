@@ -413,7 +413,7 @@ impl Mpc {
     }
 
     /// Feeds the input `u(k)` actually applied to the plant to the model copy: `Δx̂(k+1) = Ad Δx̂(k) + Bd Δu(k)`.
-    #[inline]
+    #[inline(always)]
     pub fn apply_input(&mut self, u_applied: f64) {
         let du = u_applied - self.v_prev;
         self.v_prev = u_applied;
