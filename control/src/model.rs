@@ -25,7 +25,6 @@ use thiserror::Error;
 
 use crate::hysteresis::{
     Hysteresis, HysteresisError, ModifiedPrandtlIshlinskii, PlayState, PrandtlIshlinskii,
-    step_operators_widened,
 };
 use crate::linear::{C2dError, DiscreteSs, SsError, TfError, TransferFunction, c2d_zoh};
 use crate::stage::SimulatedStage;
@@ -289,20 +288,6 @@ impl HysteresisModel {
         match self {
             Self::Classical(h) => Hysteresis::step(h, s, u),
             Self::Modified(h) => Hysteresis::step(h, s, u),
-        }
-    }
-
-    /// One sample with every play threshold widened by `dr` (rate-dependent
-    /// hysteresis): advances the operators in `s` and returns `w(k)`.
-    #[inline]
-    pub fn step_widened(&self, s: &mut PlayState, u: f64, dr: f64) -> f64 {
-        match self {
-            Self::Classical(h) => step_operators_widened(h.thresholds(), h.weights(), s, u, dr),
-            Self::Modified(h) => {
-                h.a1() * u * u * u
-                    + h.a2() * u
-                    + step_operators_widened(h.thresholds(), h.weights(), s, u, dr)
-            }
         }
     }
 }

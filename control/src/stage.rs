@@ -39,7 +39,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::hysteresis::PlayState;
+use crate::hysteresis::PlayBank;
 use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
 use crate::model::{Asymmetry, HysteresisModel, Model, Resonance};
 use crate::scenario::Plant;
@@ -109,6 +109,47 @@ struct Creep {
     s: f64,
 }
 
+/// The model's hysteresis as a [`PlayBank`] (fixed-size arrays and a tree sum), with
+/// the modified P-I's polynomial `a1 v³ + a2 v` (001 eq 1) if it has one.
+#[derive(Debug, Clone)]
+struct StageHysteresis {
+    ops: PlayBank,
+    cubic_linear: Option<(f64, f64)>,
+}
+
+impl StageHysteresis {
+    fn new(h: &HysteresisModel) -> Self {
+        match h {
+            HysteresisModel::Classical(h) => Self {
+                ops: PlayBank::new(h.thresholds(), h.weights()),
+                cubic_linear: None,
+            },
+            HysteresisModel::Modified(h) => Self {
+                ops: PlayBank::new(h.thresholds(), h.weights()),
+                cubic_linear: Some((h.a1(), h.a2())),
+            },
+        }
+    }
+
+    /// `w(k)` for `v(k)`: eq 3 of 000, or eq 3 of 001 in the model's order of sums.
+    #[inline]
+    fn step(&mut self, v: f64) -> f64 {
+        match self.cubic_linear {
+            None => self.ops.step(v),
+            Some((a1, a2)) => a1 * v * v * v + a2 * v + self.ops.step(v),
+        }
+    }
+
+    /// `w(k)` with every threshold widened by `dr` (rate-dependent hysteresis).
+    #[inline]
+    fn step_widened(&mut self, v: f64, dr: f64) -> f64 {
+        match self.cubic_linear {
+            None => self.ops.step_widened(v, dr),
+            Some((a1, a2)) => a1 * v * v * v + a2 * v + self.ops.step_widened(v, dr),
+        }
+    }
+}
+
 /// The sensor noise generator and the draw for the current sample's reading.
 #[derive(Debug, Clone)]
 struct NoiseGen {
@@ -135,8 +176,7 @@ pub struct SimulatedStage {
     slew_step: Option<f64>,
     /// `v(k−1)`, the amplifier's last output (0 before the first sample).
     v_last: f64,
-    hysteresis: Option<HysteresisModel>,
-    play: Option<PlayState>,
+    hysteresis: Option<StageHysteresis>,
     /// Threshold widening per unit of `|v(k) − v(k−1)|`: `rate_s / T_s`.
     widen_per_step: Option<f64>,
     asymmetry: Option<Asymmetry>,
@@ -173,8 +213,7 @@ impl SimulatedStage {
             Some(p) => Linear::Padded(p),
             None => Linear::General(dynamics.zero_state()),
         };
-        let hysteresis = model.hysteresis().cloned();
-        let play = hysteresis.as_ref().map(HysteresisModel::new_state);
+        let hysteresis = model.hysteresis().map(StageHysteresis::new);
         let creep = x
             .creep
             .iter()
@@ -200,7 +239,6 @@ impl SimulatedStage {
             slew_step: x.slew_v_per_s.map(|r| r * ts_s),
             v_last: 0.0,
             hysteresis,
-            play,
             widen_per_step: x.rate_s.map(|r| r / ts_s),
             asymmetry: x.asymmetry,
             ring: vec![0.0; x.input_delay],
@@ -269,11 +307,11 @@ impl SimulatedStage {
         }
         let dv = v - self.v_last;
         self.v_last = v;
-        let mut w = match (&self.hysteresis, &mut self.play, self.widen_per_step) {
+        let mut w = match (&mut self.hysteresis, self.widen_per_step) {
             // The rate is 0 at the first sample (the stage starts from rest at v(0)).
-            (Some(h), Some(s), Some(f)) if self.k > 0 => h.step_widened(s, v, f * dv.abs()),
-            (Some(h), Some(s), _) => h.step(s, v),
-            _ => v,
+            (Some(h), Some(f)) if self.k > 0 => h.step_widened(v, f * dv.abs()),
+            (Some(h), _) => h.step(v),
+            (None, _) => v,
         };
         if let Some(a) = &self.asymmetry {
             let x = v - a.centre_v;
@@ -376,8 +414,8 @@ impl Plant for SimulatedStage {
     /// Back to rest: every state zero, sample 0, the noise generator re-seeded.
     fn reset(&mut self) {
         self.v_last = 0.0;
-        if let Some(s) = &mut self.play {
-            s.reset();
+        if let Some(h) = &mut self.hysteresis {
+            h.ops.reset();
         }
         self.ring.fill(0.0);
         self.pos = 0;
