@@ -2,7 +2,8 @@
 //! (t, u), simulate a P-I + 6-state model, write the CSV (t, u, y).
 //!
 //! It runs the same library calls as the subcommand (`read_recording`,
-//! `Model::simulate`, `write_recording`), without the process start.
+//! `Model::simulate`, `write_recording`), without the process start; `read_only_1M`,
+//! `simulate_only_1M` and `write_only_1M` time its three parts alone.
 
 use std::hint::black_box;
 
@@ -61,17 +62,34 @@ fn bench(c: &mut Criterion) {
     g.bench_function("read_simulate_write_1M", |b| {
         b.iter(|| {
             let rec = read_recording(&input, &mapping).expect("read");
-            let u = rec.values("u").expect("u").to_vec();
+            let (fs, t0) = (rec.sample_rate_hz(), rec.t0_s());
+            let u = rec.into_columns().remove(0).into_values();
             let y = m.simulate(&u).expect("simulate");
             let out_rec = Recording::new(
-                rec.sample_rate_hz(),
-                rec.t0_s(),
+                fs,
+                t0,
                 vec![Column::new("u", "V", u), Column::new("y", "V", y)],
             )
             .expect("out");
             write_recording(&out_rec, &out, Some("t")).expect("write");
             black_box(out_rec.len())
         })
+    });
+    // The breakdown of the end-to-end time: the read, the model, the write.
+    g.bench_function("read_only_1M", |b| {
+        b.iter(|| black_box(read_recording(&input, &mapping).expect("read").len()))
+    });
+    g.bench_function("write_only_1M", |b| {
+        let rec = read_recording(&input, &mapping).expect("read");
+        let u = rec.values("u").expect("u").to_vec();
+        let y = m.simulate(&u).expect("simulate");
+        let out_rec = Recording::new(
+            rec.sample_rate_hz(),
+            rec.t0_s(),
+            vec![Column::new("u", "V", u), Column::new("y", "V", y)],
+        )
+        .expect("out");
+        b.iter(|| write_recording(black_box(&out_rec), &out, Some("t")).expect("write"))
     });
     g.bench_function("simulate_only_1M", |b| {
         let u = read_recording(&input, &mapping)

@@ -140,8 +140,8 @@ pub struct InputMappingArgs {
 }
 
 impl InputMappingArgs {
-    /// Reads `path`: `(recording, u)`; the file needs no output column.
-    pub fn read(&self, path: &Path) -> Result<(Recording, Vec<f64>)> {
+    /// Reads `path`: `(sample_rate_hz, t0_s, u)`; the file needs no output column.
+    pub fn read(&self, path: &Path) -> Result<(f64, f64, Vec<f64>)> {
         let full = MappingArgs {
             time: self.time.clone(),
             input: self.input_column.clone(),
@@ -153,11 +153,15 @@ impl InputMappingArgs {
         mapping.output = None;
         let rec = read_recording(path, &mapping)
             .with_context(|| format!("reading the recording {}", path.display()))?;
+        let (sample_rate_hz, t0_s) = (rec.sample_rate_hz(), rec.t0_s());
+        // A mapped read without output holds the input alone; it is moved, not copied.
         let u = rec
-            .values(&self.input_column)
+            .into_columns()
+            .into_iter()
+            .find(|c| c.name() == self.input_column)
             .context("the recording has no input column")?
-            .to_vec();
-        Ok((rec, u))
+            .into_values();
+        Ok((sample_rate_hz, t0_s, u))
     }
 }
 

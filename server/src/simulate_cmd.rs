@@ -26,18 +26,17 @@ pub struct SimulateArgs {
 /// Runs `simulate`.
 pub fn run(a: &SimulateArgs) -> Result<()> {
     let model = read_model(&a.model)?;
-    let (rec, u) = a.mapping.read(&a.input)?;
+    let (sample_rate_hz, t0_s, u) = a.mapping.read(&a.input)?;
     let fs = model.sample_rate_hz();
-    if (rec.sample_rate_hz() - fs).abs() > 1e-6 * fs {
+    if (sample_rate_hz - fs).abs() > 1e-6 * fs {
         anyhow::bail!(
-            "the recording is sampled at {} Hz and the model at {fs} Hz (allowed: the same rate)",
-            rec.sample_rate_hz()
+            "the recording is sampled at {sample_rate_hz} Hz and the model at {fs} Hz (allowed: the same rate)"
         );
     }
     let y = model.simulate(&u).context("simulating the model")?;
     let out = Recording::new(
-        rec.sample_rate_hz(),
-        rec.t0_s(),
+        sample_rate_hz,
+        t0_s,
         vec![
             Column::new(
                 a.mapping.input_column.as_str(),

@@ -230,6 +230,20 @@ fn csv_text_in_a_numeric_cell_is_quoted_with_line_and_column() {
 }
 
 #[test]
+fn csv_errors_after_crlf_and_empty_lines_name_the_rows_own_line() {
+    // Without quotes (split in place) and with them (the csv crate): the same lines.
+    for u in ["1", "\"1\""] {
+        let (e, _) = csv_error(&format!("t,u,y\r\n0,{u},2\r\n0.001,abc,3\r\n"));
+        assert!(matches!(e, CsvError::Text { line: 3, .. }), "{u}: {e:?}");
+        let (e, _) = csv_error(&format!("t,u,y\n0,{u},2\n\n\r\n0.001,4\n"));
+        assert!(
+            matches!(e, CsvError::FieldCount { line: 5, .. }),
+            "{u}: {e:?}"
+        );
+    }
+}
+
+#[test]
 fn csv_nan_and_infinity_are_rejected_with_line_and_column() {
     for (cell, shown) in [
         ("NaN", "\"NaN\""),

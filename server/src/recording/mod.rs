@@ -88,6 +88,11 @@ impl Column {
     pub fn values(&self) -> &[f64] {
         &self.values
     }
+
+    /// The samples, giving up the name and unit.
+    pub fn into_values(self) -> Vec<f64> {
+        self.values
+    }
 }
 
 /// Why a set of columns and a time base is not a valid [`Recording`].
@@ -447,8 +452,21 @@ pub(crate) enum TimeError {
 ///
 /// The rate is `(n − 1) / (t[n−1] − t[0])`, the mean step's inverse: it averages the
 /// file's rounding of t instead of taking one rounded step.
+///
+/// One pass finds the smallest and largest step. The median lies between them, so
+/// when `max − min <= 1 % · min` no step can be farther than 1 % from it and the
+/// median is not needed (both differences are exact in floating point, as the steps
+/// are within a factor 2 of each other, and rounding `0.01 · min` up to
+/// `0.01 · median` keeps the order). Only other time columns take the median.
 pub(crate) fn uniform_time_base(t: &[f64], unit: TimeUnit) -> Result<(f64, f64), TimeError> {
-    let mut steps = Vec::with_capacity(t.len().saturating_sub(1));
+    let (Some(&first), Some(&last)) = (t.first(), t.last()) else {
+        return Err(TimeError::NotIncreasing {
+            index: 0,
+            previous: f64::NAN,
+            value: f64::NAN,
+        });
+    };
+    let (mut min, mut max) = (f64::INFINITY, 0.0_f64);
     for (k, pair) in t.windows(2).enumerate() {
         let step = pair[1] - pair[0];
         // NaN comes from infinite times.
@@ -459,15 +477,20 @@ pub(crate) fn uniform_time_base(t: &[f64], unit: TimeUnit) -> Result<(f64, f64),
                 value: pair[1],
             });
         }
-        steps.push(step);
+        min = min.min(step);
+        max = max.max(step);
     }
-    let (Some(&first), Some(&last)) = (t.first(), t.last()) else {
-        return Err(TimeError::NotIncreasing {
-            index: 0,
-            previous: f64::NAN,
-            value: f64::NAN,
-        });
-    };
+    if max - min > MAX_STEP_DEVIATION * min {
+        check_steps_against_median(t)?;
+    }
+    let span_s = (last - first) * unit.to_s();
+    Ok(((t.len() - 1) as f64 / span_s, first * unit.to_s()))
+}
+
+/// The first step of `t` (increasing, at least 2 values) farther than 1 % from the
+/// median step, as an error.
+fn check_steps_against_median(t: &[f64]) -> Result<(), TimeError> {
+    let mut steps: Vec<f64> = t.windows(2).map(|pair| pair[1] - pair[0]).collect();
     let mid = steps.len() / 2;
     let median = if steps.is_empty() {
         0.0
@@ -476,18 +499,17 @@ pub(crate) fn uniform_time_base(t: &[f64], unit: TimeUnit) -> Result<(f64, f64),
     };
     // `steps` is reordered now; the steps are taken again from `t`, in order.
     let tolerance = MAX_STEP_DEVIATION * median;
-    if let Some(k) = t
+    match t
         .windows(2)
         .position(|pair| ((pair[1] - pair[0]) - median).abs() > tolerance)
     {
-        return Err(TimeError::NonUniform {
+        Some(k) => Err(TimeError::NonUniform {
             index: k + 1,
             step: t[k + 1] - t[k],
             median,
-        });
+        }),
+        None => Ok(()),
     }
-    let span_s = (last - first) * unit.to_s();
-    Ok(((t.len() - 1) as f64 / span_s, first * unit.to_s()))
 }
 
 /// The three file formats, by extension.
