@@ -746,6 +746,56 @@ fn mat_rejects_non_mat_truncated_and_v73_files_without_panicking() {
     assert!(mat::read(&broken, &m).is_err());
 }
 
+/// A miCOMPRESSED data element (little-endian tag) holding `n` zero bytes.
+fn compressed_zeros_element(n: usize) -> Vec<u8> {
+    use std::io::Write;
+    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::best());
+    z.write_all(&vec![0u8; n]).expect("in memory");
+    let z = z.finish().expect("in memory");
+    let mut element = 15u32.to_le_bytes().to_vec();
+    element.extend_from_slice(&(z.len() as u32).to_le_bytes());
+    element.extend_from_slice(&z);
+    element
+}
+
+#[test]
+fn mat_refuses_more_top_level_elements_than_the_limit() {
+    let m = Mapping::sample_rate(1.0, "u", "y");
+    let mut bytes = golden("double_columns.mat");
+    bytes.truncate(128);
+    // Empty miINT8 elements: an 8-byte tag each.
+    for _ in 0..=mat::MAX_ELEMENTS {
+        bytes.extend_from_slice(&1u32.to_le_bytes());
+        bytes.extend_from_slice(&0u32.to_le_bytes());
+    }
+    let e = mat::read(&bytes, &m).unwrap_err();
+    assert_eq!(
+        e,
+        MatError::TooManyElements {
+            limit: mat::MAX_ELEMENTS
+        }
+    );
+    assert_eq!(
+        e.to_string(),
+        "more than 4096 data elements (allowed: at most 4096 variables)"
+    );
+}
+
+#[test]
+fn mat_inflation_cap_leaves_real_files_and_small_extra_elements_alone() {
+    // The cap (1 GiB) is far above a golden file plus an element of 1 MiB of zeros;
+    // the unit tests of `mat` refuse a bomb under a lowered cap.
+    assert_eq!(mat::MAX_INFLATED_BYTES, 1 << 30);
+    let mut bytes = golden("mixed_rows_compressed.mat");
+    let whole = mat::read(&bytes, &Mapping::sample_rate(10.0, "u_single", "y"));
+    bytes.extend_from_slice(&compressed_zeros_element(1 << 20));
+    let e = mat::read(&bytes, &Mapping::sample_rate(10.0, "u_single", "y"));
+    assert!(
+        !matches!(e, Err(MatError::Inflated { .. })),
+        "{e:?} (the file alone: {whole:?})"
+    );
+}
+
 #[test]
 fn mat_writer_output_is_double_column_vectors_named_by_column() {
     let rec = two_columns(4.0, 1.0, U.to_vec(), Y.to_vec());
@@ -1047,8 +1097,14 @@ proptest! {
     fn mat_reader_survives_corrupted_files(
         flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6),
         compressed in any::<bool>(),
+        // A highly compressed element of zeros appended (the zip-bomb shape), then
+        // corrupted like the rest.
+        zeros in prop::option::of(0usize..200_000),
     ) {
         let mut bytes = golden(if compressed { "mixed_rows_compressed.mat" } else { "double_columns.mat" });
+        if let Some(n) = zeros {
+            bytes.extend_from_slice(&compressed_zeros_element(n));
+        }
         let n = bytes.len();
         for (i, b) in flips {
             bytes[i.index(n)] = b;

@@ -9,6 +9,16 @@
 //! types, so it must hold numeric variables only. Not readable: v7.3 files (HDF5
 //! containers, `save -v7.3`), reported as [`MatError::V73`].
 //!
+//! # A cap on compressed elements
+//! A compressed element (zlib, `miCOMPRESSED`) can inflate a thousand times over, so
+//! a small crafted file could make `matfile` allocate gigabytes (a zip bomb). Before
+//! either crate sees the file, every top-level element is inflated once, into nothing,
+//! through a bounded reader: a file whose compressed elements together inflate to more
+//! than [`MAX_INFLATED_BYTES`] (1 GiB, 45 M samples of three double columns, two and a
+//! half hours at 5 kHz), or that holds more than [`MAX_ELEMENTS`] top-level elements,
+//! is refused with [`MatError::Inflated`] or [`MatError::TooManyElements`]. A stream
+//! that is not valid zlib is left to `matfile` to report.
+//!
 //! Writing uses the `mat5` crate: one double column vector (N×1) per column, named
 //! after the column, each zlib-compressed as MATLAB does; MATLAB 7 and later, Octave
 //! and SciPy read it.
@@ -22,6 +32,12 @@ use super::{
     Column, Mapping, Recording, RecordingError, TimeBase, TimeError, WriteError, check_time_name,
     uniform_time_base,
 };
+
+/// Most bytes the compressed elements of one file may inflate to, all together (1 GiB).
+pub const MAX_INFLATED_BYTES: u64 = 1 << 30;
+
+/// Most top-level data elements (variables) one file may hold.
+pub const MAX_ELEMENTS: usize = 4096;
 
 /// Why MAT content is not a valid recording.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -120,6 +136,23 @@ pub enum MatError {
         /// The median step.
         median: f64,
     },
+    /// Compressed elements that inflate to more than the limit (a zip bomb, or far
+    /// more data than a recording holds).
+    #[error(
+        "data element {element}: compressed data inflating beyond {limit} bytes (allowed: at most {limit} bytes inflated, all compressed elements together)"
+    )]
+    Inflated {
+        /// 1-based top-level element at which the inflated total passes the limit.
+        element: usize,
+        /// The limit, bytes ([`MAX_INFLATED_BYTES`]).
+        limit: u64,
+    },
+    /// More top-level data elements than a recording could need.
+    #[error("more than {limit} data elements (allowed: at most {limit} variables)")]
+    TooManyElements {
+        /// The limit ([`MAX_ELEMENTS`]).
+        limit: usize,
+    },
     /// The variables do not make a valid recording (e.g. input and output are one variable).
     #[error(transparent)]
     Recording(#[from] RecordingError),
@@ -197,8 +230,18 @@ fn parse(bytes: &[u8]) -> Result<Vec<Variable>, MatError> {
 
 /// Walks the top-level data elements (8-byte tag: type, byte count; uncompressed ones
 /// padded to 8 bytes) and checks that they end where the file does: `matfile` stops
-/// quietly at a cut-off element, which would make a truncated file look whole.
+/// quietly at a cut-off element, which would make a truncated file look whole. Also
+/// applies [`MAX_ELEMENTS`] and [`MAX_INFLATED_BYTES`].
 fn check_elements(bytes: &[u8]) -> Result<(), MatError> {
+    check_elements_within(bytes, MAX_INFLATED_BYTES, MAX_ELEMENTS)
+}
+
+/// [`check_elements`] with the limits as parameters (the tests use small ones).
+fn check_elements_within(
+    bytes: &[u8],
+    max_inflated: u64,
+    max_elements: usize,
+) -> Result<(), MatError> {
     const MI_COMPRESSED: u32 = 15;
     let little_endian = match bytes.get(126..128) {
         Some(b"IM") => true,
@@ -219,7 +262,13 @@ fn check_elements(bytes: &[u8]) -> Result<(), MatError> {
     };
     let mut at = 128usize;
     let mut element = 1;
+    let mut inflated = 0u64;
     while at < bytes.len() {
+        if element > max_elements {
+            return Err(MatError::TooManyElements {
+                limit: max_elements,
+            });
+        }
         let (Some(data_type), Some(size)) = (word(at), word(at + 4)) else {
             return Err(MatError::Parse(format!(
                 "data element {element} is cut off in its tag (truncated file)"
@@ -233,6 +282,13 @@ fn check_elements(bytes: &[u8]) -> Result<(), MatError> {
             )));
         }
         at = if data_type == MI_COMPRESSED {
+            inflated += inflated_size(&bytes[at + 8..end], max_inflated - inflated);
+            if inflated > max_inflated {
+                return Err(MatError::Inflated {
+                    element,
+                    limit: max_inflated,
+                });
+            }
             end
         } else {
             end.next_multiple_of(8)
@@ -240,6 +296,22 @@ fn check_elements(bytes: &[u8]) -> Result<(), MatError> {
         element += 1;
     }
     Ok(())
+}
+
+/// How many bytes the zlib stream `compressed` inflates to, reading at most
+/// `allowed + 1` of them (so more than `allowed` means "too many"). A corrupt stream
+/// counts what inflated before the damage.
+fn inflated_size(compressed: &[u8], allowed: u64) -> u64 {
+    use std::io::Read;
+    let mut inflate = flate2::read::ZlibDecoder::new(compressed).take(allowed.saturating_add(1));
+    let mut sink = [0u8; 1 << 14];
+    let mut total = 0u64;
+    loop {
+        match inflate.read(&mut sink) {
+            Ok(0) | Err(_) => return total,
+            Ok(n) => total += n as u64,
+        }
+    }
 }
 
 /// The real values of a numeric array, widened to `f64`.
@@ -427,4 +499,90 @@ pub fn write_file(
         path: path.to_owned(),
         source,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::io::Write;
+
+    /// A level-5 header (little-endian) followed by one miCOMPRESSED element per entry,
+    /// each inflating to that many zero bytes.
+    fn file_of_compressed_zeros(inflated: &[usize]) -> Vec<u8> {
+        let mut bytes = vec![b' '; 128];
+        bytes[..19].copy_from_slice(b"MATLAB 5.0 MAT-file");
+        bytes[124..126].copy_from_slice(&0x0100u16.to_le_bytes());
+        bytes[126..128].copy_from_slice(b"IM");
+        for &n in inflated {
+            let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::best());
+            z.write_all(&vec![0u8; n]).expect("in memory");
+            let z = z.finish().expect("in memory");
+            bytes.extend_from_slice(&15u32.to_le_bytes());
+            bytes.extend_from_slice(&(z.len() as u32).to_le_bytes());
+            bytes.extend_from_slice(&z);
+        }
+        bytes
+    }
+
+    #[test]
+    fn a_small_element_inflating_beyond_the_limit_is_refused_by_name() {
+        // 4 MiB of zeros compress to about 4 KiB.
+        let bytes = file_of_compressed_zeros(&[1000, 4 << 20]);
+        assert!(bytes.len() < 8 << 10, "{} bytes", bytes.len());
+        let e = check_elements_within(&bytes, 1 << 20, MAX_ELEMENTS).unwrap_err();
+        assert_eq!(
+            e,
+            MatError::Inflated {
+                element: 2,
+                limit: 1 << 20
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "data element 2: compressed data inflating beyond 1048576 bytes (allowed: at most \
+             1048576 bytes inflated, all compressed elements together)"
+        );
+        // Within the real limit the same file passes this check (and fails later, as it
+        // holds no arrays).
+        assert_eq!(check_elements(&bytes), Ok(()));
+    }
+
+    #[test]
+    fn too_many_elements_are_refused() {
+        let bytes = file_of_compressed_zeros(&[8; 5]);
+        assert_eq!(check_elements_within(&bytes, 1 << 20, 5), Ok(()));
+        let e = check_elements_within(&bytes, 1 << 20, 4).unwrap_err();
+        assert_eq!(e, MatError::TooManyElements { limit: 4 });
+        assert_eq!(
+            e.to_string(),
+            "more than 4 data elements (allowed: at most 4 variables)"
+        );
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The limit is on the sum, refused at the element that passes it.
+        #[test]
+        fn the_cap_is_exact_on_the_inflated_total(
+            sizes in prop::collection::vec(0usize..3000, 1..5),
+            limit in 0u64..8000,
+        ) {
+            let bytes = file_of_compressed_zeros(&sizes);
+            let mut total = 0u64;
+            let passing = sizes.iter().position(|&n| {
+                total += n as u64;
+                total > limit
+            });
+            match (check_elements_within(&bytes, limit, MAX_ELEMENTS), passing) {
+                (Ok(()), None) => {}
+                (Err(MatError::Inflated { element, limit: l }), Some(i)) => {
+                    prop_assert_eq!(element, i + 1);
+                    prop_assert_eq!(l, limit);
+                }
+                (other, expected) => prop_assert!(false, "{:?} for {:?}", other, expected),
+            }
+        }
+    }
 }
