@@ -240,6 +240,18 @@ fn unexplained(t: &ResidualTests, rmse_now: f64, noise: f64, unit: &str) -> Opti
     if let Some((a, b)) = band {
         where_.push(format!("strongest at {a:.1}-{b:.1} Hz"));
     }
+    if !t.excess_bands_hz.is_empty() {
+        let bands: Vec<String> = t
+            .excess_bands_hz
+            .iter()
+            .map(|(a, b)| format!("{a:.1}-{b:.1} Hz"))
+            .collect();
+        where_.push(format!(
+            "over {} × the noise floor in {}",
+            residual::EXCESS_RATIO,
+            bands.join(", ")
+        ));
+    }
     if let Some(m) = worst {
         where_.push(format!(
             "worst during {} ({:.4} {unit} RMS there)",
