@@ -377,6 +377,87 @@ pub enum JobIn {
         #[serde(default)]
         stage_id: Option<i64>,
     },
+    /// The mismatch finder (`docs/diagnosis-format.md`): a stored model against a stored
+    /// recording or a finished run's recording; the report is stored as a diagnosis.
+    Diagnose {
+        /// The model as given.
+        model_id: i64,
+        /// The recording (or give `run_id`).
+        #[serde(default)]
+        recording_id: Option<i64>,
+        /// A finished run whose recording (`r`, `u`, `y`) to use instead.
+        #[serde(default)]
+        run_id: Option<i64>,
+        /// The input column (default `u`).
+        #[serde(default)]
+        input: Option<String>,
+        /// The output column (default `y`).
+        #[serde(default)]
+        output: Option<String>,
+    },
+}
+
+/// A stored diagnosis as listed: what it compared and its verdict.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct DiagnosisSummary {
+    /// Id.
+    pub id: i64,
+    /// The model as given (null once that model is deleted).
+    pub model_id: Option<i64>,
+    /// The recording (null for a run's, or once deleted).
+    pub recording_id: Option<i64>,
+    /// The run whose recording was used, if any.
+    pub run_id: Option<i64>,
+    /// Whether anything significant is missing from the model.
+    pub mismatch: bool,
+    /// The findings' effects, most important first.
+    pub effects: Vec<String>,
+    /// Held-out RMSE of the model as given, output unit.
+    pub rmse_before_um: f64,
+    /// Held-out RMSE with every finding added, output unit.
+    pub rmse_after_um: f64,
+    /// The output's unit.
+    pub unit: String,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+}
+
+/// A stored diagnosis: the report (`piezolab.diagnosis/1`) and the augmented model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct DiagnosisOut {
+    /// Id.
+    pub id: i64,
+    /// The model as given (null once that model is deleted).
+    pub model_id: Option<i64>,
+    /// The recording (null for a run's, or once deleted).
+    pub recording_id: Option<i64>,
+    /// The run whose recording was used, if any.
+    pub run_id: Option<i64>,
+    /// The recording's input column.
+    pub input: String,
+    /// The recording's output column.
+    pub output: String,
+    /// The report.
+    pub report: crate::diagnosis::DiagnosisReport,
+    /// The model with the findings' extensions appended (`piezolab.model/1`).
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub augmented_model: Value,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+}
+
+/// Saves a diagnosis's augmented model as a new model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct AcceptIn {
+    /// Name of the new model, 1-100 characters.
+    pub name: String,
+    /// The stage it models (default: the base model's stage).
+    #[serde(default)]
+    pub stage_id: Option<i64>,
 }
 
 /// A background job and how far it is.

@@ -160,14 +160,37 @@ const BODE_SIZE_PX: (u32, u32) = (900, 700);
 /// Renders magnitude (dB) above phase (deg) against a log frequency axis, 900 × 700 px,
 /// as an SVG document.
 pub fn bode_svg(title: &str, curves: &[Curve]) -> Result<String, PlotError> {
-    let ranges = BodeRanges::of(curves)?;
-    render_svg(BODE_SIZE_PX, |root| draw_bode(root, title, curves, &ranges))
+    bode_bands_svg(title, curves, &[])
 }
 
 /// Renders the same plot as [`bode_svg`] as PNG file bytes (RGB, 900 × 700 px).
 pub fn bode_png(title: &str, curves: &[Curve]) -> Result<Vec<u8>, PlotError> {
+    bode_bands_png(title, curves, &[])
+}
+
+/// A frequency band shaded behind the curves of a Bode plot, with its legend label.
+#[derive(Debug, Clone)]
+pub struct Band {
+    /// Legend label, e.g. `unmodeled_resonance band`.
+    pub label: String,
+    /// `(from_hz, to_hz)`.
+    pub band_hz: (f64, f64),
+}
+
+/// [`bode_svg`] with `bands` shaded in both panels.
+pub fn bode_bands_svg(title: &str, curves: &[Curve], bands: &[Band]) -> Result<String, PlotError> {
     let ranges = BodeRanges::of(curves)?;
-    render_png(BODE_SIZE_PX, |root| draw_bode(root, title, curves, &ranges))
+    render_svg(BODE_SIZE_PX, |root| {
+        draw_bode(root, title, curves, bands, &ranges)
+    })
+}
+
+/// [`bode_png`] with `bands` shaded in both panels.
+pub fn bode_bands_png(title: &str, curves: &[Curve], bands: &[Band]) -> Result<Vec<u8>, PlotError> {
+    let ranges = BodeRanges::of(curves)?;
+    render_png(BODE_SIZE_PX, |root| {
+        draw_bode(root, title, curves, bands, &ranges)
+    })
 }
 
 /// The axis ranges of a Bode plot: frequency, magnitude and phase.
@@ -218,6 +241,7 @@ fn draw_bode<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
     curves: &[Curve],
+    bands: &[Band],
     ranges: &BodeRanges,
 ) -> Result<(), PlotError> {
     let (f_lo, f_hi) = ranges.f;
@@ -243,6 +267,25 @@ fn draw_bode<DB: DrawingBackend>(
             .y_desc(desc)
             .draw()
             .map_err(draw_err)?;
+        let shades = [
+            crate::run_plot::series::SHADE_COLOR,
+            RGBColor(174, 199, 232),
+            RGBColor(152, 223, 138),
+        ];
+        for (i, b) in bands.iter().enumerate() {
+            let (a, z) = (b.band_hz.0.max(f_lo), b.band_hz.1.min(f_hi));
+            if !(a.is_finite() && z.is_finite() && z > a) {
+                continue;
+            }
+            let fill = shades[i % shades.len()].mix(0.45).filled();
+            let anno = chart
+                .draw_series([Rectangle::new([(a, lo), (z, hi)], fill)])
+                .map_err(draw_err)?;
+            if is_mag {
+                anno.label(b.label.clone())
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill));
+            }
+        }
         for (i, c) in curves.iter().enumerate() {
             let color = palette[i % palette.len()];
             let data = c
@@ -307,6 +350,20 @@ mod tests {
         assert!(svg.matches("<circle").count() >= 100);
         assert!(svg.contains("model") && svg.contains("measured"));
         assert!(svg.contains("magnitude (dB)") && svg.contains("phase (deg)"));
+    }
+
+    #[test]
+    fn bands_are_shaded_and_labelled() {
+        let band = Band {
+            label: "unmodeled_resonance band".into(),
+            band_hz: (80.0, 120.0),
+        };
+        let svg = bode_bands_svg("t", &[curve("model", false)], &[band]).unwrap();
+        assert!(svg.contains("unmodeled_resonance band"));
+        assert!(
+            svg.matches("<rect").count() >= 3,
+            "two panels and the legend swatch"
+        );
     }
 
     #[test]
@@ -384,6 +441,59 @@ pub fn model_curve(
     });
     Ok(Curve {
         label: "model (linear part)".into(),
+        points: unwrap_deg(pts),
+        measured: false,
+    })
+}
+
+/// The whole linear chain of `model` from the hysteresis output to the sensor, as the
+/// simulated stage realises it: the dynamics plus every extra mode and creep term
+/// (each ZOH-discretised), times the gain error, after the input delay; on 400
+/// log-spaced frequencies of `f_lo_hz .. f_hi_hz` (capped just below Nyquist).
+/// Without such extensions it equals [`model_curve`].
+pub fn linear_chain_curve(
+    model: &control::model::Model,
+    f_lo_hz: f64,
+    f_hi_hz: f64,
+    label: &str,
+) -> Result<Curve, ModelCurveError> {
+    use nalgebra::{Complex, DMatrix, DVector};
+    let fs = model.sample_rate_hz();
+    let ts = 1.0 / fs;
+    let base = model_curve(model, f_lo_hz, f_hi_hz)?;
+    let x = model.extensions();
+    // Any realisation of a mode gives the same ZOH transfer function.
+    let modes: Vec<control::linear::DiscreteSs> = x
+        .resonances
+        .iter()
+        .filter_map(|r| {
+            let w = 2.0 * std::f64::consts::PI * r.freq_hz;
+            let a = DMatrix::from_row_slice(2, 2, &[0.0, w, -w, -2.0 * r.zeta * w]);
+            let b = DVector::from_column_slice(&[0.0, r.gain * w]);
+            let c = DVector::from_column_slice(&[1.0, 0.0]);
+            let cont = control::linear::ContinuousSs::new(a, b, c, 0.0).ok()?;
+            control::linear::c2d_zoh(&cont, ts).ok()
+        })
+        .collect();
+    let d = model.input_delay_samples() as f64;
+    let g = model.dynamics();
+    let pts = base.points.iter().map(|p| {
+        let f = p.freq_hz;
+        let z = Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f * ts);
+        let mut h = g.freq_response(f);
+        for m in &modes {
+            h += m.freq_response(f);
+        }
+        for c in &x.creep {
+            // s(k+1) = a s(k) + (1 − a) w(k), output g s(k).
+            let a = (-ts / c.tau_s).exp();
+            h += c.gain * (1.0 - a) / (z - a);
+        }
+        let delay = Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f * d * ts);
+        (f, h * x.gain * delay)
+    });
+    Ok(Curve {
+        label: label.to_owned(),
         points: unwrap_deg(pts),
         measured: false,
     })

@@ -21,6 +21,7 @@
 //! ```
 
 pub mod decimate;
+pub mod series;
 
 use std::fmt;
 use std::str::FromStr;
@@ -224,73 +225,23 @@ fn draw_polyline<'c, 'b, DB: DrawingBackend + 'b>(
     chart.draw_series(segments).map_err(draw_err)
 }
 
-/// Validated input and the sizes that follow from the image size.
-struct Prepared<'a> {
-    kind: RunPlotKind,
-    trace: &'a RunTrace<'a>,
-    /// Tracking error r − y, for the error plot only.
-    error: Vec<f64>,
+/// An image size and what follows from it: the scale of text, line widths and
+/// margins, the chart, its axes and its legend. Shared by every time and loop plot.
+#[derive(Debug, Clone, Copy)]
+struct Frame {
     /// Image size, px.
     size: (u32, u32),
     /// Scale of text, line widths and margins relative to a 600 px plot.
     scale: f64,
 }
 
-impl<'a> Prepared<'a> {
-    fn new(
-        kind: RunPlotKind,
-        trace: &'a RunTrace<'a>,
-        width_px: u32,
-        height_px: u32,
-    ) -> Result<Self, PlotError> {
+impl Frame {
+    /// The frame of a `width_px` × `height_px` image, each within the allowed sizes.
+    fn new(width_px: u32, height_px: u32) -> Result<Self, PlotError> {
         check_size("width_px", width_px)?;
         check_size("height_px", height_px)?;
-        if !(trace.ts_s.is_finite() && trace.ts_s > 0.0) {
-            return Err(PlotError::Parameter {
-                field: "ts_s",
-                value: trace.ts_s,
-                expected: "finite and > 0",
-            });
-        }
-        if !trace.t0_s.is_finite() {
-            return Err(PlotError::Parameter {
-                field: "t0_s",
-                value: trace.t0_s,
-                expected: "finite",
-            });
-        }
-        let n = trace.y.len();
-        for (field, len) in [("r", trace.r.len()), ("u_v", trace.u_v.len())] {
-            if len != n {
-                return Err(PlotError::Length {
-                    field,
-                    len,
-                    other: "y",
-                    other_len: n,
-                });
-            }
-        }
-        let (xs, what) = match kind {
-            RunPlotKind::Trace | RunPlotKind::Error => (trace.r, "r and y"),
-            RunPlotKind::Hysteresis => (trace.u_v, "u_v and y"),
-        };
-        let finite = xs
-            .iter()
-            .zip(trace.y)
-            .filter(|(a, b)| a.is_finite() && b.is_finite())
-            .count();
-        if finite < 2 {
-            return Err(PlotError::TooFewSamples { what, finite });
-        }
-        let error = match kind {
-            RunPlotKind::Error => trace.r.iter().zip(trace.y).map(|(r, y)| r - y).collect(),
-            _ => Vec::new(),
-        };
         let scale = (f64::from(width_px.min(height_px)) / 600.0).clamp(0.5, 4.0);
         Ok(Self {
-            kind,
-            trace,
-            error,
             size: (width_px, height_px),
             scale,
         })
@@ -305,27 +256,19 @@ impl<'a> Prepared<'a> {
         ("sans-serif", self.px(base))
     }
 
-    fn time(&self, i: usize) -> f64 {
-        self.trace.t0_s + i as f64 * self.trace.ts_s
-    }
-
-    /// Draws the plot on any plotters backend.
-    fn draw<DB: DrawingBackend>(
+    /// The white background and the title (none if empty); the area below it.
+    fn titled<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, Shift>,
-        joins: LineJoins,
-    ) -> Result<(), PlotError> {
+        title: &str,
+    ) -> Result<DrawingArea<DB, Shift>, PlotError> {
         root.fill(&WHITE).map_err(draw_err)?;
-        let area = if self.trace.title.is_empty() {
-            root.clone()
+        if title.is_empty() {
+            Ok(root.clone())
         } else {
             root.margin(self.px(6.0), 0, 0, 0)
-                .titled(self.trace.title, self.font(20.0))
-                .map_err(draw_err)?
-        };
-        match self.kind {
-            RunPlotKind::Trace | RunPlotKind::Error => self.draw_time(&area, joins),
-            RunPlotKind::Hysteresis => self.draw_loop(&area, joins),
+                .titled(title, self.font(20.0))
+                .map_err(draw_err)
         }
     }
 
@@ -380,6 +323,94 @@ impl<'a> Prepared<'a> {
             .draw()
             .map_err(draw_err)
     }
+}
+
+/// Validated input and the sizes that follow from the image size.
+struct Prepared<'a> {
+    kind: RunPlotKind,
+    trace: &'a RunTrace<'a>,
+    /// Tracking error r − y, for the error plot only.
+    error: Vec<f64>,
+    frame: Frame,
+}
+
+impl<'a> Prepared<'a> {
+    fn new(
+        kind: RunPlotKind,
+        trace: &'a RunTrace<'a>,
+        width_px: u32,
+        height_px: u32,
+    ) -> Result<Self, PlotError> {
+        let frame = Frame::new(width_px, height_px)?;
+        if !(trace.ts_s.is_finite() && trace.ts_s > 0.0) {
+            return Err(PlotError::Parameter {
+                field: "ts_s",
+                value: trace.ts_s,
+                expected: "finite and > 0",
+            });
+        }
+        if !trace.t0_s.is_finite() {
+            return Err(PlotError::Parameter {
+                field: "t0_s",
+                value: trace.t0_s,
+                expected: "finite",
+            });
+        }
+        let n = trace.y.len();
+        for (field, len) in [("r", trace.r.len()), ("u_v", trace.u_v.len())] {
+            if len != n {
+                return Err(PlotError::Length {
+                    field,
+                    len,
+                    other: "y",
+                    other_len: n,
+                });
+            }
+        }
+        let (xs, what) = match kind {
+            RunPlotKind::Trace | RunPlotKind::Error => (trace.r, "r and y"),
+            RunPlotKind::Hysteresis => (trace.u_v, "u_v and y"),
+        };
+        let finite = xs
+            .iter()
+            .zip(trace.y)
+            .filter(|(a, b)| a.is_finite() && b.is_finite())
+            .count();
+        if finite < 2 {
+            return Err(PlotError::TooFewSamples { what, finite });
+        }
+        let error = match kind {
+            RunPlotKind::Error => trace.r.iter().zip(trace.y).map(|(r, y)| r - y).collect(),
+            _ => Vec::new(),
+        };
+        Ok(Self {
+            kind,
+            trace,
+            error,
+            frame,
+        })
+    }
+
+    fn px(&self, base: f64) -> u32 {
+        self.frame.px(base)
+    }
+
+    fn time(&self, i: usize) -> f64 {
+        self.trace.t0_s + i as f64 * self.trace.ts_s
+    }
+
+    /// Draws the plot on any plotters backend.
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        joins: LineJoins,
+    ) -> Result<(), PlotError> {
+        let area = self.frame.titled(root, self.trace.title)?;
+        match self.kind {
+            RunPlotKind::Trace | RunPlotKind::Error => self.draw_time(&area, joins),
+            RunPlotKind::Hysteresis => self.draw_loop(&area, joins),
+        }
+    }
 
     /// The trace (r and y) or error (e) plot: one or two signals against time.
     fn draw_time<DB: DrawingBackend>(
@@ -420,8 +451,8 @@ impl<'a> Prepared<'a> {
                 )
             }
         };
-        let mut chart = self.chart(area, x_range, y_range)?;
-        self.mesh(&mut chart, "t (s)", &y_desc)?;
+        let mut chart = self.frame.chart(area, x_range, y_range)?;
+        self.frame.mesh(&mut chart, "t (s)", &y_desc)?;
         if self.kind == RunPlotKind::Error {
             chart
                 .draw_series(LineSeries::new(
@@ -442,7 +473,8 @@ impl<'a> Prepared<'a> {
                     PathElement::new([(x, y), (x + swatch, y)], color.stroke_width(stroke))
                 });
         }
-        self.legend(&mut chart, SeriesLabelPosition::UpperRight)
+        self.frame
+            .legend(&mut chart, SeriesLabelPosition::UpperRight)
     }
 
     /// The hysteresis plot: y against u, in time order.
@@ -463,8 +495,9 @@ impl<'a> Prepared<'a> {
         let y_range = padded(
             finite_range(pairs().map(|(_, y)| *y).chain(model_values)).unwrap_or((0.0, 0.0)),
         );
-        let mut chart = self.chart(area, u_range, y_range)?;
-        self.mesh(&mut chart, "u (V)", &format!("y ({})", t.unit))?;
+        let mut chart = self.frame.chart(area, u_range, y_range)?;
+        self.frame
+            .mesh(&mut chart, "u (V)", &format!("y ({})", t.unit))?;
         let (w, h) = chart.plotting_area().dim_in_pixel();
         let kept = decimate::path(
             t.u_v,
@@ -504,7 +537,8 @@ impl<'a> Prepared<'a> {
                     REFERENCE_COLOR.stroke_width(stroke),
                 )
             });
-        self.legend(&mut chart, SeriesLabelPosition::UpperLeft)
+        self.frame
+            .legend(&mut chart, SeriesLabelPosition::UpperLeft)
     }
 }
 

@@ -1,7 +1,8 @@
-//! Background jobs: identification of a model from a stored recording. A job is
-//! checked when it is asked for (a bad request is refused at once and stores
-//! nothing), then runs off the async workers, reporting its progress in the `jobs`
-//! table; its result names the model it stored.
+//! Background jobs: identification of a model from a stored recording, and the
+//! mismatch finder ([`crate::serve::diagnoses`]). A job is checked when it is asked
+//! for (a bad request is refused at once and stores nothing), then runs off the async
+//! workers, reporting its progress in the `jobs` table; its result names the model
+//! (or the diagnosis) it stored.
 
 use api::lab::{JobIn, JobOut, Page};
 use axum::Json;
@@ -23,7 +24,8 @@ use crate::serve::db::NOW;
 use crate::serve::error::{ApiError, ApiResult};
 use crate::serve::recordings;
 
-fn job_row(r: &SqliteRow) -> ApiResult<JobOut> {
+/// A `jobs` row as the API shows it.
+pub(crate) fn job_row(r: &SqliteRow) -> ApiResult<JobOut> {
     let parse = |text: Option<String>| -> ApiResult<Option<Value>> {
         text.map(|t| serde_json::from_str(&t).map_err(|e| ApiError::internal("reading a job", &e)))
             .transpose()
@@ -41,8 +43,51 @@ fn job_row(r: &SqliteRow) -> ApiResult<JobOut> {
     })
 }
 
-fn unprocessable(field: &str, error: String, allowed: impl Into<String>) -> ApiError {
+/// 422 naming `field`.
+pub(crate) fn unprocessable(field: &str, error: String, allowed: impl Into<String>) -> ApiError {
     ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, error, allowed)
+}
+
+/// Stores a new job of `kind` for the request `input`, queued.
+pub(crate) async fn insert_job(s: &AppState, kind: &str, input: &JobIn) -> ApiResult<JobOut> {
+    let request_json = serde_json::to_string(input).unwrap_or_default();
+    let row = sqlx::query(&format!(
+        "INSERT INTO jobs (kind, status, progress, request_json, created_at) VALUES (?, 'queued', 0, ?, {NOW}) RETURNING *"
+    ))
+    .bind(kind)
+    .bind(request_json)
+    .fetch_one(&s.db)
+    .await?;
+    job_row(&row)
+}
+
+/// Marks job `id` running at `progress` (0 to 1).
+pub(crate) async fn set_progress(pool: &sqlx::SqlitePool, id: i64, progress: f64) {
+    // A lost progress update only makes the bar lag; the outcome is written by `finish`.
+    let _ = sqlx::query("UPDATE jobs SET status = 'running', progress = ? WHERE id = ?")
+        .bind(progress)
+        .bind(id)
+        .execute(pool)
+        .await;
+}
+
+/// Ends job `id`: `done` with its result, or `failed` with the reason.
+pub(crate) async fn finish(pool: &sqlx::SqlitePool, id: i64, result: Result<Value, String>) {
+    let q = match &result {
+        Ok(_) => format!(
+            "UPDATE jobs SET status = 'done', progress = 1, result_json = ?, finished_at = {NOW} WHERE id = ?"
+        ),
+        Err(_) => format!(
+            "UPDATE jobs SET status = 'failed', error = ?, finished_at = {NOW} WHERE id = ?"
+        ),
+    };
+    let value = match result {
+        Ok(v) => v.to_string(),
+        Err(e) => e,
+    };
+    if let Err(e) = sqlx::query(&q).bind(value).bind(id).execute(pool).await {
+        eprintln!("piezolab serve: ending job {id}: {e}");
+    }
 }
 
 /// The fields both identification jobs share.
@@ -168,6 +213,9 @@ pub async fn create_job(
                 stage_id,
             },
         ),
+        JobIn::Diagnose { .. } => {
+            return crate::serve::diagnoses::start_job(&s, input).await;
+        }
     };
     let name = body::name("name", &common.name)?;
     let recording_id = common.recording_id;
@@ -339,32 +387,19 @@ pub async fn create_job(
                 },
             )
         }
+        JobIn::Diagnose { .. } => {
+            return Err(ApiError::internal(
+                "starting a job",
+                &"a diagnosis reached the identification path",
+            ));
+        }
     };
-    let request_json = serde_json::to_string(&input).unwrap_or_default();
-    let row = sqlx::query(&format!(
-        "INSERT INTO jobs (kind, status, progress, request_json, created_at) VALUES (?, 'queued', 0, ?, {NOW}) RETURNING *"
-    ))
-    .bind(kind)
-    .bind(request_json)
-    .fetch_one(&s.db)
-    .await?;
-    let job = job_row(&row)?;
+    let job = insert_job(&s, kind, &input).await?;
     let (pool, id, stage_id) = (s.db.clone(), job.id, common.stage_id);
     tokio::spawn(async move {
-        let progress = |p: f64| {
-            let pool = pool.clone();
-            async move {
-                let _ =
-                    sqlx::query("UPDATE jobs SET status = 'running', progress = ? WHERE id = ?")
-                        .bind(p)
-                        .bind(id)
-                        .execute(&pool)
-                        .await;
-            }
-        };
-        progress(0.1).await;
+        set_progress(&pool, id, 0.1).await;
         let outcome = tokio::task::spawn_blocking(move || work.run()).await;
-        progress(0.9).await;
+        set_progress(&pool, id, 0.9).await;
         let result = match outcome {
             Ok(Ok((file, figures, procedure))) => {
                 store_model(
@@ -382,19 +417,7 @@ pub async fn create_job(
             Ok(Err(e)) => Err(e),
             Err(e) => Err(format!("the fit stopped unexpectedly: {e}")),
         };
-        let q = match &result {
-            Ok(_) => format!(
-                "UPDATE jobs SET status = 'done', progress = 1, result_json = ?, finished_at = {NOW} WHERE id = ?"
-            ),
-            Err(_) => format!(
-                "UPDATE jobs SET status = 'failed', error = ?, finished_at = {NOW} WHERE id = ?"
-            ),
-        };
-        let value = match result {
-            Ok(v) => v.to_string(),
-            Err(e) => e,
-        };
-        let _ = sqlx::query(&q).bind(value).bind(id).execute(&pool).await;
+        finish(&pool, id, result).await;
     });
     Ok((StatusCode::ACCEPTED, Json(job)))
 }

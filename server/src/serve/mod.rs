@@ -13,6 +13,7 @@ pub mod body;
 pub mod chunks;
 pub mod compare;
 pub mod db;
+pub mod diagnoses;
 pub mod error;
 pub mod experiment;
 pub mod jobs;
@@ -127,6 +128,16 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
         .route("/comparison", get(compare::comparison))
         .route("/jobs", get(jobs::list_jobs).post(jobs::create_job))
         .route("/jobs/{id}", get(jobs::get_job))
+        .route("/diagnoses", get(diagnoses::list_diagnoses))
+        .route(
+            "/diagnoses/{id}",
+            get(diagnoses::get_diagnosis).delete(diagnoses::delete_diagnosis),
+        )
+        .route("/diagnoses/{id}/accept", post(diagnoses::accept_diagnosis))
+        .route(
+            "/diagnoses/{id}/plot/{file}",
+            get(diagnoses::diagnosis_plot),
+        )
         .route(
             "/recordings",
             get(recordings::list_recordings)

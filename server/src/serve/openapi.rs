@@ -4,12 +4,12 @@
 use axum::Json;
 use utoipa::OpenApi;
 
-use crate::serve::{compare, jobs, live, plots, recordings, resources, runs, share};
+use crate::serve::{compare, diagnoses, jobs, live, plots, recordings, resources, runs, share};
 
 /// The API's description.
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "piezolab", description = "Lab control for piezo-actuated nanopositioning stages: stages, models, controller configurations, runs, recordings, comparison tables and share links."),
+    info(title = "piezolab", description = "Lab control for piezo-actuated nanopositioning stages: stages, models, controller configurations, runs, recordings, identification and diagnosis jobs, comparison tables and share links."),
     paths(
         resources::status,
         resources::list_stages, resources::create_stage, resources::get_stage, resources::update_stage, resources::delete_stage,
@@ -19,6 +19,7 @@ use crate::serve::{compare, jobs, live, plots, recordings, resources, runs, shar
         runs::download_recording, live::live, compare::comparison,
         plots::run_plot_handler, plots::model_bode, plots::shared_plot, plots::recording_bode, plots::recording_loop,
         jobs::create_job, jobs::get_job, jobs::list_jobs,
+        diagnoses::list_diagnoses, diagnoses::get_diagnosis, diagnoses::delete_diagnosis, diagnoses::accept_diagnosis, diagnoses::diagnosis_plot,
         recordings::upload_recording, recordings::list_recordings, recordings::get_recording, recordings::delete_recording,
         recordings::download_recording,
         share::create_share, share::list_shares, share::revoke_share, share::shared_json, share::shared_recording,

@@ -23,7 +23,8 @@ pub enum ImageFormat {
     Png,
 }
 
-fn image_format(text: &str, field: &str) -> ApiResult<ImageFormat> {
+/// `svg` or `png`, or a 400 naming `field`.
+pub(crate) fn image_format(text: &str, field: &str) -> ApiResult<ImageFormat> {
     match text {
         "svg" => Ok(ImageFormat::Svg),
         "png" => Ok(ImageFormat::Png),
@@ -36,7 +37,8 @@ fn image_format(text: &str, field: &str) -> ApiResult<ImageFormat> {
     }
 }
 
-fn image(
+/// The image drawn by `svg` or `png`, with its content type.
+pub(crate) fn image(
     format: ImageFormat,
     svg: impl FnOnce() -> Result<String, crate::bode_plot::PlotError>,
     png: impl FnOnce() -> Result<Vec<u8>, crate::bode_plot::PlotError>,

@@ -170,7 +170,8 @@ fn json_column(r: &SqliteRow, name: &str) -> ApiResult<Value> {
     serde_json::from_str(&text).map_err(|e| ApiError::internal("reading a stored document", &e))
 }
 
-fn model_row(r: &SqliteRow) -> ApiResult<ModelOut> {
+/// A `models` row as the API shows it.
+pub(crate) fn model_row(r: &SqliteRow) -> ApiResult<ModelOut> {
     Ok(ModelOut {
         id: r.try_get("id")?,
         name: r.try_get("name")?,

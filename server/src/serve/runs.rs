@@ -636,6 +636,12 @@ pub async fn samples(s: &AppState, id: i64) -> ApiResult<Vec<Sample>> {
 
 /// The recording of run `id` as a file in `format` (csv, json, mat).
 pub async fn recording_file(s: &AppState, id: i64, format: Option<&str>) -> ApiResult<Response> {
+    let rec = run_recording(s, id).await?;
+    crate::serve::recordings::file_response(&rec, format, &format!("run-{id}"))
+}
+
+/// The recording of run `id` as a [`Recording`] with the columns `r`, `u` (V) and `y`.
+pub async fn run_recording(s: &AppState, id: i64) -> ApiResult<Recording> {
     let run = fetch_run(s, id).await?;
     let all = samples(s, id).await?;
     let unit = run.output_unit.clone();
@@ -649,7 +655,7 @@ pub async fn recording_file(s: &AppState, id: i64, format: Option<&str>) -> ApiR
         ],
     )
     .map_err(|e| ApiError::internal("assembling a recording", &e))?;
-    crate::serve::recordings::file_response(&rec, format, &format!("run-{id}"))
+    Ok(rec)
 }
 
 /// The recording of a run (t, r, u, y): `?format=csv|json|mat` (default csv).
