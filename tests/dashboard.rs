@@ -4,7 +4,9 @@
 //! It chooses FF+MPC+I with Np 4, Nc 3, Ki 350, Q0 1, R0 0.1, starts a run, watches the
 //! live error trace change, stops it; sees Nc = 6 refused beside the field; runs a
 //! second experiment, compares the two runs; opens the run page, makes a share link and
-//! opens it in a fresh browser session. Screenshots of each page go to
+//! opens it in a fresh browser session; uploads a recording with a concealed creep,
+//! diagnoses it on the Diagnose page, sees the creep named first and the plots load,
+//! accepts the augmented model and finds it on the Models page. Screenshots of each page go to
 //! `target/dashboard-screenshots/`; a blank plot canvas fails the test. It also times
 //! pan/zoom frames on a 1 M-sample record (reported, not asserted).
 //!
@@ -18,6 +20,8 @@ use std::time::{Duration, Instant};
 
 use fantoccini::{Client, ClientBuilder, Locator};
 
+#[path = "support/creep_recording.rs"]
+mod creep_recording;
 #[path = "support/serve_process.rs"]
 mod serve_process;
 
@@ -26,6 +30,19 @@ use serve_process::Server;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Waits until every `<img>` of `ids` has loaded with a width.
+async fn images_load(c: &Client, ids: &[&str], what: &str) {
+    let list = serde_json::to_string(ids).unwrap();
+    let script = format!(
+        "return {list}.every(id => {{ const i = document.getElementById(id); return i && i.complete && i.naturalWidth > 0; }});"
+    );
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while c.execute(&script, vec![]).await.unwrap() != json!(true) {
+        assert!(Instant::now() < deadline, "{what} do not load");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
 }
 
 /// A child process killed when dropped.
@@ -376,6 +393,120 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     shot(&c, "models").await;
+
+    // The diagnose page: a recording of 000's stage with a concealed creep against the
+    // stage's published model.
+    let http = reqwest::Client::new();
+    let (stage_model, stage_text) = creep_recording::stage();
+    let truth = stage_model.with_extra(&[creep_recording::creep()]).unwrap();
+    let rec: Value = http
+        .post(format!(
+            "{base}/api/recordings?name=creeping&format=csv&time=t&input=u&output=y&output_unit=V"
+        ))
+        .body(creep_recording::csv(&truth, 8.0))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let model: Value = http
+        .post(format!("{base}/api/models"))
+        .json(&json!({"name": "000 stage as published",
+                      "model": serde_json::from_str::<Value>(&stage_text).unwrap()}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let (rid, mid) = (rec["id"].as_i64().unwrap(), model["id"].as_i64().unwrap());
+    c.goto(&format!("{base}/#/diagnose")).await.unwrap();
+    wait_text(
+        &c,
+        "select[name='recording']",
+        |t| t.contains("creeping"),
+        "the recordings to choose from",
+    )
+    .await;
+    wait_text(
+        &c,
+        "select[name='model']",
+        |t| t.contains("000 stage as published"),
+        "the models to choose from",
+    )
+    .await;
+    let pick = |name: &'static str, id: i64| {
+        let c = c.clone();
+        async move {
+            c.find(Locator::Css(&format!("select[name='{name}']")))
+                .await
+                .unwrap()
+                .select_by_value(&id.to_string())
+                .await
+                .unwrap();
+        }
+    };
+    pick("model", mid).await;
+    pick("recording", rid).await;
+    c.find(Locator::Id("diagnose"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let first = loop {
+        let t = text_of(&c, "#findings li:first-child b.effect").await;
+        if !t.is_empty() {
+            break t;
+        }
+        let msg = text_of(&c, "#diagnose-message").await;
+        assert!(!msg.contains("failed"), "{msg}");
+        assert!(Instant::now() < deadline, "no findings: {msg:?}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert_eq!(first, "creep");
+    let verdict = text_of(&c, "#verdict").await;
+    assert!(verdict.contains("misses something"), "{verdict}");
+    assert!(text_of(&c, "#residual-tests").await.contains("whiteness"));
+    images_load(
+        &c,
+        &["residual-plot", "overlay-plot"],
+        "the diagnosis plots",
+    )
+    .await;
+    shot(&c, "diagnose").await;
+    set(&c, "accept_name", "000 stage with creep").await;
+    c.find(Locator::Id("accept"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_text(
+        &c,
+        "#accept-message",
+        |t| t.contains("stored model"),
+        "the accepted model",
+    )
+    .await;
+    c.goto(&format!("{base}/#/models")).await.unwrap();
+    wait_text(
+        &c,
+        "#models",
+        |t| t.contains("000 stage with creep"),
+        "the accepted model on the models page",
+    )
+    .await;
+    c.goto(&format!("{base}/#/diagnose")).await.unwrap();
+    wait_text(
+        &c,
+        "#diagnoses",
+        |t| t.contains("creep"),
+        "the past diagnoses",
+    )
+    .await;
 
     // Pan/zoom frame time on a 1 M-sample record (reported, not asserted).
     c.goto(&base).await.unwrap();

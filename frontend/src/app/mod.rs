@@ -1,8 +1,10 @@
 //! The dashboard app (browser only): a hash-routed single page with the control page
-//! (`#/`), the runs list and comparison (`#/runs`), a run's page (`#/run/ID`) and the
-//! models page (`#/models`: upload, identify, Bode measured versus model).
+//! (`#/`), the runs list and comparison (`#/runs`), a run's page (`#/run/ID`), the
+//! models page (`#/models`: upload, identify, Bode measured versus model) and the
+//! diagnose page (`#/diagnose`, one diagnosis at `#/diagnosis/ID`).
 
 mod control;
+mod diagnose;
 mod live;
 mod models;
 mod net;
@@ -23,6 +25,8 @@ pub enum Route {
     Run(i64),
     /// Recordings and identification.
     Models,
+    /// The mismatch finder, with a diagnosis opened.
+    Diagnose(Option<i64>),
 }
 
 impl Route {
@@ -36,6 +40,12 @@ impl Route {
         }
         if h.starts_with("/models") {
             return Route::Models;
+        }
+        if let Some(id) = h.strip_prefix("/diagnosis/").and_then(|s| s.parse().ok()) {
+            return Route::Diagnose(Some(id));
+        }
+        if h.starts_with("/diagnose") {
+            return Route::Diagnose(None);
         }
         Route::Control
     }
@@ -79,6 +89,7 @@ fn App() -> impl IntoView {
                 <a href="#/" class:active=move || route.get() == Route::Control>"Control"</a>
                 <a href="#/runs" class:active=move || route.get() == Route::Runs>"Runs"</a>
                 <a href="#/models" class:active=move || route.get() == Route::Models>"Models"</a>
+                <a href="#/diagnose" class:active=move || matches!(route.get(), Route::Diagnose(_))>"Diagnose"</a>
             </nav>
             <label class="token">"API token (off loopback) "
                 <input name="token" type="password" prop:value=net::token().unwrap_or_default()
@@ -90,6 +101,7 @@ fn App() -> impl IntoView {
                 Route::Runs => view! { <runs::RunsPage/> }.into_any(),
                 Route::Run(id) => view! { <runs::RunPage id=id/> }.into_any(),
                 Route::Models => view! { <models::ModelsPage/> }.into_any(),
+                Route::Diagnose(open) => view! { <diagnose::DiagnosePage open=open/> }.into_any(),
             }}
         </main>
     }

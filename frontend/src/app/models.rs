@@ -1,7 +1,7 @@
 //! The models page: upload a recording (CSV with a column mapping, or `.mat`),
 //! identify a model from it as a job with a progress bar, and see the result: its
 //! figures of merit, the Bode diagram and the hysteresis loop measured versus model. The identified model
-//! is stored with its provenance.
+//! is stored with its provenance; the stored models are listed with where they came from.
 
 use leptos::prelude::*;
 use serde_json::{Value, json};
@@ -42,6 +42,7 @@ fn encode(s: &str) -> String {
 #[component]
 pub fn ModelsPage() -> impl IntoView {
     let recordings = RwSignal::new(Vec::<Value>::new());
+    let models = RwSignal::new(Vec::<Value>::new());
     let chosen = RwSignal::new(None::<i64>);
     let message = RwSignal::new(String::new());
     let time_col = RwSignal::new("t".to_owned());
@@ -64,6 +65,9 @@ pub fn ModelsPage() -> impl IntoView {
         leptos::task::spawn_local(async move {
             if let Ok(a) = net::get("/api/recordings?limit=500").await {
                 recordings.set(a.body["items"].as_array().cloned().unwrap_or_default());
+            }
+            if let Ok(a) = net::get("/api/models?limit=500").await {
+                models.set(a.body["items"].as_array().cloned().unwrap_or_default());
             }
         });
     };
@@ -161,6 +165,7 @@ pub fn ModelsPage() -> impl IntoView {
                             a.body["result"]["model_id"]
                         ));
                         result.set(Some((rid, a.body["result"].clone())));
+                        reload();
                         break;
                     }
                     Some("failed") => {
@@ -209,6 +214,19 @@ pub fn ModelsPage() -> impl IntoView {
                         <td><input type="radio" name="recording" prop:checked=move || chosen.get() == Some(id) on:change=move |_| chosen.set(Some(id))/></td>
                         <td>{id}</td><td>{r["name"].as_str().unwrap_or("").to_owned()}</td>
                         <td>{format!("{} samples, {} Hz", r["n_samples"], r["sample_rate_hz"])}</td>
+                    </tr> }
+                }).collect_view()}
+            </table>
+            <h2>"Models"</h2>
+            <table id="models">
+                {move || models.get().into_iter().rev().map(|m| {
+                    let p = &m["provenance"];
+                    let origin = p["procedure"].as_str().or(p["source"].as_str()).unwrap_or("").to_owned();
+                    view! { <tr>
+                        <td><a href=format!("/api/models/{}", m["id"])>{m["id"].to_string()}</a></td>
+                        <td>{m["name"].as_str().unwrap_or("").to_owned()}</td>
+                        <td>{format!("{} Hz", m["sample_rate_hz"])}</td>
+                        <td class="hint">{origin}</td>
                     </tr> }
                 }).collect_view()}
             </table>
