@@ -256,6 +256,59 @@ async fn a_diagnosis_job_names_a_hidden_creep_plots_it_and_accepts_the_augmented
     assert_eq!(s, 200);
 }
 
+/// A hidden 600 Hz mode (ζ 0.02) under the multi-sine with ±0.1 V of broadband
+/// command: found as `unmodeled_resonance` with its band, which the Bode plot shades.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hidden_resonance_is_shaded_in_its_band_on_the_bode_plot() {
+    let lab = Lab::start(false).await;
+    let stage = example("ming2018-stage");
+    let base = Model::from_json(&stage.to_string()).unwrap();
+    let truth = base
+        .with_extra(&[control::model::ExtensionSpec::UnmodeledResonance {
+            freq_hz: 600.0,
+            zeta: 0.02,
+            gain: 0.005,
+        }])
+        .unwrap();
+    let u = creep_recording::with_noise(creep_recording::excitation(8.0), 0.1);
+    let rid = upload(&lab, "ringing", creep_recording::csv_of(&truth, &u)).await;
+    let mid = store_model(&lab, "000 stage", stage).await;
+    let (s, job) = lab
+        .post(
+            "/api/jobs",
+            &json!({"kind": "diagnose", "model_id": mid, "recording_id": rid}),
+        )
+        .await;
+    assert_eq!(s, 202, "{job}");
+    let job = wait_job(&lab, job["id"].as_i64().unwrap()).await;
+    assert_eq!(job["status"], "done", "{job}");
+    assert_eq!(job["result"]["effects"][0], "unmodeled_resonance", "{job}");
+    let did = job["result"]["diagnosis_id"].as_i64().unwrap();
+    let (_, d) = lab.get(&format!("/api/diagnoses/{did}")).await;
+    let band = &d["report"]["findings"][0]["band_hz"];
+    let (lo, hi) = (band[0].as_f64().unwrap(), band[1].as_f64().unwrap());
+    assert!(lo < 600.0 && 600.0 < hi, "{band}");
+    let (s, ct, body) = image(&lab, &format!("/api/diagnoses/{did}/plot/bode.svg")).await;
+    assert_eq!((s, ct.as_str()), (200, "image/svg+xml"));
+    let svg = String::from_utf8(body).unwrap();
+    assert!(svg.contains("unmodeled_resonance band"), "no shaded band");
+    let (_, _, png) = image(&lab, &format!("/api/diagnoses/{did}/plot/bode.png")).await;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/diagnosis-plots");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("bode-resonance.png"), png).unwrap();
+    // The OpenAPI document lists the diagnosis endpoints.
+    let (_, doc) = lab.get("/api/openapi.json").await;
+    for p in [
+        "/api/diagnoses",
+        "/api/diagnoses/{id}",
+        "/api/diagnoses/{id}/accept",
+        "/api/diagnoses/{id}/plot/{file}",
+    ] {
+        assert!(doc["paths"][p].is_object(), "{p} is missing");
+    }
+    assert!(doc["components"]["schemas"]["DiagnosisOut"].is_object());
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_diagnosis_requests_name_the_field_and_store_nothing() {
     let lab = Lab::start(false).await;

@@ -38,19 +38,35 @@ pub fn excitation(seconds: f64) -> Vec<f64> {
 /// The CSV (`t,u,y`) of `truth` plus 0.001 V of sensor noise under `seconds` of the
 /// multi-sine.
 pub fn csv(truth: &Model, seconds: f64) -> Vec<u8> {
-    let u = excitation(seconds);
+    csv_of(truth, &excitation(seconds))
+}
+
+/// The CSV (`t,u,y`) of `truth` plus 0.001 V of sensor noise under the command `u`.
+pub fn csv_of(truth: &Model, u: &[f64]) -> Vec<u8> {
     let noisy = truth
         .with_extra(&[ExtensionSpec::SensorNoise {
             rms: 0.001,
             seed: 1,
         }])
         .expect("noise is a valid extension");
-    let y = noisy.simulate(&u).expect("the multi-sine is finite");
+    let y = noisy.simulate(u).expect("a finite command");
     let mut text = String::from("t,u,y\n");
     for (k, (u, y)) in u.iter().zip(&y).enumerate() {
         text.push_str(&format!("{},{u},{y}\n", k as f64 / FS_HZ));
     }
     text.into_bytes()
+}
+
+/// `u` plus ±`amp` of white noise (xorshift, fixed seed): broadband content.
+pub fn with_noise(mut u: Vec<f64>, amp: f64) -> Vec<f64> {
+    let mut s = 0x9e37_79b9_7f4a_7c15u64;
+    for v in &mut u {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        *v += amp * (2.0 * ((s >> 11) as f64 / (1u64 << 53) as f64) - 1.0);
+    }
+    u
 }
 
 /// The example stage model `examples/ming2018-stage.json` and its text.
