@@ -3,7 +3,9 @@
 
 Creates a stage, stores 000's stage model and two controller configurations (MPC
 and FF+MPC+I), runs each on the built-in simulator, waits for them, downloads the
-comparison table (Markdown and CSV) and a recording, and makes a share link.
+comparison table (Markdown and CSV) and a recording, makes a share link, and runs
+the mismatch finder on the last run's recording against the model (a job; a
+recording under 2 s is refused by the finder, which the job reports).
 Exits non-zero, saying which step failed, if any step fails.
 
     python3 examples/client.py http://127.0.0.1:8080 [--token TOKEN]
@@ -108,6 +110,23 @@ def main():
     if page.status_code != 200:
         raise StepFailed(f"the share page answered {page.status_code}")
     print(f"share link: {a.base_url.rstrip('/')}{share['url']}")
+
+    job = api.json("POST", "/api/jobs", 202,
+                   json={"kind": "diagnose", "model_id": model["id"], "run_id": runs[-1]["id"]})
+    deadline = time.time() + 120
+    while job["status"] not in ("done", "failed"):
+        if time.time() > deadline:
+            raise StepFailed(f"diagnosis job {job['id']} did not end in time")
+        time.sleep(0.2)
+        job = api.json("GET", f"/api/jobs/{job['id']}")
+    if job["status"] == "failed":
+        if a.duration_s >= 2.0 or "at least 2 blocks" not in job["error"]:
+            raise StepFailed(f"diagnosis job {job['id']} failed: {job['error']}")
+        print(f"diagnosis refused as expected for a {a.duration_s} s run: {job['error']}")
+    else:
+        d = api.json("GET", f"/api/diagnoses/{job['result']['diagnosis_id']}")
+        effects = [f["effect"] for f in d["report"]["findings"]] or ["no mismatch"]
+        print(f"diagnosis {d['id']} of run {runs[-1]['id']}: {', '.join(effects)}")
     return 0
 
 
