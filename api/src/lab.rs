@@ -439,8 +439,10 @@ pub struct DiagnosisOut {
     pub input: String,
     /// The recording's output column.
     pub output: String,
-    /// The report.
-    pub report: crate::diagnosis::DiagnosisReport,
+    /// The report (`piezolab.diagnosis/1`, [`crate::diagnosis::DiagnosisReport`]), as
+    /// stored when it was made.
+    #[cfg_attr(feature = "openapi", schema(value_type = crate::diagnosis::DiagnosisReport))]
+    pub report: Value,
     /// The model with the findings' extensions appended (`piezolab.model/1`).
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub augmented_model: Value,

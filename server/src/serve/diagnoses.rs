@@ -262,9 +262,26 @@ async fn store(
     }))
 }
 
-fn report_of(r: &SqliteRow) -> ApiResult<DiagnosisReport> {
+/// A stored report, read as JSON rather than as [`DiagnosisReport`]: reports stored
+/// by an earlier or later version of the finder still read.
+fn report_of(r: &SqliteRow) -> ApiResult<Value> {
     let text: String = r.try_get("report_json")?;
     serde_json::from_str(&text).map_err(|e| ApiError::internal("reading a diagnosis", &e))
+}
+
+/// The findings of a stored report.
+fn findings(report: &Value) -> &[Value] {
+    report["findings"].as_array().map_or(&[], Vec::as_slice)
+}
+
+/// An `[a, b]` interval of a stored report.
+fn interval(v: &Value) -> Option<(f64, f64)> {
+    Some((v[0].as_f64()?, v[1].as_f64()?))
+}
+
+/// A number of a stored report (NaN, written as null, when absent).
+fn number(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
 }
 
 fn summary_row(r: &SqliteRow) -> ApiResult<DiagnosisSummary> {
@@ -274,11 +291,14 @@ fn summary_row(r: &SqliteRow) -> ApiResult<DiagnosisSummary> {
         model_id: r.try_get("model_id")?,
         recording_id: r.try_get("recording_id")?,
         run_id: r.try_get("run_id")?,
-        mismatch: report.mismatch,
-        effects: report.findings.iter().map(|f| f.effect.clone()).collect(),
-        rmse_before_um: report.rmse_before_um,
-        rmse_after_um: report.rmse_after_um,
-        unit: report.unit,
+        mismatch: report["mismatch"].as_bool().unwrap_or(false),
+        effects: findings(&report)
+            .iter()
+            .filter_map(|f| f["effect"].as_str().map(str::to_owned))
+            .collect(),
+        rmse_before_um: number(&report["rmse_before_um"]),
+        rmse_after_um: number(&report["rmse_after_um"]),
+        unit: report["unit"].as_str().unwrap_or("").to_owned(),
         created_at: r.try_get("created_at")?,
     })
 }
@@ -362,15 +382,13 @@ pub async fn accept_diagnosis(
     let input: AcceptIn = body::json(&bytes)?;
     let name = body::name("name", &input.name)?;
     let d = diagnosis_row(&row)?;
-    let added: Vec<&str> = d
-        .report
-        .findings
+    let added: Vec<&str> = findings(&d.report)
         .iter()
-        .filter(|f| f.extension.is_some())
-        .map(|f| f.effect.as_str())
+        .filter(|f| f["extension"].is_object())
+        .filter_map(|f| f["effect"].as_str())
         .collect();
     if added.is_empty() {
-        let why = if d.report.findings.is_empty() {
+        let why = if findings(&d.report).is_empty() {
             format!(
                 "diagnosis {id} found no mismatch: the model as given explains the recording, so there is nothing to add"
             )
@@ -428,8 +446,8 @@ pub async fn accept_diagnosis(
         "recording_id": d.recording_id,
         "run_id": d.run_id,
         "added": added,
-        "rmse_before_um": d.report.rmse_before_um,
-        "rmse_after_um": d.report.rmse_after_um,
+        "rmse_before_um": d.report["rmse_before_um"],
+        "rmse_after_um": d.report["rmse_after_um"],
     });
     let row = sqlx::query(&format!(
         "INSERT INTO models (stage_id, name, model_json, sample_rate_hz, provenance_json, created_at) \
@@ -524,14 +542,12 @@ pub async fn diagnosis_plot(
     let base = row_model(&row, "model_json", id)?;
     let augmented = row_model(&row, "augmented_model_json", id)?;
     if kind == PlotKind::Bode {
-        let bands: Vec<Band> = d
-            .report
-            .findings
+        let bands: Vec<Band> = findings(&d.report)
             .iter()
             .filter_map(|f| {
-                f.band_hz.map(|[a, b]| Band {
-                    label: format!("{} band", f.effect),
-                    band_hz: (a, b),
+                Some(Band {
+                    label: format!("{} band", f["effect"].as_str().unwrap_or("finding")),
+                    band_hz: interval(&f["band_hz"])?,
                 })
             })
             .collect();
@@ -569,13 +585,13 @@ pub async fn diagnosis_plot(
     let y = column(&rec, "output", &d.output)?;
     let (ts_s, t0_s) = (rec.ts_s(), rec.t0_s());
     let (w, h) = (q.width.unwrap_or(900), q.height.unwrap_or(420));
-    let windows: Vec<(f64, f64)> = d
-        .report
-        .findings
+    let windows: Vec<(f64, f64)> = findings(&d.report)
         .iter()
-        .flat_map(|f| f.time_windows_s.iter().map(|&[a, b]| (a, b)))
+        .filter_map(|f| f["time_windows_s"].as_array())
+        .flatten()
+        .filter_map(interval)
         .collect();
-    let unit = d.report.unit.clone();
+    let unit = d.report["unit"].as_str().unwrap_or("").to_owned();
     // Two simulations of the whole recording and the rendering: CPU work.
     tokio::task::spawn_blocking(move || {
         let simulate = |m: &Model| m.simulate(&u).map_err(|e| ApiError::invalid("input", &e));
