@@ -47,6 +47,11 @@ fn record(truth: &Model, u: &[f64], seed: u64) -> Vec<f64> {
         .collect()
 }
 
+/// The finder with its default options.
+fn run(model: &Model, u: &[f64], y: &[f64]) -> control::diagnose::Diagnosis {
+    diagnose(model, TS_S, u, y, DiagnoseOptions::default(), &mut |_| {}).unwrap()
+}
+
 fn rmse(a: &[f64], b: &[f64]) -> f64 {
     (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
 }
@@ -79,15 +84,7 @@ fn case_with(hidden: Vec<ExtensionSpec>, noise_v: f64) -> (Outcome, Vec<&'static
     let truth = model.with_extra(&hidden).unwrap();
     let u = with_noise(excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0), noise_v);
     let y = record(&truth, &u, 1);
-    let d = diagnose(
-        &model,
-        TS_S,
-        &u,
-        &y,
-        DiagnoseOptions::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let d = run(&model, &u, &y);
     // A second recording, another excitation, other noise.
     let u2 = with_noise(excitation(4.0, &[0.7, 1.9, 3.1], 1.3), noise_v);
     let y2 = record(&truth, &u2, 2);
@@ -318,15 +315,7 @@ fn mains_hum_on_the_sensor_is_unexplained_and_located_in_its_band() {
     for (k, v) in y.iter_mut().enumerate() {
         *v += 0.005 * (2.0 * std::f64::consts::PI * 50.0 * k as f64 * TS_S).sin();
     }
-    let d = diagnose(
-        &model,
-        TS_S,
-        &u,
-        &y,
-        DiagnoseOptions::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let d = run(&model, &u, &y);
     assert!(d.mismatch);
     let names: Vec<_> = d.findings.iter().map(|f| f.effect).collect();
     assert_eq!(names, ["unexplained"], "{:?}", d.findings);
@@ -343,15 +332,7 @@ fn the_residual_tests_pass_for_a_faithful_model_and_fail_for_a_delayed_stage() {
     let model = stage();
     let u = excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
     let y = record(&model, &u, 1);
-    let d = diagnose(
-        &model,
-        TS_S,
-        &u,
-        &y,
-        DiagnoseOptions::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let d = run(&model, &u, &y);
     let t = &d.residual_before;
     assert!(t.whiteness.passed, "{:?}", t.whiteness);
     assert!(t.excess_bands_hz.is_empty(), "{:?}", t.bands);
@@ -361,15 +342,7 @@ fn the_residual_tests_pass_for_a_faithful_model_and_fail_for_a_delayed_stage() {
         .with_extra(&[ExtensionSpec::InputDelay { samples: 2 }])
         .unwrap();
     let y = record(&truth, &u, 1);
-    let d = diagnose(
-        &model,
-        TS_S,
-        &u,
-        &y,
-        DiagnoseOptions::default(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let d = run(&model, &u, &y);
     let (before, after) = (&d.residual_before, &d.residual_after);
     assert!(!before.whiteness.passed && !before.input_correlation.passed);
     // Fast moves carry a delay's error, holds do not.
