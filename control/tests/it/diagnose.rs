@@ -284,24 +284,25 @@ fn asymmetric_hysteresis_is_named_and_fitted() {
 
 #[test]
 fn an_amplifier_that_clips_early_is_named_and_fitted() {
-    // The command's peaks reach 7.5-9 V in six of the eight seconds (fitting and
-    // judging blocks both); the amplifier gives at most 7.5 V.
+    // The command peaks once at 9 V (in the last second); the amplifier gives at most
+    // 8.6 V, so 0.7 % of the samples are clipped, by 0.4 V at most.
     let ((name, p, before, after), _) = case_with(
-        vec![ExtensionSpec::InputSaturation { min: 0.0, max: 7.5 }],
+        vec![ExtensionSpec::InputSaturation { min: 0.0, max: 8.6 }],
         0.0,
     );
     assert_eq!(name, Some("input_saturation"), "{p:?}");
-    assert!((param(&p, "max") - 7.5).abs() < 0.05, "{p:?}");
+    assert!((param(&p, "max") - 8.6).abs() < 0.05, "{p:?}");
     assert!(after < 0.5 * before, "{before} -> {after}");
 }
 
 #[test]
 fn a_slew_limited_amplifier_is_named_and_fitted() {
-    // The multi-sine moves at up to about 50 V/s; the amplifier follows 30 V/s.
+    // The multi-sine moves at up to 52.8 V/s; the amplifier follows 45 V/s, which
+    // only 3 % of the samples ask more of.
     let ((name, p, before, after), _) =
-        case_with(vec![ExtensionSpec::SlewRateLimit { v_per_s: 30.0 }], 0.0);
+        case_with(vec![ExtensionSpec::SlewRateLimit { v_per_s: 45.0 }], 0.0);
     assert_eq!(name, Some("slew_rate_limit"), "{p:?}");
-    assert!((param(&p, "v_per_s") - 30.0).abs() < 1.5, "{p:?}");
+    assert!((param(&p, "v_per_s") - 45.0).abs() < 1.5, "{p:?}");
     assert!(after < 0.5 * before, "{before} -> {after}");
 }
 
