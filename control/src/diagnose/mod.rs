@@ -392,7 +392,7 @@ pub fn diagnose(
         findings.push(Finding {
             effect: f.effect,
             explanation: explain(&f, rmse_now, after, &unit),
-            time_windows_s: residual::hot_windows(&explained, ts_s, chunk),
+            time_windows_s: residual::largest_windows(&explained, ts_s, chunk),
             band_hz,
             parameters: f.parameters.clone(),
             extension: Some(f.extension.clone()),

@@ -364,20 +364,35 @@ fn slope(e: &[f64], ts_s: f64) -> f64 {
 }
 
 /// Windows (s) where the RMS of `e` over chunks of `chunk` samples exceeds twice the
-/// chunks' median (adjacent chunks merged).
+/// chunks' median (adjacent chunks merged): where a residual stands out.
 pub(crate) fn hot_windows(e: &[f64], ts_s: f64, chunk: usize) -> Vec<(f64, f64)> {
-    let chunk = chunk.max(1);
-    let rms: Vec<f64> = e.chunks(chunk).map(rms).collect();
-    if rms.is_empty() {
-        return Vec::new();
-    }
+    let rms: Vec<f64> = e.chunks(chunk.max(1)).map(rms).collect();
     let mut sorted = rms.clone();
     sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    windows_over(&rms, chunk, e.len(), ts_s, 2.0 * median)
+}
+
+/// Windows (s) where the RMS of `e` over chunks of `chunk` samples is at least half
+/// its largest chunk's (adjacent chunks merged): where an effect acts most. Never
+/// empty for a non-zero `e`, even when the effect acts everywhere alike.
+pub(crate) fn largest_windows(e: &[f64], ts_s: f64, chunk: usize) -> Vec<(f64, f64)> {
+    let rms: Vec<f64> = e.chunks(chunk.max(1)).map(rms).collect();
+    let top = rms.iter().copied().fold(0.0, f64::max);
+    if top <= 0.0 {
+        return Vec::new();
+    }
+    // Just under half, so that chunks of exactly half the largest count.
+    windows_over(&rms, chunk, e.len(), ts_s, 0.5 * top * (1.0 - 1e-12))
+}
+
+/// The merged windows (s) of the chunks whose RMS exceeds `level`.
+fn windows_over(rms: &[f64], chunk: usize, n: usize, ts_s: f64, level: f64) -> Vec<(f64, f64)> {
+    let chunk = chunk.max(1);
     let mut out: Vec<(f64, f64)> = Vec::new();
     for (i, r) in rms.iter().enumerate() {
-        if *r > 2.0 * median {
-            let (a, b) = (i * chunk, ((i + 1) * chunk).min(e.len()));
+        if *r > level {
+            let (a, b) = (i * chunk, ((i + 1) * chunk).min(n));
             let (t0, t1) = (a as f64 * ts_s, b as f64 * ts_s);
             match out.last_mut() {
                 Some(last) if (last.1 - t0).abs() < 1e-12 => last.1 = t1,
@@ -478,6 +493,22 @@ mod tests {
         let reversals = phase.iter().filter(|p| **p == "reversal").count();
         // Three corners, ± 10 ms (50 samples) each.
         assert!((250..=400).contains(&reversals), "{reversals}");
+    }
+
+    #[test]
+    fn windows_find_a_burst_and_an_effect_that_acts_everywhere() {
+        // 4 s at 1 kHz: a burst in 2.0-2.5 s over a small white floor.
+        let mut e: Vec<f64> = white(4000, 5).iter().map(|x| 0.01 * x).collect();
+        for v in &mut e[2000..2500] {
+            *v += 1.0;
+        }
+        assert_eq!(hot_windows(&e, 1e-3, 250), vec![(2.0, 2.5)]);
+        assert_eq!(largest_windows(&e, 1e-3, 250), vec![(2.0, 2.5)]);
+        // The same level everywhere: nothing stands out, but it acts over the whole record.
+        let flat = vec![0.3; 4000];
+        assert!(hot_windows(&flat, 1e-3, 250).is_empty());
+        assert_eq!(largest_windows(&flat, 1e-3, 250), vec![(0.0, 4.0)]);
+        assert!(largest_windows(&[0.0; 100], 1e-3, 25).is_empty());
     }
 
     #[test]

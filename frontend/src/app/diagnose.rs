@@ -306,7 +306,7 @@ pub fn DiagnosePage(open: Option<i64>) -> impl IntoView {
     view! {
         <section class="panel">
             <h2>"Diagnose a model against a recording"</h2>
-            <p class="hint">"Where do simulation and measurement differ, and which physics does the model lack? Effects are fitted on alternate 1 s blocks and judged on the others."</p>
+            <p class="hint">"Where do simulation and measurement differ, and which physics does the model lack? Effects are fitted on alternate 50 ms blocks and judged on the others."</p>
             <label class="field wide"><span>"model"</span>
                 <select name="model" on:change=move |ev| model_id.set(event_target_value(&ev).parse().ok())>
                     {move || models.get().into_iter().map(|m| {
