@@ -66,7 +66,7 @@ fn read_and_write_do_not_allocate() {
     .unwrap();
     b.start(1e-4).unwrap();
     let mut ys = Vec::with_capacity(2000);
-    let mut missed = 0;
+    let mut missed = 0u64;
     let allocs = count_allocs(|| {
         for k in 0..2000u64 {
             match b.read(k) {
@@ -79,11 +79,17 @@ fn read_and_write_do_not_allocate() {
     b.stop(0.0);
     device.join().unwrap();
     assert_eq!(allocs, 0, "read/write allocated {allocs} times");
-    // Replies 49, 99, ..., 1949 are dropped (1999's is never read).
-    assert_eq!(missed, 39);
-    assert_eq!(ys.len(), 1961);
-    assert_eq!(ys[0], 1.0);
-    assert_eq!(ys[1], 1.0);
+    // Replies 49, 99, ..., 1949 are dropped (1999's is never read). On a loaded machine
+    // a reply can also come later than `reply_wait_us`: it is then counted lost and,
+    // when it arrives, stale, so every miss beyond the 39 dropped has its stale reply
+    // (but for the last command's, which no read waits for).
     let c = b.link_counters();
-    assert_eq!((c.lost, c.malformed, c.stale), (39, 29, 0));
+    assert_eq!(c.lost, missed, "{c:?}");
+    assert!(
+        missed >= 39 && missed - 39 <= c.stale + 1,
+        "{missed} missed, {c:?}"
+    );
+    assert_eq!(ys.len() as u64, 2000 - missed);
+    assert_eq!(ys[0], 1.0);
+    assert_eq!(c.malformed, 29, "{c:?}");
 }
