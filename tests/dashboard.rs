@@ -154,6 +154,26 @@ async fn wait_text(c: &Client, css: &str, pred: impl Fn(&str) -> bool, what: &st
     }
 }
 
+/// Clicks the button `#id` once it is enabled: the control page disables Start while
+/// the gains it is given are being checked (a refusal of a half-typed value), and a
+/// click on a disabled button does nothing.
+async fn click_when_enabled(c: &Client, id: &str) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let e = c
+            .wait()
+            .for_element(Locator::Id(id))
+            .await
+            .unwrap_or_else(|e| panic!("button #{id}: {e}"));
+        if e.is_enabled().await.unwrap_or(false) {
+            e.click().await.unwrap();
+            return;
+        }
+        assert!(Instant::now() < deadline, "button #{id} stays disabled");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 async fn set(c: &Client, name: &str, value: &str) {
     let e = c
         .wait()
@@ -204,13 +224,7 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
     ] {
         set(&c, name, value).await;
     }
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    c.find(Locator::Id("start"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click_when_enabled(&c, "start").await;
     wait_text(&c, "#message", |t| t.contains("started"), "the run starts").await;
     wait_text(&c, "#status", |t| t.contains("ticks"), "live status").await;
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -259,13 +273,7 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
 
     // A second, short run to compare with.
     set(&c, "duration", "1").await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    c.find(Locator::Id("start"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click_when_enabled(&c, "start").await;
     wait_text(
         &c,
         "#message",
@@ -449,12 +457,7 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
     };
     pick("model", mid).await;
     pick("recording", rid).await;
-    c.find(Locator::Id("diagnose"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click_when_enabled(&c, "diagnose").await;
     let deadline = Instant::now() + Duration::from_secs(120);
     let first = loop {
         let t = text_of(&c, "#findings li:first-child b.effect").await;
@@ -478,12 +481,7 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
     .await;
     shot(&c, "diagnose").await;
     set(&c, "accept_name", "000 stage with creep").await;
-    c.find(Locator::Id("accept"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click_when_enabled(&c, "accept").await;
     wait_text(
         &c,
         "#accept-message",

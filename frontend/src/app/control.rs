@@ -278,16 +278,23 @@ pub fn ControlPage() -> impl IntoView {
 
     let current_doc = move || document(&preset(preset_ix.get()), &gains.get(), &switches.get());
 
-    // Validation as the user types.
+    // Validation as the user types. Answers can come back out of order; only the
+    // latest edit's answer counts, so a stale refusal cannot keep Start disabled.
+    let validation = RwSignal::new(0u64);
     Effect::new(move |_| {
         let doc = current_doc();
+        let n = validation.get_untracked() + 1;
+        validation.set(n);
         leptos::task::spawn_local(async move {
-            match net::post(
+            let answer = net::post(
                 "/api/configs/validate",
                 &json!({"name": "panel", "config": doc}),
             )
-            .await
-            {
+            .await;
+            if validation.get_untracked() != n {
+                return;
+            }
+            match answer {
                 Ok(a) if a.ok() => refusal.set(None),
                 Ok(a) => refusal.set(Some((
                     a.field().map(|f| short_field(&f)).unwrap_or_default(),
