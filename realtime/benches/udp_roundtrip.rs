@@ -49,6 +49,8 @@ fn bench(c: &mut Criterion) {
         UdpOptions {
             reply_wait_us: 100_000,
             start_timeout_ms: 2000,
+            watchdog_periods: realtime::udp::DEFAULT_WATCHDOG_PERIODS,
+            safe_output_v: 0.0,
         },
     )
     .expect("a socket");

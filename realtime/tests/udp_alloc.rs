@@ -61,6 +61,8 @@ fn read_and_write_do_not_allocate() {
         UdpOptions {
             reply_wait_us: 20_000,
             start_timeout_ms: 2000,
+            watchdog_periods: realtime::udp::DEFAULT_WATCHDOG_PERIODS,
+            safe_output_v: 0.0,
         },
     )
     .unwrap();

@@ -117,7 +117,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let mut cfg = EngineConfig::new(ts_s, limits);
     cfg.watchdog_ticks = a.watchdog_ticks;
 
-    let spec = backend_spec(a, &model, ts_s)
+    let spec = backend_spec(a, &model, ts_s, safe)
         .with_context(|| format!("option `--backend {}`", a.backend))?;
     let backend = AnyBackend::open(spec).context("opening the backend")?;
     let backend_name = backend.describe();
@@ -234,8 +234,14 @@ pub fn run(a: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// The backend `--backend` names, with what it needs from the other options.
-fn backend_spec(a: &RunArgs, model: &control::model::Model, ts_s: f64) -> Result<BackendSpec> {
+/// The backend `--backend` names, with what it needs from the other options (and the
+/// safe output `safe_v`, which a UDP device is told at START).
+fn backend_spec(
+    a: &RunArgs,
+    model: &control::model::Model,
+    ts_s: f64,
+    safe_v: f64,
+) -> Result<BackendSpec> {
     let b = a.backend.trim();
     if a.extra_physics.is_some() && b != "sim" {
         bail!("option `--extra-physics` applies to `--backend sim` only");
@@ -263,6 +269,8 @@ fn backend_spec(a: &RunArgs, model: &control::model::Model, ts_s: f64) -> Result
             options: UdpOptions {
                 reply_wait_us,
                 start_timeout_ms: 2000,
+                watchdog_periods: realtime::udp::DEFAULT_WATCHDOG_PERIODS,
+                safe_output_v: safe_v,
             },
         });
     }

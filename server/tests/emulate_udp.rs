@@ -116,6 +116,9 @@ fn backend(addr: SocketAddr, reply_wait_us: u64) -> UdpBackend {
         UdpOptions {
             reply_wait_us,
             start_timeout_ms: 5000,
+            // Ten seconds at 5 kHz: a loaded machine never trips it by a stall.
+            watchdog_periods: 50_000,
+            safe_output_v: 0.0,
         },
     )
     .unwrap()

@@ -1,12 +1,14 @@
 //! A stage behind UDP: [`UdpBackend`] speaks the lockstep protocol of
 //! `docs/daq-udp.md` ([`protocol`]) to a DAQ box or to `piezolab emulate`.
 //!
-//! `start` opens a run (`START`, then `READY` with y(0)) and may block up to its
-//! timeout; `read` and `write` are one datagram each, on a non-blocking socket with
-//! buffers allocated in `connect`, so a tick never allocates. `read(k)` drains the
-//! socket up to the reply to command k − 1, discarding (and counting) stale and
-//! malformed datagrams, and polls for at most `reply_wait_us` before it gives up with
-//! [`Fault::NoReply`].
+//! `start` opens a run (`START` with the device's watchdog and the safe output, then
+//! `READY` with y(0)) and may block up to its timeout; `read` and `write` are one
+//! datagram each, on a non-blocking socket with buffers allocated in `connect`, so a
+//! tick never allocates. `read(k)` drains the socket up to the reply to command k − 1,
+//! discarding (and counting) stale and malformed datagrams, and polls for at most
+//! `reply_wait_us` before it gives up with [`Fault::NoReply`]. A backend dropped in a
+//! run (a panic, an early return) sends `STOP` with the safe output; a killed process
+//! sends nothing, and the device's watchdog takes the output to the safe value.
 
 pub mod protocol;
 
@@ -23,13 +25,64 @@ const EINVAL: i32 = 22;
 /// How often `start` re-sends `START` while it waits for `READY`.
 const START_RESEND: Duration = Duration::from_millis(50);
 
+/// The device watchdog a run asks for unless told otherwise, in sample periods.
+pub const DEFAULT_WATCHDOG_PERIODS: u32 = 20;
+
+/// The allowed device watchdogs, in sample periods.
+pub const WATCHDOG_PERIODS: std::ops::RangeInclusive<u32> = 2..=100_000;
+
 /// Settings of a [`UdpBackend`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UdpOptions {
     /// How long `read` waits for the reply of a tick, µs (`1..=1_000_000`).
     pub reply_wait_us: u64,
     /// How long `start` waits for `READY`, ms (`1..=60_000`).
     pub start_timeout_ms: u64,
+    /// The device's watchdog, in sample periods ([`WATCHDOG_PERIODS`], normally
+    /// [`DEFAULT_WATCHDOG_PERIODS`]): `START` asks the device to go to the safe output
+    /// when no command has arrived for this many periods.
+    pub watchdog_periods: u32,
+    /// The safe output, V (finite): sent in `START` (the output before the first
+    /// command and after a watchdog trip) and in the `STOP` of a dropped backend. The
+    /// run's `SafetyLimits::safe_output_v`.
+    pub safe_output_v: f64,
+}
+
+impl UdpOptions {
+    /// Every setting in its range, or the first that is not, named.
+    fn check(&self) -> Result<(), BackendError> {
+        let refuse = |field, value: String, allowed: &str| {
+            Err(BackendError::Config {
+                field,
+                message: format!("{value} is not allowed (allowed: {allowed})"),
+            })
+        };
+        if !(1..=1_000_000).contains(&self.reply_wait_us) {
+            return refuse(
+                "reply_wait_us",
+                self.reply_wait_us.to_string(),
+                "1..=1000000",
+            );
+        }
+        if !(1..=60_000).contains(&self.start_timeout_ms) {
+            return refuse(
+                "start_timeout_ms",
+                self.start_timeout_ms.to_string(),
+                "1..=60000",
+            );
+        }
+        if !WATCHDOG_PERIODS.contains(&self.watchdog_periods) {
+            return refuse(
+                "watchdog_periods",
+                self.watchdog_periods.to_string(),
+                "2..=100000",
+            );
+        }
+        if !self.safe_output_v.is_finite() {
+            return refuse("safe_output_v", self.safe_output_v.to_string(), "finite");
+        }
+        Ok(())
+    }
 }
 
 /// The host side of the UDP lockstep protocol.
@@ -46,6 +99,10 @@ pub struct UdpBackend {
     sent: u64,
     /// The flags of the last accepted reading.
     last_flags: u16,
+    /// The last safe output known: the options', then the last `stop`'s.
+    safe_v: f64,
+    /// A run is open: `START` was sent and `stop` has not run since.
+    open: bool,
     counters: LinkCounters,
     rx: [u8; 2 * MAX_LEN],
     tx: [u8; MAX_LEN],
@@ -62,24 +119,7 @@ fn fault(e: &std::io::Error) -> Fault {
 impl UdpBackend {
     /// A socket connected to the device at `addr`; nothing is sent until `start`.
     pub fn connect(addr: SocketAddr, options: UdpOptions) -> Result<Self, BackendError> {
-        if !(1..=1_000_000).contains(&options.reply_wait_us) {
-            return Err(BackendError::Config {
-                field: "reply_wait_us",
-                message: format!(
-                    "{} is not allowed (allowed: 1..=1000000)",
-                    options.reply_wait_us
-                ),
-            });
-        }
-        if !(1..=60_000).contains(&options.start_timeout_ms) {
-            return Err(BackendError::Config {
-                field: "start_timeout_ms",
-                message: format!(
-                    "{} is not allowed (allowed: 1..=60000)",
-                    options.start_timeout_ms
-                ),
-            });
-        }
+        options.check()?;
         let local: SocketAddr = match addr {
             SocketAddr::V4(_) => (Ipv4Addr::UNSPECIFIED, 0).into(),
             SocketAddr::V6(_) => (Ipv6Addr::UNSPECIFIED, 0).into(),
@@ -106,6 +146,8 @@ impl UdpBackend {
             y0: None,
             sent: 0,
             last_flags: 0,
+            safe_v: options.safe_output_v,
+            open: false,
             counters: LinkCounters::default(),
             rx: [0; 2 * MAX_LEN],
             tx: [0; MAX_LEN],
@@ -125,6 +167,14 @@ impl UdpBackend {
     /// The flags of the last reading (`protocol::FLAG_CLAMPED`: the device clamped the command).
     pub fn last_flags(&self) -> u16 {
         self.last_flags
+    }
+
+    /// The device watchdog `START` asks for at sample time `ts_s`, ns: the options'
+    /// periods times `ts_s`, at least 1 ns.
+    pub fn watchdog_ns(&self, ts_s: f64) -> u64 {
+        let ns = (f64::from(self.options.watchdog_periods) * ts_s * 1e9).round();
+        // `as` saturates: an absurd sample time gives the longest watchdog.
+        (ns as u64).max(1)
     }
 
     fn send(&mut self, msg: &Message) -> Result<(), std::io::Error> {
@@ -152,6 +202,27 @@ impl UdpBackend {
     fn drain(&mut self) {
         while let Ok(Some(_)) = self.try_recv() {}
     }
+
+    /// Sends `STOP` at the last safe output known; best effort, as the device's
+    /// watchdog covers a lost `STOP`.
+    fn send_stop(&mut self) {
+        let msg = Message::Stop {
+            session: self.session,
+            seq: self.sent,
+            u_safe_v: self.safe_v,
+        };
+        let _ = self.send(&msg);
+    }
+}
+
+impl Drop for UdpBackend {
+    /// A run still open (`stop` never ran: a panic, an early return) is stopped at the
+    /// last safe output known; after `stop`, nothing more is sent.
+    fn drop(&mut self) {
+        if self.open {
+            self.send_stop();
+        }
+    }
 }
 
 impl Backend for UdpBackend {
@@ -174,7 +245,11 @@ impl Backend for UdpBackend {
         let start = Message::Start {
             session: self.session,
             ts_s,
+            watchdog_ns: self.watchdog_ns(ts_s),
+            u_safe_v: self.safe_v,
         };
+        // From the first START on, the device may hold a run of ours.
+        self.open = true;
         let timeout = Duration::from_millis(self.options.start_timeout_ms);
         let t0 = Instant::now();
         let mut last_sent: Option<Instant> = None;
@@ -261,13 +336,11 @@ impl Backend for UdpBackend {
     }
 
     fn stop(&mut self, u_safe_v: f64) {
-        let msg = Message::Stop {
-            session: self.session,
-            seq: self.sent,
-            u_safe_v,
-        };
-        // Best effort: the device's watchdog covers a lost STOP.
-        let _ = self.send(&msg);
+        if u_safe_v.is_finite() {
+            self.safe_v = u_safe_v;
+        }
+        self.send_stop();
+        self.open = false;
         self.y0 = None;
     }
 
@@ -377,6 +450,8 @@ mod tests {
         UdpOptions {
             reply_wait_us: 300_000,
             start_timeout_ms: 2000,
+            watchdog_periods: DEFAULT_WATCHDOG_PERIODS,
+            safe_output_v: 0.0,
         }
     }
 
@@ -426,6 +501,7 @@ mod tests {
             UdpOptions {
                 reply_wait_us: 100,
                 start_timeout_ms: 120,
+                ..options()
             },
         )
         .unwrap();
@@ -445,19 +521,162 @@ mod tests {
             b.start(0.0).unwrap_err().to_string().split(':').next(),
             Some("field `ts_s`")
         );
-        let bad = UdpBackend::connect(
-            silent.local_addr().unwrap(),
-            UdpOptions {
-                reply_wait_us: 0,
-                start_timeout_ms: 10,
-            },
-        )
-        .unwrap_err()
-        .to_string();
-        assert_eq!(
-            bad,
-            "field `reply_wait_us`: 0 is not allowed (allowed: 1..=1000000)"
-        );
+        let refused = |o: UdpOptions| {
+            UdpBackend::connect(silent.local_addr().unwrap(), o)
+                .unwrap_err()
+                .to_string()
+        };
+        for (o, expect) in [
+            (
+                UdpOptions {
+                    reply_wait_us: 0,
+                    ..options()
+                },
+                "field `reply_wait_us`: 0 is not allowed (allowed: 1..=1000000)",
+            ),
+            (
+                UdpOptions {
+                    start_timeout_ms: 60_001,
+                    ..options()
+                },
+                "field `start_timeout_ms`: 60001 is not allowed (allowed: 1..=60000)",
+            ),
+            (
+                UdpOptions {
+                    watchdog_periods: 1,
+                    ..options()
+                },
+                "field `watchdog_periods`: 1 is not allowed (allowed: 2..=100000)",
+            ),
+            (
+                UdpOptions {
+                    watchdog_periods: 100_001,
+                    ..options()
+                },
+                "field `watchdog_periods`: 100001 is not allowed (allowed: 2..=100000)",
+            ),
+            (
+                UdpOptions {
+                    safe_output_v: f64::NAN,
+                    ..options()
+                },
+                "field `safe_output_v`: NaN is not allowed (allowed: finite)",
+            ),
+        ] {
+            assert_eq!(refused(o), expect);
+        }
         assert_eq!(b.write(0, f64::NAN), Err(Fault::Io(EINVAL)));
+    }
+
+    /// Every datagram a bound socket receives within `wait`, decoded.
+    fn received(sock: &UdpSocket, wait: Duration) -> Vec<Message> {
+        sock.set_read_timeout(Some(wait)).unwrap();
+        let mut buf = [0u8; 64];
+        let mut out = Vec::new();
+        while let Ok(n) = sock.recv(&mut buf) {
+            out.push(decode(&buf[..n]).unwrap());
+        }
+        out
+    }
+
+    /// A loopback socket playing the device, and its address.
+    fn ready_device() -> (UdpSocket, SocketAddr) {
+        let dev = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = dev.local_addr().unwrap();
+        (dev, addr)
+    }
+
+    fn answer_start(dev: &UdpSocket) -> Message {
+        let mut buf = [0u8; 64];
+        let (n, from) = dev.recv_from(&mut buf).unwrap();
+        let start = decode(&buf[..n]).unwrap();
+        let Message::Start { session, .. } = start else {
+            panic!("{start:?}");
+        };
+        let mut out = [0u8; MAX_LEN];
+        let ready = Message::Ready {
+            session,
+            flags: 0,
+            y: 0.0,
+            device_time_ns: 0,
+        };
+        let n = encode(&ready, &mut out);
+        dev.send_to(&out[..n], from).unwrap();
+        start
+    }
+
+    #[test]
+    fn start_carries_the_watchdog_and_the_safe_output() {
+        let (dev, addr) = ready_device();
+        let o = UdpOptions {
+            watchdog_periods: 25,
+            safe_output_v: 1.25,
+            ..options()
+        };
+        let mut b = UdpBackend::connect(addr, o).unwrap();
+        let h = thread::spawn(move || (answer_start(&dev), dev));
+        b.start(2e-4).unwrap();
+        let (start, dev) = h.join().unwrap();
+        // 25 periods of 200 µs: 5 ms.
+        assert_eq!(
+            start,
+            Message::Start {
+                session: b.session(),
+                ts_s: 2e-4,
+                watchdog_ns: 5_000_000,
+                u_safe_v: 1.25,
+            }
+        );
+        assert_eq!(b.watchdog_ns(1e-15), 1, "never a zero watchdog");
+        b.stop(0.5);
+        drop(b);
+        // `stop` sent one STOP at its value; the drop after it sends nothing.
+        let after = received(&dev, Duration::from_millis(200));
+        assert_eq!(
+            after,
+            [Message::Stop {
+                session: start_session(&start),
+                seq: 0,
+                u_safe_v: 0.5,
+            }]
+        );
+    }
+
+    fn start_session(m: &Message) -> u16 {
+        match *m {
+            Message::Start { session, .. } => session,
+            _ => panic!("{m:?}"),
+        }
+    }
+
+    #[test]
+    fn a_backend_dropped_in_a_run_sends_stop_at_the_safe_output() {
+        let (dev, addr) = ready_device();
+        let o = UdpOptions {
+            safe_output_v: 2.5,
+            ..options()
+        };
+        let mut b = UdpBackend::connect(addr, o).unwrap();
+        let h = thread::spawn(move || (answer_start(&dev), dev));
+        b.start(1e-3).unwrap();
+        let (start, dev) = h.join().unwrap();
+        for k in 0..3 {
+            b.write(k, 7.0).unwrap();
+        }
+        drop(b);
+        let got = received(&dev, Duration::from_millis(200));
+        assert_eq!(got.len(), 4, "{got:?}");
+        assert_eq!(
+            got[3],
+            Message::Stop {
+                session: start_session(&start),
+                seq: 3,
+                u_safe_v: 2.5,
+            }
+        );
+        // A backend that never started a run sends nothing when dropped.
+        let (dev, addr) = ready_device();
+        drop(UdpBackend::connect(addr, options()).unwrap());
+        assert!(received(&dev, Duration::from_millis(100)).is_empty());
     }
 }

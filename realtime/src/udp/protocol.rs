@@ -1,11 +1,12 @@
-//! The piezolab UDP lockstep protocol, version 1 (`docs/daq-udp.md`): the byte layout
+//! The piezolab UDP lockstep protocol, version 2 (`docs/daq-udp.md`): the byte layout
 //! of every datagram, encoded into and decoded from fixed buffers without allocating.
 //!
 //! Every datagram is little-endian and starts with the same 8-byte header: magic
 //! `"PZ"`, the version, the message type, 16 bits of flags and the 16-bit session of
 //! the run; then the sequence number (u64) and one value (f64); the device's messages
-//! add the device's time (u64, ns). A datagram of any other size, magic, version or
-//! type, or with a non-finite value, is refused with a [`DecodeError`].
+//! add the device's time (u64, ns), and `START` adds the device's watchdog (u64, ns)
+//! and the safe output (f64, V). A datagram of any other size, magic, version or type,
+//! or with a non-finite value or a zero watchdog, is refused with a [`DecodeError`].
 
 use thiserror::Error;
 
@@ -13,16 +14,19 @@ use thiserror::Error;
 pub const MAGIC: [u8; 2] = *b"PZ";
 
 /// The protocol version this codec speaks.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 
-/// Size of a host → device datagram (`START`, `COMMAND`, `STOP`), bytes.
+/// Size of the host → device datagrams `COMMAND` and `STOP`, bytes.
 pub const HOST_LEN: usize = 24;
 
 /// Size of a device → host datagram (`READY`, `REPLY`), bytes.
 pub const DEVICE_LEN: usize = 32;
 
+/// Size of `START` (host → device), bytes.
+pub const START_LEN: usize = 40;
+
 /// The largest datagram of the protocol, bytes.
-pub const MAX_LEN: usize = DEVICE_LEN;
+pub const MAX_LEN: usize = START_LEN;
 
 /// Reply flag: the device clamped the command to its output range.
 pub const FLAG_CLAMPED: u16 = 1;
@@ -44,18 +48,25 @@ pub mod kind {
 /// One datagram of the protocol.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Message {
-    /// Host → device: reset the stage and report y(0); opens the run `session`.
+    /// Host → device: reset the stage, put the output at `u_safe_v` and report y(0);
+    /// opens the run `session`.
     Start {
         /// The run's identifier, echoed by every device message of the run.
         session: u16,
         /// The loop's sample time, s (finite, > 0).
         ts_s: f64,
+        /// The device's watchdog, ns (> 0): once a `COMMAND` of the run has arrived,
+        /// this long without another one sends the output to `u_safe_v`.
+        watchdog_ns: u64,
+        /// The safe output, V (finite): where the output rests before the first
+        /// command and where the watchdog puts it.
+        u_safe_v: f64,
     },
     /// Device → host: the reading y(0) before any command.
     Ready {
         /// The session of the `START` it answers.
         session: u16,
-        /// Device flags (none defined for `READY` in version 1).
+        /// Device flags (none defined for `READY` in version 2).
         flags: u16,
         /// y(0), in the model's output unit.
         y: f64,
@@ -99,13 +110,13 @@ pub enum Message {
 #[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
 pub enum DecodeError {
     /// Shorter than the header.
-    #[error("datagram of {0} bytes is too short (allowed: 24 or 32 bytes)")]
+    #[error("datagram of {0} bytes is too short (allowed: 24, 32 or 40 bytes)")]
     TooShort(usize),
     /// The first two bytes are not `"PZ"`.
     #[error("magic {0:#04x} {1:#04x} is not allowed (allowed: 0x50 0x5a, \"PZ\")")]
     Magic(u8, u8),
     /// A version this codec does not speak.
-    #[error("version {0} is not allowed (allowed: 1)")]
+    #[error("version {0} is not allowed (allowed: 2)")]
     Version(u8),
     /// A type code outside 1..=5.
     #[error("message type {0} is not allowed (allowed: 1..=5)")]
@@ -126,6 +137,9 @@ pub enum DecodeError {
     /// `START` with a sequence number other than 0.
     #[error("field `seq` of START: {0} is not allowed (allowed: 0)")]
     StartSeq(u64),
+    /// `START` with a zero watchdog (a device could never keep its output).
+    #[error("field `watchdog_ns` of START: 0 is not allowed (allowed: 1..=18446744073709551615)")]
+    Watchdog,
 }
 
 fn header(buf: &mut [u8; MAX_LEN], kind: u8, flags: u16, session: u16) {
@@ -141,15 +155,22 @@ fn body(buf: &mut [u8; MAX_LEN], seq: u64, value: f64) {
     buf[16..24].copy_from_slice(&value.to_le_bytes());
 }
 
-/// Writes `msg` into `buf` and returns its length (24 or 32 bytes).
+/// Writes `msg` into `buf` and returns its length (24, 32 or 40 bytes).
 ///
 /// Values are written as given; a receiver refuses non-finite ones.
 pub fn encode(msg: &Message, buf: &mut [u8; MAX_LEN]) -> usize {
     match *msg {
-        Message::Start { session, ts_s } => {
+        Message::Start {
+            session,
+            ts_s,
+            watchdog_ns,
+            u_safe_v,
+        } => {
             header(buf, kind::START, 0, session);
             body(buf, 0, ts_s);
-            HOST_LEN
+            buf[24..32].copy_from_slice(&watchdog_ns.to_le_bytes());
+            buf[32..40].copy_from_slice(&u_safe_v.to_le_bytes());
+            START_LEN
         }
         Message::Ready {
             session,
@@ -209,6 +230,26 @@ fn finite(field: &'static str, v: f64) -> Result<f64, DecodeError> {
     }
 }
 
+/// The body of a `START` (its size already checked).
+fn start(bytes: &[u8], session: u16, seq: u64, ts_s: f64) -> Result<Message, DecodeError> {
+    if seq != 0 {
+        return Err(DecodeError::StartSeq(seq));
+    }
+    if !(ts_s.is_finite() && ts_s > 0.0) {
+        return Err(DecodeError::Value("ts_s", " and > 0"));
+    }
+    let watchdog_ns = u64_at(bytes, 24);
+    if watchdog_ns == 0 {
+        return Err(DecodeError::Watchdog);
+    }
+    Ok(Message::Start {
+        session,
+        ts_s,
+        watchdog_ns,
+        u_safe_v: finite("u_safe_v", f64::from_bits(u64_at(bytes, 32)))?,
+    })
+}
+
 /// Reads one datagram; every malformed case is an error, none panics.
 pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
     if bytes.len() < 8 {
@@ -222,7 +263,8 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
     }
     let kind = bytes[3];
     let expected = match kind {
-        kind::START | kind::COMMAND | kind::STOP => HOST_LEN,
+        kind::START => START_LEN,
+        kind::COMMAND | kind::STOP => HOST_LEN,
         kind::READY | kind::REPLY => DEVICE_LEN,
         other => return Err(DecodeError::Type(other)),
     };
@@ -238,18 +280,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
     let seq = u64_at(bytes, 8);
     let value = f64::from_bits(u64_at(bytes, 16));
     Ok(match kind {
-        kind::START => {
-            if seq != 0 {
-                return Err(DecodeError::StartSeq(seq));
-            }
-            if !(value.is_finite() && value > 0.0) {
-                return Err(DecodeError::Value("ts_s", " and > 0"));
-            }
-            Message::Start {
-                session,
-                ts_s: value,
-            }
-        }
+        kind::START => start(bytes, session, seq, value)?,
         kind::READY => Message::Ready {
             session,
             flags,
@@ -280,7 +311,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
 mod tests {
     use super::*;
 
-    /// Parses "50 5A 01 …" as in docs/daq-udp.md.
+    /// Parses "50 5A 02 …" as in docs/daq-udp.md.
     fn hex(s: &str) -> Vec<u8> {
         s.split_whitespace()
             .map(|b| u8::from_str_radix(b, 16).unwrap())
@@ -288,14 +319,13 @@ mod tests {
     }
 
     /// The worked examples of docs/daq-udp.md, byte for byte.
-    const DOC_START: &str =
-        "50 5A 01 01 00 00 07 00 00 00 00 00 00 00 00 00 2D 43 1C EB E2 36 0A 3F";
-    const DOC_READY: &str = "50 5A 01 02 00 00 07 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 D0 3F DC 05 00 00 00 00 00 00";
+    const DOC_START: &str = "50 5A 02 01 00 00 07 00 00 00 00 00 00 00 00 00 2D 43 1C EB E2 36 0A 3F 40 42 0F 00 00 00 00 00 00 00 00 00 00 00 F8 3F";
+    const DOC_READY: &str = "50 5A 02 02 00 00 07 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 D0 3F DC 05 00 00 00 00 00 00";
     const DOC_COMMAND: &str =
-        "50 5A 01 03 00 00 07 00 2A 00 00 00 00 00 00 00 00 00 00 00 00 00 04 40";
-    const DOC_REPLY: &str = "50 5A 01 04 01 00 07 00 2A 00 00 00 00 00 00 00 00 00 00 00 00 80 29 40 20 0B 20 00 00 00 00 00";
+        "50 5A 02 03 00 00 07 00 2A 00 00 00 00 00 00 00 00 00 00 00 00 00 04 40";
+    const DOC_REPLY: &str = "50 5A 02 04 01 00 07 00 2A 00 00 00 00 00 00 00 00 00 00 00 00 80 29 40 20 0B 20 00 00 00 00 00";
     const DOC_STOP: &str =
-        "50 5A 01 05 00 00 07 00 B8 0B 00 00 00 00 00 00 00 00 00 00 00 00 00 00";
+        "50 5A 02 05 00 00 07 00 B8 0B 00 00 00 00 00 00 00 00 00 00 00 00 F8 3F";
 
     fn doc_examples() -> [(&'static str, Message); 5] {
         [
@@ -304,6 +334,8 @@ mod tests {
                 Message::Start {
                     session: 7,
                     ts_s: 5e-5,
+                    watchdog_ns: 1_000_000,
+                    u_safe_v: 1.5,
                 },
             ),
             (
@@ -338,7 +370,7 @@ mod tests {
                 Message::Stop {
                     session: 7,
                     seq: 3000,
-                    u_safe_v: 0.0,
+                    u_safe_v: 1.5,
                 },
             ),
         ]
@@ -396,9 +428,12 @@ mod tests {
                         u_safe_v: v,
                     },
                 ];
-                if v > 0.0 {
-                    msgs.push(Message::Start { session, ts_s: v });
-                }
+                msgs.push(Message::Start {
+                    session,
+                    ts_s: if v > 0.0 { v } else { 1e-4 },
+                    watchdog_ns: seq.max(1),
+                    u_safe_v: v,
+                });
                 for m in msgs {
                     let n = encode(&m, &mut buf);
                     let back = decode(&buf[..n]).unwrap();
@@ -408,7 +443,9 @@ mod tests {
                         Message::Ready { y, .. } | Message::Reply { y, .. } => y.to_bits(),
                         Message::Command { u_v, .. } => u_v.to_bits(),
                         Message::Stop { u_safe_v, .. } => u_safe_v.to_bits(),
-                        Message::Start { ts_s, .. } => ts_s.to_bits(),
+                        Message::Start { ts_s, u_safe_v, .. } => {
+                            ts_s.to_bits() ^ u_safe_v.to_bits().rotate_left(1)
+                        }
                     };
                     assert_eq!(bits(&back), bits(&m));
                 }
@@ -425,18 +462,23 @@ mod tests {
             v[i] = b;
             v
         };
-        let with_value = |base: &[u8], v: f64| {
+        let with_value_at = |base: &[u8], at: usize, v: u64| {
             let mut out = base.to_vec();
-            out[16..24].copy_from_slice(&v.to_le_bytes());
+            out[at..at + 8].copy_from_slice(&v.to_le_bytes());
             out
         };
+        let with_value = |base: &[u8], v: f64| with_value_at(base, 16, v.to_bits());
+        let start = hex(DOC_START);
         let cases: Vec<(Vec<u8>, DecodeError)> = vec![
             (vec![], DecodeError::TooShort(0)),
             (command[..7].to_vec(), DecodeError::TooShort(7)),
             (with(&command, 0, b'X'), DecodeError::Magic(b'X', b'Z')),
             (with(&command, 1, 0), DecodeError::Magic(b'P', 0)),
-            (with(&command, 2, 2), DecodeError::Version(2)),
+            (with(&command, 2, 1), DecodeError::Version(1)),
+            (with(&command, 2, 3), DecodeError::Version(3)),
             (with(&command, 2, 0), DecodeError::Version(0)),
+            // A version-1 START (24 bytes, version byte 1) is refused by its version.
+            (with(&start, 2, 1)[..24].to_vec(), DecodeError::Version(1)),
             (with(&command, 3, 0), DecodeError::Type(0)),
             (with(&command, 3, 6), DecodeError::Type(6)),
             (with(&command, 3, 255), DecodeError::Type(255)),
@@ -473,6 +515,31 @@ mod tests {
                     expected: 32,
                 },
             ),
+            // A START of version 1's size, and one of a reply's size.
+            (
+                start[..24].to_vec(),
+                DecodeError::Length {
+                    kind: kind::START,
+                    len: 24,
+                    expected: 40,
+                },
+            ),
+            (
+                start[..32].to_vec(),
+                DecodeError::Length {
+                    kind: kind::START,
+                    len: 32,
+                    expected: 40,
+                },
+            ),
+            (
+                [&start[..], &[0]].concat(),
+                DecodeError::Length {
+                    kind: kind::START,
+                    len: 41,
+                    expected: 40,
+                },
+            ),
             (
                 with_value(&command, f64::NAN),
                 DecodeError::Value("u_v", ""),
@@ -494,30 +561,46 @@ mod tests {
                 DecodeError::Value("u_safe_v", ""),
             ),
             (
-                with_value(&hex(DOC_START), 0.0),
+                with_value(&start, 0.0),
                 DecodeError::Value("ts_s", " and > 0"),
             ),
             (
-                with_value(&hex(DOC_START), -5e-5),
+                with_value(&start, -5e-5),
                 DecodeError::Value("ts_s", " and > 0"),
             ),
-            (with(&hex(DOC_START), 8, 1), DecodeError::StartSeq(1)),
+            (
+                with_value(&start, f64::NAN),
+                DecodeError::Value("ts_s", " and > 0"),
+            ),
+            (with(&start, 8, 1), DecodeError::StartSeq(1)),
+            (with_value_at(&start, 24, 0), DecodeError::Watchdog),
+            (
+                with_value_at(&start, 32, f64::NAN.to_bits()),
+                DecodeError::Value("u_safe_v", ""),
+            ),
+            (
+                with_value_at(&start, 32, f64::NEG_INFINITY.to_bits()),
+                DecodeError::Value("u_safe_v", ""),
+            ),
         ];
         for (bytes, err) in cases {
             assert_eq!(decode(&bytes), Err(err), "{bytes:02x?}");
             // Every error says what is allowed.
             assert!(err.to_string().contains("allowed"), "{err}");
         }
-        // Unknown flag bits are reserved, not errors.
+        // Unknown flag bits are reserved, not errors; any watchdog above zero is one.
         assert!(decode(&with(&reply, 5, 0x80)).is_ok());
+        for w in [1, u64::MAX] {
+            assert!(decode(&with_value_at(&start, 24, w)).is_ok());
+        }
     }
 
     #[test]
     fn arbitrary_bytes_never_panic() {
         // A deterministic sweep over sizes and contents (a small LCG).
         let mut x: u64 = 1;
-        let mut buf = [0u8; 40];
-        for len in 0..=40 {
+        let mut buf = [0u8; 48];
+        for len in 0..=48 {
             for _ in 0..2000 {
                 for b in buf.iter_mut() {
                     x = x

@@ -407,6 +407,12 @@ fn prepare(
             "absent, or backend `sim`",
         ));
     }
+    let (u_min_v, u_max_v) = model.input_range();
+    let safe = if (u_min_v..=u_max_v).contains(&0.0) {
+        0.0
+    } else {
+        u_min_v
+    };
     let (spec, max_overruns) = if b == "sim" {
         let stage = match &input.extra_physics {
             Some(text) => {
@@ -442,6 +448,8 @@ fn prepare(
             options: UdpOptions {
                 reply_wait_us: ((ts_s * 1e6) / 3.0).round().max(1.0) as u64,
                 start_timeout_ms: 2000,
+                watchdog_periods: realtime::udp::DEFAULT_WATCHDOG_PERIODS,
+                safe_output_v: safe,
             },
         };
         (spec, 10)
@@ -451,12 +459,6 @@ fn prepare(
             format!("field `backend`: `{b}` is not allowed"),
             "sim, or udp://HOST:PORT",
         ));
-    };
-    let (u_min_v, u_max_v) = model.input_range();
-    let safe = if (u_min_v..=u_max_v).contains(&0.0) {
-        0.0
-    } else {
-        u_min_v
     };
     let limits = SafetyLimits::new(u_min_v, u_max_v, (u_max_v - u_min_v) * 1000.0, safe)
         .map_err(|e| ApiError::invalid("model.input", &e))?;
