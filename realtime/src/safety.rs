@@ -209,6 +209,12 @@ pub enum EndReason {
         /// Consecutive missed deadlines.
         consecutive: u32,
     },
+    /// The loop panicked (a bug): the runner caught it, ramped the output to the safe
+    /// value and stopped the backend.
+    Panicked {
+        /// The tick that panicked.
+        tick: u64,
+    },
 }
 
 impl EndReason {
@@ -240,6 +246,9 @@ impl std::fmt::Display for EndReason {
             }
             EndReason::Overruns { consecutive } => {
                 write!(f, "aborted: {consecutive} consecutive missed deadlines")
+            }
+            EndReason::Panicked { tick } => {
+                write!(f, "aborted: the loop panicked (at tick {tick})")
             }
         }
     }
