@@ -9,6 +9,7 @@ use rtrb::{Consumer, Producer, RingBuffer};
 use thiserror::Error;
 
 use crate::backend::{Backend, Fault};
+use crate::estop::EStopLatch;
 use crate::rings::{Bucket, Command, Decimator, Sample, flags};
 use crate::safety::{EndReason, Guarded, OutputGuard, SafetyError, SafetyLimits};
 use crate::telemetry::{Counter, Telemetry};
@@ -117,6 +118,8 @@ pub struct EngineLinks<C> {
     pub buckets: Consumer<Bucket>,
     /// The loop's counters and histograms.
     pub telemetry: Arc<Telemetry>,
+    /// The e-stop, checked by every tick.
+    pub estop: Arc<EStopLatch>,
 }
 
 /// Where a run is.
@@ -165,6 +168,7 @@ pub struct Engine<B: Backend, C: LoopController> {
     commands: Consumer<Command<C>>,
     retired: Producer<Box<C>>,
     telemetry: Arc<Telemetry>,
+    estop: Arc<EStopLatch>,
 }
 
 impl<B: Backend, C: LoopController> Engine<B, C> {
@@ -195,6 +199,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
         let (commands_tx, commands_rx) = RingBuffer::new(cfg.command_ring);
         let (retired_tx, retired_rx) = RingBuffer::new(cfg.command_ring);
         let telemetry = Arc::new(Telemetry::new());
+        let estop = Arc::new(EStopLatch::new());
         let engine = Self {
             backend,
             controller: Box::new(controller),
@@ -218,6 +223,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             commands: commands_rx,
             retired: retired_tx,
             telemetry: Arc::clone(&telemetry),
+            estop: Arc::clone(&estop),
         };
         let links = EngineLinks {
             commands: commands_tx,
@@ -225,6 +231,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             samples: samples_rx,
             buckets: buckets_rx,
             telemetry,
+            estop,
         };
         Ok((engine, links))
     }
@@ -260,11 +267,19 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
     }
 
     /// Ends the run for `reason` from outside the tick's own checks (the runner's
-    /// overrun rule); the output then ramps to the safe value. Ignored once ending.
+    /// overrun rule); the output then ramps to the safe value. Ignored once ending,
+    /// except that an e-stop replaces any other reason.
     pub fn request_end(&mut self, reason: EndReason) {
-        if matches!(self.phase, Phase::Armed | Phase::Running) {
-            self.phase = Phase::Ending(reason);
+        match self.phase {
+            Phase::Armed | Phase::Running => self.phase = Phase::Ending(reason),
+            Phase::Ending(_) if reason == EndReason::EStop => self.phase = Phase::Ending(reason),
+            _ => {}
         }
+    }
+
+    /// The e-stop latch of this engine (the same one as in its [`EngineLinks`]).
+    pub fn estop(&self) -> &Arc<EStopLatch> {
+        &self.estop
     }
 
     /// One sample. Bounded work, no allocation, no lock, no logging.
@@ -272,8 +287,11 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
         if let Phase::Done(r) = self.phase {
             return TickStatus::Done(r);
         }
-        if let Some(done) = self.handle_commands() {
-            return done;
+        // The e-stop first: no queued command runs once it is set.
+        if self.estop.is_set() {
+            self.request_end(EndReason::EStop);
+        } else {
+            self.handle_commands();
         }
         match self.phase {
             Phase::Armed => TickStatus::Armed,
@@ -283,16 +301,16 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
         }
     }
 
-    /// Applies up to [`COMMANDS_PER_TICK`] commands; `Some` when the e-stop ended the run.
-    fn handle_commands(&mut self) -> Option<TickStatus> {
+    /// Applies up to [`COMMANDS_PER_TICK`] commands.
+    fn handle_commands(&mut self) {
         for _ in 0..COMMANDS_PER_TICK {
             // A swap waits in the ring until the retired ring has room, so that no
             // controller is ever dropped (freed) on the loop thread.
             if matches!(self.commands.peek(), Ok(Command::Swap(_))) && self.retired.is_full() {
-                return None;
+                return;
             }
             let Ok(cmd) = self.commands.pop() else {
-                return None;
+                return;
             };
             match cmd {
                 Command::Start => {
@@ -301,7 +319,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
                     }
                 }
                 Command::Stop => self.request_end(EndReason::Stopped),
-                Command::EStop => return Some(self.estop()),
+                Command::EStop => self.request_end(EndReason::EStop),
                 Command::Swap(mut new) => {
                     new.adopt_state(&self.controller);
                     std::mem::swap(&mut self.controller, &mut new);
@@ -314,18 +332,6 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
                 }
             }
         }
-        None
-    }
-
-    fn estop(&mut self) -> TickStatus {
-        let u = self.guard.jump_to_safe();
-        // Best effort: the device may already be gone.
-        let _ = self.backend.write(self.k, u);
-        let reason = EndReason::EStop;
-        let r = self.reference_at(self.k);
-        self.record(r, u, self.y_last, flags::ENDING);
-        self.phase = Phase::Done(reason);
-        TickStatus::Done(reason)
     }
 
     #[inline]
@@ -425,7 +431,11 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             return TickStatus::Running;
         };
         let (u, reached) = self.guard.ramp_to_safe();
+        // Best effort: the device may already be gone (its watchdog then acts).
         let _ = self.backend.write(self.k, u);
+        if self.estop.is_set() {
+            self.estop.mark_applied();
+        }
         self.record(self.reference_at(self.k), u, y, fl | flags::ENDING);
         if reached {
             self.phase = Phase::Done(reason);

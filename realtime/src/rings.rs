@@ -2,6 +2,9 @@
 //! samples and decimated min/max/mean buckets going out, commands coming in, all
 //! through lock-free single-producer single-consumer rings (`rtrb`).
 
+/// What a full ring answers a push: the value back.
+pub use rtrb::PushError;
+
 /// One full-rate sample as the loop saw it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
@@ -161,7 +164,9 @@ pub enum Command<C> {
     Start,
     /// End the run: the output ramps to the safe value at the slew limit.
     Stop,
-    /// End the run at once: the output jumps to the safe value.
+    /// End the run now: queued commands are skipped and the output ramps to the safe
+    /// value at the slew limit from this tick (the same as setting the run's
+    /// [`crate::EStopLatch`], which needs no ring).
     EStop,
     /// Replace the controller at the next sample boundary, keeping its state.
     Swap(Box<C>),

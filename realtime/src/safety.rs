@@ -165,13 +165,6 @@ impl OutputGuard {
         let (u, _) = self.apply(self.limits.safe_output_v);
         (u, u == self.limits.safe_output_v)
     }
-
-    /// Jumps to the safe output at once (the e-stop: the slew limit does not apply).
-    #[inline]
-    pub fn jump_to_safe(&mut self) -> f64 {
-        self.last_v = self.limits.safe_output_v;
-        self.last_v
-    }
 }
 
 /// Why a run ended; small and `Copy` so the tick can record it.
@@ -182,7 +175,7 @@ pub enum EndReason {
     Completed,
     /// A stop command: the output ramped to the safe value.
     Stopped,
-    /// The e-stop: the output jumped to the safe value.
+    /// The e-stop: the output ramped to the safe value at once, at the slew limit.
     EStop,
     /// No DAQ reading for this many consecutive ticks.
     DaqTimeout {

@@ -137,6 +137,7 @@ async fn main() {
         data_dir: dir.path().to_owned(),
         static_dir: dir.path().join("static"),
         require_token: false,
+        allowed_hosts: Vec::new(),
         rt: realtime::RtRequest {
             priority: Some(80),
             cpu: Some(1),

@@ -23,6 +23,12 @@ pub struct ServeArgs {
     /// Ask for a bearer token even on loopback.
     #[arg(long)]
     require_token: bool,
+    /// A host name that reaches this server besides `localhost` and IP addresses (the
+    /// machine's DNS name, a reverse proxy's public name); repeatable. Requests whose
+    /// `Host` names anything else are refused (421), so that no DNS-rebinding page
+    /// can reach the API.
+    #[arg(long)]
+    allowed_host: Vec<String>,
     #[command(flatten)]
     rt: crate::cli_common::RtArgs,
     /// Do not store the papers' two simulated stages in a new database.
@@ -39,6 +45,7 @@ pub fn run(a: &ServeArgs) -> Result<()> {
             data_dir: a.data.clone(),
             static_dir: a.static_dir.clone(),
             require_token: a.require_token,
+            allowed_hosts: a.allowed_host.clone(),
             seed_examples: !a.no_examples,
             rt: a.rt.request(),
         };

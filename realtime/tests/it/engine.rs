@@ -149,18 +149,45 @@ fn watchdog_ends_the_run_as_a_daq_timeout_and_keeps_the_samples() {
 }
 
 #[test]
-fn e_stop_jumps_to_the_safe_output_at_once() {
+fn e_stop_ramps_to_the_safe_output_from_the_next_tick_at_the_slew_limit() {
+    let (mut e, mut links) = engine(Echo::new(), TestPi::new(0.1, 0.05), 10_000);
+    for _ in 0..500 {
+        e.tick();
+    }
+    // A stop and a gain swap are queued; the e-stop, set after them, goes first.
+    links.commands.push(Command::Stop).expect("room");
+    assert!(links.estop.trip(std::time::Instant::now()));
+    assert_eq!(run_to_end(&mut e), EndReason::EStop);
+    let s = drain(&mut links);
+    assert!(s[499].u_v > 1.0, "the loop had moved the output");
+    let step = 1000.0 * TS_S;
+    // Tick 500 is already the first step of the ramp: down by one slew step.
+    assert!(s[500].flags & flags::ENDING != 0);
+    assert!(
+        (s[499].u_v - s[500].u_v - step).abs() < 1e-12,
+        "{} {}",
+        s[499].u_v,
+        s[500].u_v
+    );
+    for w in s.windows(2) {
+        assert!((w[1].u_v - w[0].u_v).abs() <= step + 1e-12);
+    }
+    assert_eq!(s.last().map(|s| s.u_v), Some(0.0));
+    let ramp = s.len() - 500;
+    assert_eq!(
+        ramp,
+        (s[499].u_v / step).ceil() as usize,
+        "whole steps to 0 V"
+    );
+    assert!(links.estop.applied() && links.estop.latency().is_some());
+    // The ring's own e-stop command does the same.
     let (mut e, mut links) = engine(Echo::new(), TestPi::new(0.1, 0.05), 10_000);
     for _ in 0..500 {
         e.tick();
     }
     links.commands.push(Command::EStop).expect("room");
-    assert_eq!(e.tick(), TickStatus::Done(EndReason::EStop));
-    assert_eq!(e.tick(), TickStatus::Done(EndReason::EStop));
-    let s = drain(&mut links);
-    assert_eq!(s.len(), 501);
-    assert!(s[499].u_v > 1.0, "the loop had moved the output");
-    assert_eq!(s[500].u_v, 0.0);
+    assert_eq!(run_to_end(&mut e), EndReason::EStop);
+    assert_eq!(drain(&mut links).last().map(|s| s.u_v), Some(0.0));
 }
 
 #[test]

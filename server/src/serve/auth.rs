@@ -2,6 +2,10 @@
 //! share tokens for read-only links. Both are 128-bit random, shown once, stored as
 //! their SHA-256.
 
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
 use axum::extract::{Request, State};
 use axum::http::{StatusCode, header};
 use axum::middleware::Next;
@@ -55,6 +59,40 @@ pub async fn valid_api_token(pool: &SqlitePool, token: &str) -> Result<bool, sql
     Ok(found.is_some())
 }
 
+/// How long a token checked against the database is trusted without a new look-up:
+/// a revocation (`piezolab token revoke`) takes effect within this time.
+pub const TOKEN_TRUST: Duration = Duration::from_secs(10);
+
+/// Tokens most recently found valid, so that a request (an e-stop above all) does not
+/// wait for the database on every call.
+#[derive(Debug, Clone, Default)]
+pub struct TokenCache(Arc<Mutex<HashMap<String, Instant>>>);
+
+/// Tokens the cache holds at most; past that it starts again empty.
+const TOKEN_CACHE_MAX: usize = 1024;
+
+impl TokenCache {
+    fn map(&self) -> std::sync::MutexGuard<'_, HashMap<String, Instant>> {
+        // Inserts and look-ups only: a poisoned map is still consistent.
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Whether the token of this hash was found valid less than [`TOKEN_TRUST`] ago.
+    fn trusted(&self, hash: &str) -> bool {
+        self.map()
+            .get(hash)
+            .is_some_and(|at| at.elapsed() < TOKEN_TRUST)
+    }
+
+    fn remember(&self, hash: String) {
+        let mut map = self.map();
+        if map.len() >= TOKEN_CACHE_MAX {
+            map.clear();
+        }
+        map.insert(hash, Instant::now());
+    }
+}
+
 /// Paths anyone may read: the status, the API's description, share views, and
 /// everything outside `/api` (the dashboard's files, share pages).
 fn public(path: &str) -> bool {
@@ -95,12 +133,19 @@ pub async fn require_token(State(state): State<AppState>, req: Request, next: Ne
         );
         r
     };
-    match bearer {
-        None => unauthorized("this server needs an API token for this request"),
-        Some(token) => match valid_api_token(&state.db, token).await {
-            Ok(true) => next.run(req).await,
-            Ok(false) => unauthorized("the token is not a valid API token (or was revoked)"),
-            Err(e) => ApiError::from(e).into_response(),
-        },
+    let Some(token) = bearer else {
+        return unauthorized("this server needs an API token for this request");
+    };
+    let hash = token_hash(token);
+    if state.tokens.trusted(&hash) {
+        return next.run(req).await;
+    }
+    match valid_api_token(&state.db, token).await {
+        Ok(true) => {
+            state.tokens.remember(hash);
+            next.run(req).await
+        }
+        Ok(false) => unauthorized("the token is not a valid API token (or was revoked)"),
+        Err(e) => ApiError::from(e).into_response(),
     }
 }

@@ -14,6 +14,39 @@ pub const DB_FILE: &str = "piezolab.sqlite";
 /// The current time as RFC 3339 UTC with milliseconds, as SQLite writes it.
 pub const NOW: &str = "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')";
 
+/// The tables whose ids are never reused (migration 0004).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fresh {
+    /// `runs`.
+    Runs,
+    /// `models`.
+    Models,
+    /// `recordings`.
+    Recordings,
+    /// `diagnoses`.
+    Diagnoses,
+}
+
+/// The SQL expression of a new id for `table`: above every id it holds and every id
+/// it ever held (a deleted row's id is never handed out again). Evaluated inside the
+/// `INSERT`, so two inserts cannot take the same id.
+pub fn fresh_id(table: Fresh) -> &'static str {
+    match table {
+        Fresh::Runs => {
+            "(SELECT MAX(IFNULL((SELECT MAX(id) FROM runs), 0), IFNULL((SELECT max_id FROM retired_ids WHERE tbl = 'runs'), 0)) + 1)"
+        }
+        Fresh::Models => {
+            "(SELECT MAX(IFNULL((SELECT MAX(id) FROM models), 0), IFNULL((SELECT max_id FROM retired_ids WHERE tbl = 'models'), 0)) + 1)"
+        }
+        Fresh::Recordings => {
+            "(SELECT MAX(IFNULL((SELECT MAX(id) FROM recordings), 0), IFNULL((SELECT max_id FROM retired_ids WHERE tbl = 'recordings'), 0)) + 1)"
+        }
+        Fresh::Diagnoses => {
+            "(SELECT MAX(IFNULL((SELECT MAX(id) FROM diagnoses), 0), IFNULL((SELECT max_id FROM retired_ids WHERE tbl = 'diagnoses'), 0)) + 1)"
+        }
+    }
+}
+
 /// Opens (creating if missing) and migrates the database of `data_dir`.
 pub async fn open(data_dir: &Path) -> Result<SqlitePool, sqlx::Error> {
     std::fs::create_dir_all(data_dir).map_err(sqlx::Error::Io)?;
@@ -90,8 +123,9 @@ pub async fn seed(pool: &SqlitePool) -> Result<bool, sqlx::Error> {
             .and_then(|v| v["sample_rate_hz"].as_f64())
             .unwrap_or(0.0);
         sqlx::query(&format!(
-            "INSERT INTO models (stage_id, name, model_json, sample_rate_hz, provenance_json, created_at) \
-             VALUES (?, ?, ?, ?, '{{\"source\": \"examples (the reproductions)\"}}', {NOW})"
+            "INSERT INTO models (id, stage_id, name, model_json, sample_rate_hz, provenance_json, created_at) \
+             VALUES ({}, ?, ?, ?, ?, '{{\"source\": \"examples (the reproductions)\"}}', {NOW})",
+            fresh_id(Fresh::Models)
         ))
         .bind(stage_id)
         .bind(model)

@@ -239,8 +239,9 @@ async fn store(
         serde_json::to_string(report).map_err(|e| format!("writing the report: {e}"))?;
     // The sub-selects store NULL for a model or recording deleted while the job ran.
     let id: i64 = sqlx::query_scalar(&format!(
-        "INSERT INTO diagnoses (model_id, recording_id, run_id, report_json, model_json, augmented_model_json, input_column, output_column, created_at) \
-         VALUES ((SELECT id FROM models WHERE id = ?), (SELECT id FROM recordings WHERE id = ?), (SELECT id FROM runs WHERE id = ?), ?, ?, ?, ?, ?, {NOW}) RETURNING id"
+        "INSERT INTO diagnoses (id, model_id, recording_id, run_id, report_json, model_json, augmented_model_json, input_column, output_column, created_at) \
+         VALUES ({fresh}, (SELECT id FROM models WHERE id = ?), (SELECT id FROM recordings WHERE id = ?), (SELECT id FROM runs WHERE id = ?), ?, ?, ?, ?, ?, {NOW}) RETURNING id",
+        fresh = crate::serve::db::fresh_id(crate::serve::db::Fresh::Diagnoses)
     ))
     .bind(model_id)
     .bind(recording_id)

@@ -41,8 +41,6 @@ const LIVE_BACKLOG: usize = 64;
 pub enum RunCommand {
     /// Ramp the output to the safe value at the slew limit, then end.
     Stop,
-    /// Jump the output to the safe value now.
-    EStop,
     /// Take over these gains at the next sample boundary, keeping the state.
     Swap(Box<ConfiguredController>),
 }
@@ -56,6 +54,8 @@ pub struct ActiveRun {
     live: broadcast::Sender<Bytes>,
     /// The loop's counters, readable at any time.
     pub telemetry: Arc<Telemetry>,
+    /// The loop's e-stop latch: set here, seen by the next tick.
+    pub estop: Arc<realtime::EStopLatch>,
     done: watch::Receiver<bool>,
 }
 
@@ -144,6 +144,15 @@ impl RunManager {
         ids
     }
 
+    /// Sets the e-stop of run `run_id`, received at `at`: the loop's next tick starts
+    /// the ramp to the safe output. No database, channel or ring is involved. `None`
+    /// if the run is not going on; else its latch.
+    pub fn estop(&self, run_id: i64, at: Instant) -> Option<Arc<realtime::EStopLatch>> {
+        let latch = Arc::clone(&self.lock().get(&run_id)?.estop);
+        latch.trip(at);
+        Some(latch)
+    }
+
     /// Sends `cmd` to the run; `false` if it is not going on.
     pub fn command(&self, run_id: i64, cmd: RunCommand) -> bool {
         match self.lock().get(&run_id) {
@@ -196,6 +205,7 @@ impl RunManager {
         let (done_tx, done_rx) = watch::channel(false);
         let (writer_tx, writer_rx) = mpsc::unbounded_channel();
         let telemetry = Arc::clone(&links.telemetry);
+        let estop = Arc::clone(&links.estop);
         let thread = LoopThread::spawn(engine, options)?;
         self.lock().insert(
             run_id,
@@ -204,6 +214,7 @@ impl RunManager {
                 commands: cmd_tx,
                 live: live_tx.clone(),
                 telemetry,
+                estop,
                 done: done_rx,
             },
         );
@@ -259,17 +270,23 @@ impl Recorder {
         let (mut last_chunk, mut last_frame, mut last_status) =
             (Instant::now(), Instant::now(), Instant::now());
         let mut finished = false;
+        // Commands the loop's ring had no room for yet: handed over in order, never
+        // dropped while the loop runs.
+        let mut pending: std::collections::VecDeque<Command<ConfiguredController>> =
+            std::collections::VecDeque::new();
         while !finished {
             finished = thread.is_finished();
             while let Ok(cmd) = self.commands.try_recv() {
-                let c = match cmd {
+                pending.push_back(match cmd {
                     RunCommand::Stop => Command::Stop,
-                    RunCommand::EStop => Command::EStop,
                     RunCommand::Swap(new) => Command::Swap(new),
-                };
-                // A full command ring means 64 commands are already waiting; the
-                // next one would change nothing.
-                let _ = self.links.commands.push(c);
+                });
+            }
+            while let Some(c) = pending.pop_front() {
+                if let Err(realtime::rings::PushError::Full(c)) = self.links.commands.push(c) {
+                    pending.push_front(c);
+                    break;
+                }
             }
             while let Ok(s) = self.links.samples.pop() {
                 all.push(s);

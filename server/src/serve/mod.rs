@@ -16,11 +16,13 @@ pub mod db;
 pub mod diagnoses;
 pub mod error;
 pub mod experiment;
+pub mod guard;
 pub mod jobs;
 pub mod live;
 pub mod machine;
 pub mod openapi;
 pub mod plots;
+pub mod received;
 pub mod recordings;
 pub mod resources;
 pub mod runs;
@@ -56,6 +58,9 @@ pub struct ServeConfig {
     pub static_dir: PathBuf,
     /// Ask for a bearer token even on loopback (as on any other address).
     pub require_token: bool,
+    /// Host names besides `localhost` and IP addresses that reach this server (a
+    /// reverse proxy's public name, the machine's DNS name); see [`guard`].
+    pub allowed_hosts: Vec<String>,
     /// Real-time priority, CPU and memory locking asked for every loop thread.
     pub rt: realtime::RtRequest,
     /// On a new database, store the papers' two simulated stages and their models.
@@ -71,6 +76,10 @@ pub struct AppState {
     pub runs: RunManager,
     /// Whether `/api` needs a bearer token.
     pub token_required: bool,
+    /// The cross-site rules ([`guard`]).
+    pub site: guard::SitePolicy,
+    /// API tokens recently found valid.
+    pub tokens: auth::TokenCache,
     /// The front-end bundle's folder.
     pub static_dir: PathBuf,
     /// What every loop thread asks of the OS.
@@ -170,11 +179,16 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
             state.clone(),
             auth::require_token,
         ))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            guard::protect,
+        ))
         .layer(axum::middleware::map_response(body::json_rejections))
         .layer(tower_http::timeout::TimeoutLayer::with_status_code(
             axum::http::StatusCode::REQUEST_TIMEOUT,
             Duration::from_secs(REQUEST_TIMEOUT_S),
         ))
+        .layer(axum::middleware::from_fn(received::stamp))
         .with_state(state)
 }
 
@@ -238,6 +252,8 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
         db,
         runs: runs.clone(),
         token_required,
+        site: guard::SitePolicy::new(&config.allowed_hosts, token_required),
+        tokens: auth::TokenCache::default(),
         static_dir: config.static_dir.clone(),
         rt: config.rt,
         machine: machine.clone(),

@@ -138,8 +138,9 @@ pub async fn upload_recording(
         }
     }
     let row = sqlx::query(&format!(
-        "INSERT INTO recordings (stage_id, name, source_format, sample_rate_hz, t0_s, n_samples, columns_json, data, created_at) \
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, {NOW}) RETURNING {COLUMNS}"
+        "INSERT INTO recordings (id, stage_id, name, source_format, sample_rate_hz, t0_s, n_samples, columns_json, data, created_at) \
+         VALUES ({fresh}, ?, ?, ?, ?, ?, ?, ?, ?, {NOW}) RETURNING {COLUMNS}",
+        fresh = crate::serve::db::fresh_id(crate::serve::db::Fresh::Recordings)
     ))
     .bind(query.stage_id)
     .bind(name)

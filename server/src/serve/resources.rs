@@ -247,8 +247,9 @@ pub(crate) async fn insert_model(
     provenance: &serde_json::Value,
 ) -> ApiResult<ModelOut> {
     let row = sqlx::query(&format!(
-        "INSERT INTO models (stage_id, name, model_json, sample_rate_hz, provenance_json, created_at) \
-         VALUES (?, ?, ?, ?, ?, {NOW}) RETURNING *"
+        "INSERT INTO models (id, stage_id, name, model_json, sample_rate_hz, provenance_json, created_at) \
+         VALUES ({fresh}, ?, ?, ?, ?, ?, {NOW}) RETURNING *",
+        fresh = crate::serve::db::fresh_id(crate::serve::db::Fresh::Models)
     ))
     .bind(stage_id)
     .bind(name)

@@ -253,9 +253,10 @@ pub async fn start_run(
     prepared.options.rt = s.rt;
 
     let row = sqlx::query(&format!(
-        "INSERT INTO runs (stage_id, model_id, config_id, label, model_json, config_json, reference, \
+        "INSERT INTO runs (id, stage_id, model_id, config_id, label, model_json, config_json, reference, \
          duration_s, backend, extra_physics, software_version, sample_rate_hz, output_unit, created_at, \
-         started_at, status) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, {NOW}, {NOW}, 'running') RETURNING id"
+         started_at, status) VALUES ({fresh}, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, {NOW}, {NOW}, 'running') RETURNING id",
+        fresh = crate::serve::db::fresh_id(crate::serve::db::Fresh::Runs)
     ))
     .bind(input.stage_id)
     .bind(input.model_id)
@@ -508,18 +509,16 @@ async fn log_event(s: &AppState, id: i64, kind: &str, detail: &str) -> ApiResult
 
 async fn command(s: &AppState, id: i64, cmd: RunCommand) -> ApiResult<Json<RunOut>> {
     let run = fetch_run(s, id).await?;
-    let kind = if matches!(cmd, RunCommand::Stop) {
-        "stop"
-    } else {
-        "estop"
-    };
     if !s.runs.command(id, cmd) {
         return Err(not_running(id, &run.status));
     }
-    log_event(s, id, kind, "{}").await?;
+    log_event(s, id, "stop", "{}").await?;
     s.runs.wait(id).await;
     Ok(Json(fetch_run(s, id).await?))
 }
+
+/// How long the e-stop waits for the loop to confirm its first safe command.
+const ESTOP_CONFIRM: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// Changes a running run's gains at the next sample boundary, bumplessly (the
 /// integral, the MPC's state and u(k−1), the shaper and predictor states are kept).
@@ -599,10 +598,36 @@ pub async fn stop_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResu
     command(&s, id, RunCommand::Stop).await
 }
 
-/// E-stops a run: the output jumps to the safe value now.
-#[utoipa::path(post, path = "/api/runs/{id}/estop", responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody)))]
-pub async fn estop_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<RunOut>> {
-    command(&s, id, RunCommand::EStop).await
+/// E-stops a run: the loop's next tick starts the ramp to the safe output (no queued
+/// command runs first). The loop is reached in memory before anything else is done;
+/// the answer comes once the run is stored, and its `estop` event holds the latency
+/// from the request to the first safe command. A loop that does not confirm within
+/// 2 s is answered 503.
+#[utoipa::path(post, path = "/api/runs/{id}/estop", responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody), (status = 503, body = api::lab::ErrorBody)))]
+pub async fn estop_run(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+    received: Option<axum::Extension<crate::serve::received::Received>>,
+) -> ApiResult<Json<RunOut>> {
+    let at = received.map_or_else(std::time::Instant::now, |r| r.0.0);
+    let Some(latch) = s.runs.estop(id, at) else {
+        let run = fetch_run(&s, id).await?;
+        return Err(not_running(id, &run.status));
+    };
+    let _ = tokio::time::timeout(ESTOP_CONFIRM, s.runs.wait(id)).await;
+    let latency_us = latch.latency().map(|d| d.as_secs_f64() * 1e6);
+    let detail = serde_json::json!({ "latency_us": latency_us }).to_string();
+    log_event(&s, id, "estop", &detail).await?;
+    if !latch.applied() {
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!(
+                "run {id}: the loop has not confirmed the e-stop within {} s; check the stage",
+                ESTOP_CONFIRM.as_secs()
+            ),
+        ));
+    }
+    Ok(Json(fetch_run(&s, id).await?))
 }
 
 /// Deletes an ended run with its recording and metrics.

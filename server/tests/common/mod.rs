@@ -34,6 +34,7 @@ impl Lab {
             data_dir: dir.path().to_owned(),
             static_dir: dir.path().join("static"),
             require_token,
+            allowed_hosts: Vec::new(),
             rt: realtime::RtRequest::default(),
             seed_examples: false,
         };

@@ -1,0 +1,146 @@
+//! The lab server's safety rules over real HTTP with a real SQLite file: the e-stop
+//! reaches the loop without the database and reports its latency; ids are never
+//! reused and a deleted run's share links die with it.
+
+mod common;
+
+use common::Lab;
+use serde_json::{Value, json};
+
+const REFERENCE: &str = "sine:amp_um=2.5,offset_um=2.5,freq_hz=5,phase_rad=-1.5707963267948966";
+
+async fn start_run(lab: &Lab, (stage, model, config): (i64, i64, i64), duration_s: f64) -> i64 {
+    let (s, run) = lab
+        .post(
+            "/api/runs",
+            &json!({"stage_id": stage, "model_id": model, "config_id": config,
+                    "reference": REFERENCE, "duration_s": duration_s}),
+        )
+        .await;
+    assert_eq!(s, 201, "{run}");
+    run["id"].as_i64().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_e_stop_ramps_at_the_slew_limit_and_logs_its_latency() {
+    let lab = Lab::start(false).await;
+    let ids = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let id = start_run(&lab, ids, 60.0).await;
+    tokio::time::sleep(std::time::Duration::from_millis(600)).await;
+    let (s, ended) = lab.post(&format!("/api/runs/{id}/estop"), &json!({})).await;
+    assert_eq!(
+        (s, ended["status"].as_str()),
+        (200, Some("aborted")),
+        "{ended}"
+    );
+    assert_eq!(ended["end_reason"], "aborted: e-stop", "{ended}");
+    let (s, events) = lab.get(&format!("/api/runs/{id}/events")).await;
+    assert_eq!(s, 200);
+    let estop = events
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["kind"] == "estop")
+        .unwrap_or_else(|| panic!("no estop event: {events}"));
+    let latency_us = estop["detail"]["latency_us"].as_f64().expect("a latency");
+    // The request reaches the loop through one atomic store; the loop's next tick (at
+    // most one 200 µs period away at 5 kHz, plus a loaded machine's stalls) writes the
+    // first safe command. An answer through the database would take longer than this.
+    assert!((0.0..1e6).contains(&latency_us), "{latency_us} µs");
+
+    // The samples: the ramp starts where the loop was and moves at most one slew step
+    // (the model's range × 1000 per second) per sample down to the safe output.
+    let r = lab
+        .http
+        .get(lab.url(&format!("/api/runs/{id}/recording?format=json")))
+        .send()
+        .await
+        .unwrap();
+    let rec: Value = r.json().await.unwrap();
+    let u: Vec<f64> = rec["columns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "u")
+        .expect("a u column")["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(*u.last().unwrap(), 0.0, "ends at the safe output");
+    let model = common::example("ming2018-stage");
+    let range = model["input"]["max"].as_f64().unwrap() - model["input"]["min"].as_f64().unwrap();
+    let step = range * 1000.0 / 5000.0;
+    let worst = u
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst <= step * (1.0 + 1e-9),
+        "a step of {worst} V > {step} V"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_deleted_runs_id_and_share_links_are_never_handed_out_again() {
+    let lab = Lab::start(false).await;
+    let ids = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let first = start_run(&lab, ids, 0.2).await;
+    lab.wait_run(first).await;
+    let (s, share) = lab
+        .post("/api/shares", &json!({"kind": "run", "run_id": first}))
+        .await;
+    assert_eq!(s, 201, "{share}");
+    let (s, both) = lab
+        .post(
+            "/api/shares",
+            &json!({"kind": "comparison", "run_ids": [first]}),
+        )
+        .await;
+    assert_eq!(s, 201, "{both}");
+    let link = share["url"].as_str().unwrap().to_owned();
+    let api_link = link.replace("/share/", "/api/share/");
+    assert_eq!(lab.get(&api_link).await.0, 200);
+
+    // The newest run is deleted: SQLite alone would give its id to the next run.
+    let r = lab
+        .http
+        .delete(lab.url(&format!("/api/runs/{first}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    let second = start_run(&lab, ids, 0.2).await;
+    lab.wait_run(second).await;
+    assert!(second > first, "run {second} reuses an id ({first})");
+    let (s, v) = lab.get(&api_link).await;
+    assert_eq!(s, 404, "the old link shows {v}");
+    let r = lab.http.get(lab.url(&link)).send().await.unwrap();
+    assert_eq!(r.status(), 404);
+    let (_, shares) = lab.get("/api/shares").await;
+    assert!(
+        shares
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| !s["revoked_at"].is_null()),
+        "both links of the deleted run are revoked: {shares}"
+    );
+
+    // Models and recordings too.
+    let (_, m) = lab.get(&format!("/api/models/{}", ids.1)).await;
+    let model = json!({"name": "copy", "model": m["model"]});
+    let (s, a) = lab.post("/api/models", &model).await;
+    assert_eq!(s, 201, "{a}");
+    let a = a["id"].as_i64().unwrap();
+    let r = lab
+        .http
+        .delete(lab.url(&format!("/api/models/{a}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    let (_, b) = lab.post("/api/models", &model).await;
+    assert!(b["id"].as_i64().unwrap() > a, "{b}");
+}
