@@ -1,6 +1,7 @@
 //! `piezolab emulate` as a process, driven by `realtime::udp::UdpBackend` over real
 //! loopback UDP: its readings against `SimulatedStage` run in-process on the same
-//! model and extra physics, a dead device, a lossy link and malformed datagrams.
+//! model and extra physics, a dead device, a lossy link and malformed datagrams; and
+//! driven by a raw socket that goes silent, its watchdog and its `--record` file.
 
 use control::model::Model;
 use control::model::extra::parse_extra_physics;
@@ -9,7 +10,7 @@ use control::scenario::Plant;
 use control::stage::SimulatedStage;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use realtime::udp::protocol::{MAX_LEN, Message, encode};
+use realtime::udp::protocol::{MAX_LEN, Message, decode, encode};
 use realtime::udp::{UdpBackend, UdpOptions};
 use realtime::{Backend, Fault};
 use std::io::{BufRead, BufReader, Read};
@@ -286,8 +287,9 @@ fn malformed_datagrams_are_counted_and_ignored() {
         },
         &mut cmd,
     );
+    // A version-1 command: refused by a version-2 device.
     let mut wrong_version = cmd;
-    wrong_version[2] = 2;
+    wrong_version[2] = 1;
     let mut wrong_magic = cmd;
     wrong_magic[0] = b'Q';
     let mut nan = cmd;
@@ -376,4 +378,142 @@ fn bad_options_are_refused_with_the_option_named() {
             "{args:?}: expected `{expect}` in {err}"
         );
     }
+}
+
+/// A host on a raw socket: sends `msg` to `to` and returns the answer, if one comes
+/// within `wait`.
+fn exchange(sock: &UdpSocket, to: SocketAddr, msg: &Message, wait: Duration) -> Option<Message> {
+    let mut buf = [0u8; MAX_LEN];
+    let n = encode(msg, &mut buf);
+    sock.send_to(&buf[..n], to).unwrap();
+    sock.set_read_timeout(Some(wait)).unwrap();
+    let mut rx = [0u8; 64];
+    let n = sock.recv(&mut rx).ok()?;
+    Some(decode(&rx[..n]).unwrap())
+}
+
+/// The rows `t,u_applied,y` of a `--record` file.
+fn record_rows(path: &Path) -> Vec<[f64; 3]> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,u_applied,y"));
+    lines
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+#[test]
+fn a_silent_host_trips_the_watchdog_to_the_safe_output_and_a_new_start_is_served() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, model) = model_file(dir.path());
+    let rec = dir.path().join("applied.csv");
+    let emu = Emulator::spawn(&[
+        "--model",
+        path.to_str().unwrap(),
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    let host = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let wait = Duration::from_secs(5);
+    // A watchdog of 100 ms (500 periods of 200 µs): far above a loaded machine's
+    // stalls between two commands, and the safe output 0.5 V.
+    let start = |session| Message::Start {
+        session,
+        ts_s: 2e-4,
+        watchdog_ns: 100_000_000,
+        u_safe_v: 0.5,
+    };
+    assert!(matches!(
+        exchange(&host, emu.addr, &start(9), wait),
+        Some(Message::Ready { session: 9, .. })
+    ));
+    let mut stage = SimulatedStage::new(&model);
+    let mut replies = Vec::new();
+    for seq in 0..5 {
+        let cmd = Message::Command {
+            session: 9,
+            seq,
+            u_v: 6.0,
+        };
+        let Some(Message::Reply { y, .. }) = exchange(&host, emu.addr, &cmd, wait) else {
+            panic!("no reply to command {seq}");
+        };
+        stage.apply(6.0);
+        assert_eq!(y.to_bits(), stage.measure().to_bits());
+        replies.push(y);
+    }
+    // The host goes silent: within the watchdog (and a loaded machine's slack) the
+    // record ends with the safe row.
+    let t0 = Instant::now();
+    let rows = loop {
+        let rows = record_rows(&rec);
+        if rows.len() == 6 {
+            break rows;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{rows:?}");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    for (row, y) in rows.iter().zip(&replies) {
+        assert_eq!((row[1], row[2].to_bits()), (6.0, y.to_bits()), "{rows:?}");
+    }
+    // The safe row: 0.5 V applied for one sample of the stage, 100 ms (plus the
+    // wake-up) after the last command.
+    stage.apply(0.5);
+    let [t_safe, u_safe, y_safe] = rows[5];
+    assert_eq!((u_safe, y_safe.to_bits()), (0.5, stage.measure().to_bits()));
+    let silent = t_safe - rows[4][0];
+    assert!((0.1..0.5).contains(&silent), "{silent} s, {rows:?}");
+    // A late command of the tripped run is not applied and not answered.
+    let late = Message::Command {
+        session: 9,
+        seq: 5,
+        u_v: 6.0,
+    };
+    assert_eq!(
+        exchange(&host, emu.addr, &late, Duration::from_millis(300)),
+        None
+    );
+    // The emulator is still there: a new START opens a new run.
+    assert!(matches!(
+        exchange(&host, emu.addr, &start(10), wait),
+        Some(Message::Ready { session: 10, .. })
+    ));
+    let cmd = Message::Command {
+        session: 10,
+        seq: 0,
+        u_v: 3.0,
+    };
+    assert!(matches!(
+        exchange(&host, emu.addr, &cmd, wait),
+        Some(Message::Reply { seq: 0, .. })
+    ));
+    let stop = Message::Stop {
+        session: 10,
+        seq: 1,
+        u_safe_v: 0.5,
+    };
+    assert_eq!(
+        exchange(&host, emu.addr, &stop, Duration::from_millis(100)),
+        None
+    );
+    let summary = emu.finish();
+    assert!(
+        summary.contains("watchdog tripped: no command for"),
+        "{summary}"
+    );
+    assert_eq!(summary_count(&summary, "watchdog trips"), 1, "{summary}");
+    assert_eq!(summary_count(&summary, "starts"), 2, "{summary}");
+    assert_eq!(summary_count(&summary, "commands"), 6, "{summary}");
+    assert_eq!(summary_count(&summary, "ignored"), 1, "{summary}");
+    // The second run's command, then the STOP's safe row, both flushed by the exit.
+    let rows = record_rows(&rec);
+    assert_eq!(rows.len(), 8, "{rows:?}");
+    assert_eq!((rows[6][1], rows[7][1]), (3.0, 0.5));
+    assert!(
+        rows[6][0] < rows[5][0],
+        "the second run's clock starts again"
+    );
 }
