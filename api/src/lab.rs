@@ -61,6 +61,34 @@ pub struct Stage {
     pub description: String,
     /// RFC 3339 UTC.
     pub created_at: String,
+    /// The stage's hard limits, set on the lab machine (`piezolab stage limits`); the
+    /// API reads them and cannot change them. Absent: none set (then runs on a device
+    /// are refused, and simulated runs clamp to the model's input range).
+    #[serde(default)]
+    pub limits: Option<HardLimits>,
+}
+
+/// A stage's hard limits: every run on it clamps to these.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct HardLimits {
+    /// Lowest output, V.
+    pub u_min_v: f64,
+    /// Highest output, V.
+    pub u_max_v: f64,
+    /// Fastest change of the output, V/s.
+    pub slew_v_per_s: f64,
+    /// The output a run leaves the stage at, V; absent: 0 V if inside the range, else
+    /// the bound nearest to it.
+    #[serde(default)]
+    pub safe_output_v: Option<f64>,
+    /// The sensor's lowest reading, output unit (a reading outside ends the run).
+    #[serde(default)]
+    pub y_min: Option<f64>,
+    /// The sensor's highest reading, output unit.
+    #[serde(default)]
+    pub y_max: Option<f64>,
 }
 
 /// Stores a model.

@@ -70,6 +70,8 @@ pub struct EngineConfig {
     pub per_bucket: u32,
     /// Capacity of the command ring (and of the ring returning swapped-out controllers).
     pub command_ring: usize,
+    /// The sensor's hard range, output unit: a reading outside it ends the run.
+    pub y_range: Option<(f64, f64)>,
 }
 
 impl EngineConfig {
@@ -85,10 +87,16 @@ impl EngineConfig {
             bucket_ring: 1 << 14,
             per_bucket: 50,
             command_ring: 64,
+            y_range: None,
         }
     }
 
     fn check(&self) -> Result<(), EngineError> {
+        if let Some((lo, hi)) = self.y_range
+            && !(lo.is_finite() && hi.is_finite() && lo < hi)
+        {
+            return Err(SafetyError::SensorRange(lo, hi).into());
+        }
         if !(1..=1_000_000).contains(&self.watchdog_ticks) {
             return Err(EngineError::Watchdog(self.watchdog_ticks));
         }
@@ -348,7 +356,15 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             Ok(y) if y.is_finite() => {
                 self.y_last = y;
                 self.missing_run = 0;
-                (y, 0, None)
+                let outside = self
+                    .cfg
+                    .y_range
+                    .is_some_and(|(lo, hi)| !(lo..=hi).contains(&y));
+                (
+                    y,
+                    0,
+                    outside.then_some(EndReason::SensorRange { tick: self.k }),
+                )
             }
             Ok(_) => (
                 self.y_last,

@@ -65,6 +65,6 @@ pub use os::{RtReport, RtRequest};
 pub use replay::ReplayBackend;
 pub use rings::{Bucket, Command, Decimator, MinMaxMean, Sample};
 pub use runner::{LoopOptions, LoopThread, PRESETS_HZ, RunError, RunOutcome, run_on};
-pub use safety::{EndReason, Guarded, OutputGuard, SafetyError, SafetyLimits};
+pub use safety::{EndReason, Guarded, OutputGuard, SafetyError, SafetyLimits, StageLimits};
 pub use sim::SimBackend;
 pub use telemetry::{Counters, DurationHistogram, DurationSummary, Telemetry};

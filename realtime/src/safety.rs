@@ -22,6 +22,9 @@ pub enum SafetyError {
         /// Range maximum.
         max: f64,
     },
+    /// The sensor range is empty or not finite.
+    #[error("field `y_range`: [{0}, {1}] is not allowed (allowed: finite, min < max)")]
+    SensorRange(f64, f64),
     /// The sample time is not finite and positive.
     #[error("field `ts_s`: {0} is not allowed (allowed: finite and > 0)")]
     SampleTime(f64),
@@ -84,6 +87,48 @@ impl SafetyLimits {
     /// The output a finished or aborted run leaves the stage at, V.
     pub fn safe_output_v(&self) -> f64 {
         self.safe_output_v
+    }
+}
+
+/// A stage's hard limits: what its amplifier and actuator may be driven to, set on
+/// the lab machine only (`piezolab stage limits`), never by a request. Every run on
+/// the stage clamps to the intersection of these and what the model and controller
+/// allow, so nothing a request stores can widen them.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageLimits {
+    /// Lowest output, V.
+    pub u_min_v: f64,
+    /// Highest output, V.
+    pub u_max_v: f64,
+    /// Fastest change of the output, V/s.
+    pub slew_v_per_s: f64,
+    /// The output a run leaves the stage at, V (inside the range); absent: 0 V if
+    /// inside the range, else the bound nearest to it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safe_output_v: Option<f64>,
+    /// The sensor's range, output unit: a reading outside it ends the run (ramped to
+    /// the safe output). Absent: no sensor limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y_range: Option<(f64, f64)>,
+}
+
+impl StageLimits {
+    /// Checks the limits: a finite range with `u_min_v < u_max_v`, a finite slew > 0,
+    /// a safe output inside the range, a finite sensor range with min < max.
+    pub fn validated(self) -> Result<Self, SafetyError> {
+        let (lo, hi) = (self.u_min_v, self.u_max_v);
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(SafetyError::Range(lo, hi));
+        }
+        let safe = self.safe_output_v.unwrap_or(0.0_f64.clamp(lo, hi));
+        SafetyLimits::new(self.u_min_v, self.u_max_v, self.slew_v_per_s, safe)?;
+        if let Some((lo, hi)) = self.y_range
+            && !(lo.is_finite() && hi.is_finite() && lo < hi)
+        {
+            return Err(SafetyError::SensorRange(lo, hi));
+        }
+        Ok(self)
     }
 }
 
@@ -202,6 +247,11 @@ pub enum EndReason {
         /// Consecutive missed deadlines.
         consecutive: u32,
     },
+    /// The sensor read outside the stage's sensor range (a hard limit).
+    SensorRange {
+        /// Tick of the reading.
+        tick: u64,
+    },
     /// The loop panicked (a bug): the runner caught it, ramped the output to the safe
     /// value and stopped the backend.
     Panicked {
@@ -239,6 +289,12 @@ impl std::fmt::Display for EndReason {
             }
             EndReason::Overruns { consecutive } => {
                 write!(f, "aborted: {consecutive} consecutive missed deadlines")
+            }
+            EndReason::SensorRange { tick } => {
+                write!(
+                    f,
+                    "aborted: the sensor read outside the stage's range at tick {tick}"
+                )
             }
             EndReason::Panicked { tick } => {
                 write!(f, "aborted: the loop panicked (at tick {tick})")

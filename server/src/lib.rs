@@ -3,7 +3,8 @@
 //!
 //! That is [`recording`] (lab recordings in and out of CSV, MATLAB `.mat` v5 and JSON
 //! files), [`bode_plot`] and [`run_plot`] (Bode plots and run plots as SVG or PNG),
-//! [`run_metrics`] (the papers' metrics of a run), [`diagnosis`] (the mismatch finder
+//! [`run_metrics`] (the papers' metrics of a run), [`run_setup`] (one run set-up for the
+//! command line and the lab server: backend, limits, engine configuration), [`diagnosis`] (the mismatch finder
 //! on a model and a recording, and its report), [`machine_check`] (whether the
 //! machine can hold a loop rate) and [`serve`] (the lab server).
 //!
@@ -31,4 +32,5 @@ pub mod machine_check;
 pub mod recording;
 pub mod run_metrics;
 pub mod run_plot;
+pub mod run_setup;
 pub mod serve;

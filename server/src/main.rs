@@ -27,6 +27,7 @@ mod reproduce;
 mod run_cmd;
 mod serve_cmd;
 mod simulate_cmd;
+mod stage_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -64,6 +65,9 @@ enum Command {
     /// API tokens for a server bound to a non-loopback address.
     #[command(subcommand)]
     Token(serve_cmd::TokenCommand),
+    /// A stage's hard limits, set on the lab machine only.
+    #[command(subcommand)]
+    Stage(stage_cmd::StageCommand),
 }
 
 fn main() -> Result<()> {
@@ -79,5 +83,6 @@ fn main() -> Result<()> {
         Command::Diagnose(args) => diagnose_cmd::run(&args),
         Command::Serve(args) => serve_cmd::run(&args),
         Command::Token(cmd) => serve_cmd::token(&cmd),
+        Command::Stage(cmd) => stage_cmd::run(&cmd),
     }
 }

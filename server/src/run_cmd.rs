@@ -11,15 +11,12 @@ use api::run::{OsGrants, RUN_REPORT_FORMAT, RunReport};
 use clap::Args;
 use control::controller_config::{ConfiguredController, ControllerConfig};
 use control::reference::Reference;
-use realtime::comedi::{ComediChannel, ComediConfig};
 use realtime::rings::flags;
-use realtime::select::{AnyBackend, BackendSpec};
-use realtime::udp::UdpOptions;
-use realtime::{Backend as _, Engine, EngineConfig, LoopOptions, LoopThread, SafetyLimits, Sample};
+use realtime::select::AnyBackend;
+use realtime::{Backend as _, Engine, LoopOptions, LoopThread, Sample};
 use server::recording::csv::RowWriter;
-use server::recording::{Mapping, read_recording};
 use server::run_metrics::{bandwidth, delay_shifted, step, telemetry, tracking};
-use std::net::ToSocketAddrs;
+use server::run_setup::{self, BackendKind, RunPlan};
 
 use crate::cli_common::read_model;
 use crate::emulate_cmd::read_extra_physics;
@@ -52,9 +49,16 @@ pub struct RunArgs {
     /// `creep:tau_s=2,gain=0.05;sensor_noise:rms=0.01,seed=1`, or a JSON file.
     #[arg(long)]
     extra_physics: Option<String>,
-    /// Slew limit of the output, V/s (default: the input range per millisecond).
+    /// Slew limit of the output, V/s (default: the input range per millisecond; never
+    /// above the stage's hard limit).
     #[arg(long)]
     slew_v_per_s: Option<f64>,
+    /// The lab server's data directory, to read the hard limits of `--stage` from.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// The stage whose hard limits (`piezolab stage limits`) clamp this run.
+    #[arg(long)]
+    stage: Option<i64>,
     /// The output a finished or aborted run leaves the stage at, V (default: 0 V if
     /// inside the input range, else its minimum).
     #[arg(long)]
@@ -95,7 +99,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
             a.duration_s
         );
     }
-    let n = ((a.duration_s * fs_hz).round() as usize).max(1);
+    let n = run_setup::samples_of(&model, a.duration_s)?;
     let reference: Reference = a
         .reference
         .parse()
@@ -104,21 +108,38 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .try_samples(ts_s, n)
         .map_err(|e| anyhow::anyhow!("option `--reference`: {e}"))?;
 
-    let (u_min_v, u_max_v) = model.input_range();
-    let slew = a.slew_v_per_s.unwrap_or((u_max_v - u_min_v) * 1000.0);
-    let safe = a
-        .safe_output_v
-        .unwrap_or(if (u_min_v..=u_max_v).contains(&0.0) {
-            0.0
-        } else {
-            u_min_v
-        });
-    let limits = SafetyLimits::new(u_min_v, u_max_v, slew, safe).context("the safety limits")?;
-    let mut cfg = EngineConfig::new(ts_s, limits);
-    cfg.watchdog_ticks = a.watchdog_ticks;
-
-    let spec = backend_spec(a, &model, ts_s, safe)
-        .with_context(|| format!("option `--backend {}`", a.backend))?;
+    let stage = stage_limits(a)?;
+    let setup = run_setup::plan(RunPlan {
+        backend: &a.backend,
+        offered: &[
+            BackendKind::Sim,
+            BackendKind::Udp,
+            BackendKind::Replay,
+            BackendKind::Comedi,
+        ],
+        model: &model,
+        controller: &controller,
+        extra_physics: a
+            .extra_physics
+            .as_deref()
+            .map(read_extra_physics)
+            .transpose()?,
+        stage,
+        // On the lab machine itself the model's range stands in for missing limits.
+        device_needs_limits: false,
+        slew_v_per_s: a.slew_v_per_s,
+        safe_output_v: a.safe_output_v,
+        reply_wait_us: a.reply_wait_us,
+        watchdog_ticks: a.watchdog_ticks,
+    })
+    .with_context(|| format!("option `--backend {}`", a.backend))?;
+    if stage.is_none() && BackendKind::of(&a.backend).is_some_and(BackendKind::is_device) {
+        eprintln!(
+            "piezolab run: warning: no hard limits given (--data DIR --stage ID); the output is clamped to the model's input range only"
+        );
+    }
+    let cfg = setup.engine;
+    let spec = setup.spec;
     let backend = AnyBackend::open(spec).context("opening the backend")?;
     let backend_name = backend.describe();
     let (engine, mut links) =
@@ -234,129 +255,31 @@ pub fn run(a: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// The backend `--backend` names, with what it needs from the other options (and the
-/// safe output `safe_v`, which a UDP device is told at START).
-fn backend_spec(
-    a: &RunArgs,
-    model: &control::model::Model,
-    ts_s: f64,
-    safe_v: f64,
-) -> Result<BackendSpec> {
-    let b = a.backend.trim();
-    if a.extra_physics.is_some() && b != "sim" {
-        bail!("option `--extra-physics` applies to `--backend sim` only");
-    }
-    if b == "sim" {
-        let stage = match &a.extra_physics {
-            Some(spec) => model
-                .with_extra(&read_extra_physics(spec)?)
-                .context("adding the extra physics to the model")?,
-            None => model.clone(),
-        };
-        return Ok(BackendSpec::Sim { stage });
-    }
-    if let Some(host) = b.strip_prefix("udp://") {
-        let addr = host
-            .to_socket_addrs()
-            .with_context(|| format!("`{host}` is not an address (allowed: HOST:PORT)"))?
-            .next()
-            .with_context(|| format!("`{host}` resolves to no address"))?;
-        let reply_wait_us = a
-            .reply_wait_us
-            .unwrap_or(((ts_s * 1e6) / 3.0).round().max(1.0) as u64);
-        return Ok(BackendSpec::Udp {
-            addr,
-            options: UdpOptions {
-                reply_wait_us,
-                start_timeout_ms: 2000,
-                watchdog_periods: realtime::udp::DEFAULT_WATCHDOG_PERIODS,
-                safe_output_v: safe_v,
-            },
-        });
-    }
-    if let Some(path) = b.strip_prefix("replay:") {
-        let mapping = Mapping::time_column("t", "u", "y");
-        let rec = read_recording(path, &mapping)
-            .with_context(|| format!("reading the replay recording {path}"))?;
-        let y = rec
-            .values("y")
-            .context("the recording has no column y")?
-            .to_vec();
-        let u_v = rec.values("u").map(<[f64]>::to_vec);
-        return Ok(BackendSpec::Replay { y, u_v });
-    }
-    if let Some(rest) = b.strip_prefix("comedi:") {
-        return comedi_spec(rest);
-    }
-    bail!(
-        "`{b}` is not allowed (allowed: sim, udp://HOST:PORT, replay:FILE.csv, comedi:DEVICE[,ai=S/C/R][,ao=S/C/R][,y_per_v=X][,y_offset=X])"
-    )
-}
-
-/// `DEVICE[,ai=S/C/R][,ao=S/C/R][,y_per_v=X][,y_offset=X]`; defaults: input 0/0/0,
-/// output 1/0/0, 1 output unit per sensor volt, no offset.
-fn comedi_spec(text: &str) -> Result<BackendSpec> {
-    let mut parts = text.split(',');
-    let device = parts.next().unwrap_or_default().trim().to_owned();
-    if device.is_empty() {
-        bail!("no device (allowed: comedi:/dev/comediN)");
-    }
-    let channel = |v: &str, key: &str| -> Result<ComediChannel> {
-        let n: Vec<u32> = v
-            .split('/')
-            .map(|x| x.trim().parse::<u32>())
-            .collect::<Result<_, _>>()
-            .map_err(|_| {
-                anyhow::anyhow!(
-                    "key `{key}`: `{v}` is not allowed (allowed: SUBDEVICE/CHANNEL/RANGE)"
-                )
-            })?;
-        match n[..] {
-            [subdevice, channel, range] => Ok(ComediChannel {
-                subdevice,
-                channel,
-                range,
-            }),
-            _ => bail!("key `{key}`: `{v}` is not allowed (allowed: SUBDEVICE/CHANNEL/RANGE)"),
+/// The hard limits of `--stage` in the lab database of `--data`, if both are given.
+fn stage_limits(a: &RunArgs) -> Result<Option<realtime::StageLimits>> {
+    let (Some(data), Some(stage)) = (&a.data, a.stage) else {
+        if a.stage.is_some() {
+            bail!("option `--stage` needs `--data DIR`, the lab server's data directory");
         }
+        return Ok(None);
     };
-    let mut config = ComediConfig {
-        ai: ComediChannel {
-            subdevice: 0,
-            channel: 0,
-            range: 0,
-        },
-        ao: ComediChannel {
-            subdevice: 1,
-            channel: 0,
-            range: 0,
-        },
-        y_per_v: 1.0,
-        y_offset: 0.0,
-    };
-    for part in parts {
-        let (key, value) = part
-            .split_once('=')
-            .with_context(|| format!("`{part}` is not allowed (allowed: key=value)"))?;
-        let number = || -> Result<f64> {
-            value
-                .trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .with_context(|| {
-                    format!("key `{key}`: `{value}` is not allowed (allowed: a finite number)")
-                })
-        };
-        match key.trim() {
-            "ai" => config.ai = channel(value, "ai")?,
-            "ao" => config.ao = channel(value, "ao")?,
-            "y_per_v" => config.y_per_v = number()?,
-            "y_offset" => config.y_offset = number()?,
-            other => bail!("key `{other}` is not allowed (allowed: ai, ao, y_per_v, y_offset)"),
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .build()
+        .context("starting the async runtime")?;
+    rt.block_on(async {
+        let pool = server::serve::db::open(data)
+            .await
+            .with_context(|| format!("opening the lab database in {}", data.display()))?;
+        let limits = server::serve::limits::load(&pool, stage).await?;
+        pool.close().await;
+        match limits {
+            Some(l) => Ok(Some(l)),
+            None => bail!(
+                "stage {stage} has no hard limits (set them: piezolab stage limits --data {} --stage {stage} --u-min V --u-max V --slew-v-per-s X)",
+                data.display()
+            ),
         }
-    }
-    Ok(BackendSpec::Comedi { device, config })
+    })
 }
 
 fn print_text(r: &RunReport, unit: &str) {

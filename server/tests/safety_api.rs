@@ -144,3 +144,45 @@ async fn a_deleted_runs_id_and_share_links_are_never_handed_out_again() {
     let (_, b) = lab.post("/api/models", &model).await;
     assert!(b["id"].as_i64().unwrap() > a, "{b}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rates_and_run_lengths_over_their_caps_are_refused_naming_the_cap() {
+    let lab = Lab::start(false).await;
+    let (stage, model, config) = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let before = lab.totals().await;
+    let mut fast = common::example("ming2018-stage");
+    fast["sample_rate_hz"] = json!(1e9);
+    let (s, v) = lab
+        .post("/api/models", &json!({"name": "fast", "model": fast}))
+        .await;
+    assert_eq!(
+        (s, v["field"].as_str()),
+        (422, Some("model.sample_rate_hz")),
+        "{v}"
+    );
+    assert!(v["allowed"].as_str().unwrap().contains("200000"), "{v}");
+    // A 100 kHz model is allowed, but not for 1000 s: 10^8 samples, over the cap of
+    // 72 000 000 (an hour at 20 kHz), which keeps a run's buffers within memory.
+    fast["sample_rate_hz"] = json!(1e5);
+    let (s, m) = lab
+        .post("/api/models", &json!({"name": "fast", "model": fast}))
+        .await;
+    assert_eq!(s, 201, "{m}");
+    let (s, v) = lab
+        .post(
+            "/api/runs",
+            &json!({"stage_id": stage, "model_id": m["id"], "config_id": config,
+                    "reference": REFERENCE, "duration_s": 1000.0}),
+        )
+        .await;
+    assert_eq!((s, v["field"].as_str()), (422, Some("duration_s")), "{v}");
+    assert!(v["allowed"].as_str().unwrap().contains("72000000"), "{v}");
+    let _ = model;
+    let after_model = lab.totals().await;
+    assert_eq!(after_model[3], before[3], "no run row was written");
+    assert_eq!(
+        after_model[1],
+        before[1] + 1,
+        "only the allowed model was stored"
+    );
+}

@@ -71,6 +71,19 @@ impl ConfiguredController {
         }
     }
 
+    /// The bounds the controller itself puts on the command it writes, V, if any: the
+    /// constrained MPC's `[u_min, u_max]` (000 eq 25) when its output is the command
+    /// (no integral added after it, no compensator turning it into another voltage).
+    /// The loop clamps every command to these as well as to the stage's limits.
+    pub fn command_bounds(&self) -> Option<(f64, f64)> {
+        match self {
+            Self::Mpc(c) if c.integral().is_none() && c.compensator().is_none() => {
+                self.assumed_input_range()
+            }
+            _ => None,
+        }
+    }
+
     /// Takes over the dynamic state of the running controller `old` for a bumpless
     /// parameter swap at a sample boundary: call it on the new controller (built
     /// outside the loop) between two steps, then step the new one. No allocation.

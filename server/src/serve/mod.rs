@@ -18,6 +18,7 @@ pub mod error;
 pub mod experiment;
 pub mod guard;
 pub mod jobs;
+pub mod limits;
 pub mod live;
 pub mod machine;
 pub mod openapi;

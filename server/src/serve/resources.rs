@@ -52,13 +52,39 @@ pub async fn page<T>(
     }))
 }
 
+/// A stage with its hard limits (the `l_` columns).
+const STAGE_SELECT: &str = "SELECT stages.*, l.u_min_v AS l_u_min_v, l.u_max_v AS l_u_max_v, \
+     l.slew_v_per_s AS l_slew_v_per_s, l.safe_output_v AS l_safe_output_v, l.y_min AS l_y_min, \
+     l.y_max AS l_y_max FROM stages LEFT JOIN stage_limits l ON l.stage_id = stages.id";
+
 fn stage_row(r: &SqliteRow) -> ApiResult<Stage> {
+    let limits = match r.try_get::<Option<f64>, _>("l_u_min_v")? {
+        Some(u_min_v) => Some(api::lab::HardLimits {
+            u_min_v,
+            u_max_v: r.try_get("l_u_max_v")?,
+            slew_v_per_s: r.try_get("l_slew_v_per_s")?,
+            safe_output_v: r.try_get("l_safe_output_v")?,
+            y_min: r.try_get("l_y_min")?,
+            y_max: r.try_get("l_y_max")?,
+        }),
+        None => None,
+    };
     Ok(Stage {
         id: r.try_get("id")?,
         name: r.try_get("name")?,
         description: r.try_get("description")?,
         created_at: r.try_get("created_at")?,
+        limits,
     })
+}
+
+async fn fetch_stage(s: &AppState, id: i64) -> ApiResult<Stage> {
+    let row = sqlx::query(&format!("{STAGE_SELECT} WHERE stages.id = ?"))
+        .bind(id)
+        .fetch_optional(&s.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("stage", id))?;
+    stage_row(&row)
 }
 
 /// A unique-name violation is 409.
@@ -85,7 +111,7 @@ pub async fn list_stages(
         &s,
         q.as_deref(),
         "SELECT COUNT(*) FROM stages",
-        "SELECT * FROM stages ORDER BY id",
+        &format!("{STAGE_SELECT} ORDER BY stages.id"),
         stage_row,
     )
     .await
@@ -100,26 +126,21 @@ pub async fn create_stage(
 ) -> ApiResult<(StatusCode, Json<Stage>)> {
     let input: StageIn = body::json(&bytes)?;
     let name = body::name("name", &input.name)?;
-    let row = sqlx::query(&format!(
-        "INSERT INTO stages (name, description, created_at) VALUES (?, ?, {NOW}) RETURNING *"
+    let id: i64 = sqlx::query_scalar(&format!(
+        "INSERT INTO stages (name, description, created_at) VALUES (?, ?, {NOW}) RETURNING id"
     ))
     .bind(&name)
     .bind(&input.description)
     .fetch_one(&s.db)
     .await
     .map_err(|e| conflict_on_unique(e, "name", &name))?;
-    Ok((StatusCode::CREATED, Json(stage_row(&row)?)))
+    Ok((StatusCode::CREATED, Json(fetch_stage(&s, id).await?)))
 }
 
 /// One stage.
 #[utoipa::path(get, path = "/api/stages/{id}", responses((status = 200, body = Stage), (status = 404, body = api::lab::ErrorBody)))]
 pub async fn get_stage(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<Stage>> {
-    let row = sqlx::query("SELECT * FROM stages WHERE id = ?")
-        .bind(id)
-        .fetch_optional(&s.db)
-        .await?
-        .ok_or_else(|| ApiError::not_found("stage", id))?;
-    Ok(Json(stage_row(&row)?))
+    Ok(Json(fetch_stage(&s, id).await?))
 }
 
 /// Renames or re-describes a stage.
@@ -131,15 +152,17 @@ pub async fn update_stage(
 ) -> ApiResult<Json<Stage>> {
     let input: StageIn = body::json(&bytes)?;
     let name = body::name("name", &input.name)?;
-    let row = sqlx::query("UPDATE stages SET name = ?, description = ? WHERE id = ? RETURNING *")
-        .bind(&name)
-        .bind(&input.description)
-        .bind(id)
-        .fetch_optional(&s.db)
-        .await
-        .map_err(|e| conflict_on_unique(e, "name", &name))?
-        .ok_or_else(|| ApiError::not_found("stage", id))?;
-    Ok(Json(stage_row(&row)?))
+    sqlx::query_scalar::<_, i64>(
+        "UPDATE stages SET name = ?, description = ? WHERE id = ? RETURNING id",
+    )
+    .bind(&name)
+    .bind(&input.description)
+    .bind(id)
+    .fetch_optional(&s.db)
+    .await
+    .map_err(|e| conflict_on_unique(e, "name", &name))?
+    .ok_or_else(|| ApiError::not_found("stage", id))?;
+    Ok(Json(fetch_stage(&s, id).await?))
 }
 
 /// Deletes a stage that has no runs.
@@ -153,6 +176,15 @@ pub async fn delete_stage(State(s): State<AppState>, Path(id): Path<i64>) -> Api
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             format!("stage {id} has {runs} runs; delete them first"),
+        ));
+    }
+    if crate::serve::limits::load(&s.db, id).await?.is_some() {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!(
+                "stage {id} has hard limits, set on the lab machine; clear them there first \
+                 (`piezolab stage limits --stage {id} --clear`)"
+            ),
         ));
     }
     let done = sqlx::query("DELETE FROM stages WHERE id = ?")
@@ -230,6 +262,15 @@ pub async fn create_model(
     let name = body::name("name", &input.name)?;
     let model =
         Model::from_json(&input.model.to_string()).map_err(|e| ApiError::invalid("model", &e))?;
+    let rate_hz = model.sample_rate_hz();
+    if rate_hz > crate::run_setup::MAX_RATE_HZ {
+        return Err(ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "model.sample_rate_hz",
+            format!("field `model.sample_rate_hz`: {rate_hz} Hz is not allowed"),
+            format!("0 < sample_rate_hz <= {}", crate::run_setup::MAX_RATE_HZ),
+        ));
+    }
     check_stage(&s, input.stage_id).await?;
     let provenance = input
         .provenance

@@ -1,8 +1,6 @@
 //! Runs: start one (everything is checked before the run row is written), stop or
 //! e-stop it, read it, list them, and download the recording as CSV, JSON or `.mat`.
 
-use std::net::ToSocketAddrs;
-
 use api::lab::{Page, RunIn, RunMetricsOut, RunOut};
 use axum::Json;
 use axum::body::Bytes;
@@ -11,16 +9,15 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use control::controller_config::ControllerConfig;
 use control::model::Model;
-use control::model::extra::{extra_physics_from_json, parse_extra_physics};
 use control::reference::Reference;
-use realtime::select::{AnyBackend, BackendSpec};
-use realtime::udp::UdpOptions;
-use realtime::{Backend as _, Engine, EngineConfig, LoopOptions, SafetyLimits, Sample};
+use realtime::select::AnyBackend;
+use realtime::{Backend as _, Engine, LoopOptions, Sample};
 use serde::Deserialize;
 use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
 use crate::recording::{Column, Recording};
+use crate::run_setup::{self, BackendKind, RunPlan};
 use crate::serve::AppState;
 use crate::serve::body::{self, PageQuery};
 use crate::serve::chunks;
@@ -248,8 +245,14 @@ pub async fn start_run(
     if let Some(busy) = s.runs.running_on(input.stage_id) {
         return Err(busy_error(input.stage_id, busy));
     }
-    let backend_text = input.backend.clone().unwrap_or_else(|| "sim".to_owned());
-    let mut prepared = prepare(&input, &backend_text, &model, &config, reference)?;
+    let stage = crate::serve::limits::load(&s.db, input.stage_id).await?;
+    // The set-up resolves a device's name and opens its socket: off the async workers.
+    let mut prepared = {
+        let (input, model, config) = (input.clone(), model.clone(), config.clone());
+        tokio::task::spawn_blocking(move || prepare(&input, &model, &config, reference, stage))
+            .await
+            .map_err(|e| ApiError::internal("setting up the run", &e))??
+    };
     prepared.options.rt = s.rt;
 
     let row = sqlx::query(&format!(
@@ -281,7 +284,12 @@ pub async fn start_run(
         }
         Err(e) => return Err(e.into()),
     };
-    if let Err(e) = s.runs.start(id, input.stage_id, prepared) {
+    // Starting waits for a device's READY (up to its start timeout): off the workers too.
+    let (runs, stage_id) = (s.runs.clone(), input.stage_id);
+    let started = tokio::task::spawn_blocking(move || runs.start(id, stage_id, prepared))
+        .await
+        .map_err(|e| ApiError::internal("starting the loop", &e))?;
+    if let Err(e) = started {
         let q = format!(
             "UPDATE runs SET status = 'failed', ended_at = {NOW}, end_reason = ? WHERE id = ?"
         );
@@ -358,22 +366,83 @@ async fn recorded_reference(s: &AppState, rest: &str) -> ApiResult<Recorded> {
     })
 }
 
-/// Builds the engine: backend, controller, reference samples and safety limits.
+/// Builds the engine: controller, reference samples, and the backend and limits of
+/// [`crate::run_setup`] (the same set-up as `piezolab run`). Opens the backend: call
+/// it off the async workers (a DNS look-up).
 fn prepare(
     input: &RunIn,
-    backend_text: &str,
     model: &Model,
     config: &ControllerConfig,
     reference: RunReference,
+    stage: Option<realtime::StageLimits>,
 ) -> ApiResult<Prepared> {
     let controller = config
         .build(model)
         .map_err(|e| ApiError::invalid("config", &e))?;
     let label = controller.kind().to_owned();
+    let n = run_setup::samples_of(model, input.duration_s).map_err(setup_error)?;
+    let ts_s = 1.0 / model.sample_rate_hz();
+    let (r, reference, reference_text) = reference_samples(reference, model, ts_s, n)?;
+    let backend_text = input.backend.as_deref().unwrap_or("sim");
+    let extra_physics = input
+        .extra_physics
+        .as_deref()
+        .map(run_setup::extra_physics)
+        .transpose()
+        .map_err(setup_error)?;
+    let setup = run_setup::plan(RunPlan {
+        backend: backend_text,
+        offered: &[BackendKind::Sim, BackendKind::Udp],
+        model,
+        controller: &controller,
+        extra_physics,
+        stage,
+        device_needs_limits: true,
+        slew_v_per_s: None,
+        safe_output_v: None,
+        reply_wait_us: None,
+        watchdog_ticks: 20,
+    })
+    .map_err(setup_error)?;
+    let backend = AnyBackend::open(setup.spec).map_err(|e| {
+        unprocessable(
+            "backend",
+            format!("field `backend`: opening `{backend_text}`: {e}"),
+            "a backend that answers",
+        )
+    })?;
+    let backend_name = backend.describe();
+    let (engine, links) = Engine::new(backend, controller, &r, setup.engine)
+        .map_err(|e| ApiError::invalid("", &e))?;
+    Ok(Prepared {
+        engine,
+        links,
+        options: LoopOptions {
+            max_consecutive_overruns: setup.max_overruns.unwrap_or(u32::MAX),
+            ..LoopOptions::default()
+        },
+        reference,
+        reference_text,
+        label,
+        backend: backend_name,
+    })
+}
+
+/// A refused set-up as the API's 422.
+fn setup_error(e: run_setup::SetupError) -> ApiError {
+    unprocessable(e.field, e.to_string(), &e.allowed)
+}
+
+/// The reference's `n` samples at `ts_s`, the generated reference (for the metrics)
+/// and its text.
+fn reference_samples(
+    reference: RunReference,
+    model: &Model,
+    ts_s: f64,
+    n: usize,
+) -> ApiResult<(Vec<f64>, Option<Reference>, String)> {
     let fs_hz = model.sample_rate_hz();
-    let ts_s = 1.0 / fs_hz;
-    let n = ((input.duration_s * fs_hz).round() as usize).max(1);
-    let (r, reference, reference_text) = match reference {
+    match reference {
         RunReference::Generated(g) => {
             let r = g.try_samples(ts_s, n).map_err(|e| {
                 unprocessable(
@@ -383,7 +452,7 @@ fn prepare(
                 )
             })?;
             let text = g.to_string();
-            (r, Some(g), text)
+            Ok((r, Some(g), text))
         }
         RunReference::Recorded(rec) => {
             if (rec.sample_rate_hz - fs_hz).abs() > 1e-6 * fs_hz {
@@ -397,94 +466,9 @@ fn prepare(
                 ));
             }
             let n = n.min(rec.values.len());
-            (rec.values[..n].to_vec(), None, rec.text)
+            Ok((rec.values[..n].to_vec(), None, rec.text))
         }
-    };
-    let b = backend_text.trim();
-    if input.extra_physics.is_some() && b != "sim" {
-        return Err(unprocessable(
-            "extra_physics",
-            "field `extra_physics` applies to the `sim` backend only".to_owned(),
-            "absent, or backend `sim`",
-        ));
     }
-    let (u_min_v, u_max_v) = model.input_range();
-    let safe = if (u_min_v..=u_max_v).contains(&0.0) {
-        0.0
-    } else {
-        u_min_v
-    };
-    let (spec, max_overruns) = if b == "sim" {
-        let stage = match &input.extra_physics {
-            Some(text) => {
-                let spec = if text.trim_start().starts_with('[') {
-                    extra_physics_from_json(text)
-                        .map_err(|e| ApiError::invalid("extra_physics", &e))
-                } else {
-                    parse_extra_physics(text).map_err(|e| ApiError::invalid("extra_physics", &e))
-                }?;
-                model
-                    .with_extra(&spec)
-                    .map_err(|e| ApiError::invalid("extra_physics", &e))?
-            }
-            None => model.clone(),
-        };
-        // A simulated stage cannot be harmed by late samples: they are counted, and
-        // the run goes on (a shared machine may stall the loop thread for a while).
-        (BackendSpec::Sim { stage }, u32::MAX)
-    } else if let Some(host) = b.strip_prefix("udp://") {
-        let addr = host
-            .to_socket_addrs()
-            .ok()
-            .and_then(|mut a| a.next())
-            .ok_or_else(|| {
-                unprocessable(
-                    "backend",
-                    format!("field `backend`: `{host}` is not an address"),
-                    "sim, or udp://HOST:PORT",
-                )
-            })?;
-        let spec = BackendSpec::Udp {
-            addr,
-            options: UdpOptions {
-                reply_wait_us: ((ts_s * 1e6) / 3.0).round().max(1.0) as u64,
-                start_timeout_ms: 2000,
-                watchdog_periods: realtime::udp::DEFAULT_WATCHDOG_PERIODS,
-                safe_output_v: safe,
-            },
-        };
-        (spec, 10)
-    } else {
-        return Err(unprocessable(
-            "backend",
-            format!("field `backend`: `{b}` is not allowed"),
-            "sim, or udp://HOST:PORT",
-        ));
-    };
-    let limits = SafetyLimits::new(u_min_v, u_max_v, (u_max_v - u_min_v) * 1000.0, safe)
-        .map_err(|e| ApiError::invalid("model.input", &e))?;
-    let backend = AnyBackend::open(spec).map_err(|e| {
-        unprocessable(
-            "backend",
-            format!("field `backend`: opening `{b}`: {e}"),
-            "a backend that answers",
-        )
-    })?;
-    let backend_name = backend.describe();
-    let (engine, links) = Engine::new(backend, controller, &r, EngineConfig::new(ts_s, limits))
-        .map_err(|e| ApiError::invalid("", &e))?;
-    Ok(Prepared {
-        engine,
-        links,
-        options: LoopOptions {
-            max_consecutive_overruns: max_overruns,
-            ..LoopOptions::default()
-        },
-        reference,
-        reference_text,
-        label,
-        backend: backend_name,
-    })
 }
 
 fn not_running(id: i64, status: &str) -> ApiError {
