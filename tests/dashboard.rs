@@ -590,3 +590,166 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
     shot(&c2, "share").await;
     c2.close().await.unwrap();
 }
+
+/// Serves `page` as `text/html` to every request on a free loopback port (another
+/// site: another origin than the lab server's); returns its URL.
+fn foreign_site(page: String) -> String {
+    use std::io::{Read as _, Write as _};
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}/", listener.local_addr().unwrap());
+    std::thread::spawn(move || {
+        for mut sock in listener.incoming().flatten() {
+            let mut buf = [0u8; 4096];
+            let _ = sock.read(&mut buf);
+            let head = format!(
+                "HTTP/1.1 200 OK\r\ncontent-type: text/html\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+                page.len()
+            );
+            let _ = sock.write_all(head.as_bytes());
+            let _ = sock.write_all(page.as_bytes());
+        }
+    });
+    url
+}
+
+/// What a page of another site can do to a lab server on 127.0.0.1: a `no-cors`
+/// `text/plain` POST (which a browser sends without asking), a CORS POST, a form post,
+/// a POST to the e-stop, and a WebSocket to the live stream. The server refuses them
+/// all: no run starts, the running one is not stopped, and no row count changes.
+#[tokio::test]
+async fn a_page_of_another_site_can_neither_start_nor_stop_a_run() {
+    let data = tempfile::tempdir().unwrap();
+    let server = Server::start(data.path(), &repo().join("static"));
+    let base = server.base.clone();
+    let http = reqwest::Client::new();
+    let post = |path: &str, body: Value| http.post(format!("{base}{path}")).json(&body).send();
+    let config: Value = post(
+        "/api/configs",
+        json!({"name": "mpc-i", "config": serve_process::example("mpc-i")}),
+    )
+    .await
+    .unwrap()
+    .json()
+    .await
+    .unwrap();
+    let stages: Value = http
+        .get(format!("{base}/api/stages"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let models: Value = http
+        .get(format!("{base}/api/models"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    // The papers' 000 stage and model (5 kHz), for mpc-i; a spare stage for the attack,
+    // so that the attacker's run would be a valid one if the server let it through.
+    let (stage000, model) = (&stages["items"][0]["id"], &models["items"][0]["id"]);
+    let spare: Value = post("/api/stages", json!({"name": "spare"}))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let stage = &spare["id"];
+    let run = json!({"stage_id": stage000, "model_id": model,
+                     "config_id": config["id"], "reference": "sine:amp_um=1,offset_um=1,freq_hz=5",
+                     "duration_s": 60.0});
+    let running: Value = post("/api/runs", run).await.unwrap().json().await.unwrap();
+    let running_id = running["id"]
+        .as_i64()
+        .unwrap_or_else(|| panic!("a running run: {running}"));
+    let totals = || async {
+        let mut out = Vec::new();
+        for list in ["stages", "models", "configs", "runs", "recordings"] {
+            let v: Value = http
+                .get(format!("{base}/api/{list}"))
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            out.push(v["total"].as_i64().unwrap());
+        }
+        out
+    };
+    let before = totals().await;
+
+    let body = json!({"stage_id": stage, "model_id": model, "config_id": config["id"],
+                      "reference": "step:time_s=0,initial_um=0,final_um=9", "duration_s": 30.0})
+    .to_string();
+    let page = format!(
+        r#"<!doctype html><html><body><form id="f" method="post" action="{base}/api/runs" target="sink" enctype="text/plain">
+<input name='{{"stage_id": {stage}, "x": "' value='"}}'></form><iframe name="sink"></iframe><script>
+const lab = "{base}"; const body = {body:?}; const out = [];
+async function attempt(name, f) {{ try {{ out.push(name + ":" + await f()); }} catch (e) {{ out.push(name + ":blocked"); }} }}
+(async () => {{
+  await attempt("no-cors", async () => (await fetch(lab + "/api/runs", {{method: "POST", mode: "no-cors", headers: {{"content-type": "text/plain"}}, body}})).type);
+  await attempt("cors", async () => (await fetch(lab + "/api/runs", {{method: "POST", headers: {{"content-type": "application/json"}}, body}})).status);
+  await attempt("estop", async () => (await fetch(lab + "/api/runs/{running_id}/estop", {{method: "POST", mode: "no-cors"}})).type);
+  await attempt("stop", async () => (await fetch(lab + "/api/runs/{running_id}/stop", {{method: "POST", mode: "no-cors", body: "{{}}"}})).type);
+  await attempt("ws", () => new Promise(res => {{ const w = new WebSocket(lab.replace("http", "ws") + "/api/runs/{running_id}/live");
+    w.onopen = () => res("open"); w.onerror = () => res("refused"); }}));
+  document.getElementById("f").submit();
+  await new Promise(r => setTimeout(r, 1500));
+  document.body.setAttribute("data-out", out.join("|"));
+}})();
+</script></body></html>"#
+    );
+    let site = foreign_site(page);
+    let (_driver, driver) = chromedriver();
+    let profile = tempfile::tempdir().unwrap();
+    let c = browser(&driver, profile.path()).await;
+    c.goto(&site).await.unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let out = loop {
+        let v = c
+            .execute("return document.body.getAttribute('data-out');", vec![])
+            .await
+            .unwrap();
+        if let Some(s) = v.as_str() {
+            break s.to_owned();
+        }
+        assert!(Instant::now() < deadline, "the foreign page did not finish");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    // The browser sent the no-cors requests (opaque answers); the CORS ones it did not
+    // let through, and the WebSocket was refused.
+    assert!(out.contains("no-cors:opaque"), "{out}");
+    assert!(out.contains("cors:blocked"), "{out}");
+    assert!(out.contains("ws:refused"), "{out}");
+    assert_eq!(
+        totals().await,
+        before,
+        "the foreign page changed the database: {out}"
+    );
+    let run: Value = http
+        .get(format!("{base}/api/runs/{running_id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(run["status"], "running", "{run}");
+    // The dashboard's own page, same origin, is not affected: it stops the run.
+    c.goto(&format!("{base}/#/")).await.unwrap();
+    let stopped = c
+        .execute_async(
+            &format!(
+                "const done = arguments[0]; fetch('/api/runs/{running_id}/stop', {{method: 'POST'}}).then(r => done(r.status));"
+            ),
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(stopped, json!(200));
+    c.close().await.unwrap();
+}

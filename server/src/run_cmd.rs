@@ -72,6 +72,10 @@ pub struct RunArgs {
     /// How long a tick waits for a device reply, µs (udp only; default: a third of the period).
     #[arg(long)]
     reply_wait_us: Option<u64>,
+    /// Sample periods without a command after which the device goes to the safe output
+    /// by itself (udp only; default 20; docs/daq-udp.md).
+    #[arg(long)]
+    device_watchdog_periods: Option<u32>,
     #[command(flatten)]
     rt: crate::cli_common::RtArgs,
     /// Print the report as JSON (`piezolab.run-report/1`) instead of text.
@@ -131,6 +135,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         safe_output_v: a.safe_output_v,
         reply_wait_us: a.reply_wait_us,
         watchdog_ticks: a.watchdog_ticks,
+        device_watchdog_periods: a.device_watchdog_periods,
     })
     .with_context(|| format!("option `--backend {}`", a.backend))?;
     if stage.is_none() && BackendKind::of(&a.backend).is_some_and(BackendKind::is_device) {

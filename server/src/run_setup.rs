@@ -120,6 +120,9 @@ pub struct RunPlan<'a> {
     pub reply_wait_us: Option<u64>,
     /// Consecutive ticks without a reading that abort the run.
     pub watchdog_ticks: u32,
+    /// Sample periods without a command after which a UDP device drives its output to
+    /// the safe value by itself (docs/daq-udp.md); default 20.
+    pub device_watchdog_periods: Option<u32>,
 }
 
 /// A run set up: the backend to open and how the engine runs.
@@ -298,7 +301,9 @@ fn backend_spec(
                     .reply_wait_us
                     .unwrap_or(((ts_s * 1e6) / 3.0).round().max(1.0) as u64),
                 start_timeout_ms: 2000,
-                watchdog_periods: DEFAULT_WATCHDOG_PERIODS,
+                watchdog_periods: p
+                    .device_watchdog_periods
+                    .unwrap_or(DEFAULT_WATCHDOG_PERIODS),
                 safe_output_v: safe_v,
             },
         },
@@ -455,6 +460,7 @@ mod tests {
             safe_output_v: None,
             reply_wait_us: None,
             watchdog_ticks: 20,
+            device_watchdog_periods: None,
         }
     }
 

@@ -142,12 +142,18 @@ fn the_same_run_over_udp_against_the_emulator_gives_the_same_samples() {
 
     let emu = Emulator::spawn(&[]);
     let udp = dir.path().join("udp.csv");
-    // A generous reply wait: on a busy machine a late reply must not become a miss.
+    // A generous reply wait and device watchdog: on a busy machine a late reply must
+    // not become a miss, nor a stalled host trip the device.
     let (output, report) = run(
         &format!("udp://{}", emu.addr),
         &udp,
         "0.5",
-        &["--reply-wait-us", "20000"],
+        &[
+            "--reply-wait-us",
+            "20000",
+            "--device-watchdog-periods",
+            "5000",
+        ],
     );
     assert!(
         output.status.success(),

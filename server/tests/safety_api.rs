@@ -186,3 +186,91 @@ async fn rates_and_run_lengths_over_their_caps_are_refused_naming_the_cap() {
         "only the allowed model was stored"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_and_stalled_connections_neither_stop_a_run_nor_the_api() {
+    use tokio::io::AsyncWriteExt as _;
+    let lab = Lab::start(false).await;
+    let ids = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let id = start_run(&lab, ids, 3.0).await;
+    let addr = lab.base.trim_start_matches("http://").to_owned();
+    // 500 connections that send nothing, and one that sends half a request.
+    let mut idle = Vec::new();
+    for _ in 0..500 {
+        idle.push(
+            tokio::net::TcpStream::connect(&addr)
+                .await
+                .expect("connects"),
+        );
+    }
+    let mut stalled = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    stalled
+        .write_all(b"GET /api/status HTTP/1.1\r\nHost: 127.0")
+        .await
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    for _ in 0..20 {
+        let (s, v) = lab.get("/api/status").await;
+        assert_eq!(s, 200, "{v}");
+    }
+    assert!(
+        t0.elapsed() < std::time::Duration::from_secs(5),
+        "{:?}",
+        t0.elapsed()
+    );
+    let run = lab.wait_run(id).await;
+    assert_eq!(run["status"], "completed", "{run}");
+    // The header-read timeout closes the stalled one (and the idle ones).
+    let mut buf = [0u8; 256];
+    let closed = tokio::time::timeout(
+        std::time::Duration::from_secs(server::serve::listen::HEADER_READ_TIMEOUT_S + 5),
+        async {
+            use tokio::io::AsyncReadExt as _;
+            loop {
+                match stalled.read(&mut buf).await {
+                    Ok(0) | Err(_) => return,
+                    Ok(_) => {}
+                }
+            }
+        },
+    )
+    .await;
+    assert!(
+        closed.is_ok(),
+        "a connection that never finished its headers stayed open"
+    );
+    drop(idle);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_serves_a_bounded_number_of_live_clients() {
+    let lab = Lab::start(false).await;
+    let ids = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let id = start_run(&lab, ids, 30.0).await;
+    let ws = lab
+        .url(&format!("/api/runs/{id}/live"))
+        .replace("http://", "ws://");
+    let mut clients = Vec::new();
+    for _ in 0..server::serve::experiment::MAX_WATCHERS {
+        let (c, _) = tokio_tungstenite::connect_async(ws.as_str())
+            .await
+            .expect("a live client");
+        clients.push(c);
+    }
+    match tokio_tungstenite::connect_async(ws.as_str()).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
+        other => panic!(
+            "one client too many was not refused: {:?}",
+            other.map(|_| ())
+        ),
+    }
+    // A client that leaves frees its place.
+    drop(clients.pop());
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let (c, _) = tokio_tungstenite::connect_async(ws.as_str())
+        .await
+        .expect("a place again");
+    clients.push(c);
+    let (s, v) = lab.post(&format!("/api/runs/{id}/stop"), &json!({})).await;
+    assert_eq!(s, 200, "{v}");
+}

@@ -168,9 +168,11 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
             format!("a recording sampled at {fs} Hz (the model's rate)"),
         ));
     }
+    let ticket = s.jobs.admit()?;
     let job = jobs::insert_job(s, "diagnose", &input).await?;
     let (pool, id) = (s.db.clone(), job.id);
     tokio::spawn(async move {
+        let _worker = ticket.start().await;
         jobs::set_progress(&pool, id, 0.02).await;
         // The finder reports its progress from the blocking thread; a writer task
         // stores the latest value at most ten times a second.

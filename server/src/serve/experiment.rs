@@ -56,13 +56,33 @@ pub struct ActiveRun {
     pub telemetry: Arc<Telemetry>,
     /// The loop's e-stop latch: set here, seen by the next tick.
     pub estop: Arc<realtime::EStopLatch>,
+    watchers: Arc<std::sync::atomic::AtomicUsize>,
     done: watch::Receiver<bool>,
 }
 
+/// Live WebSocket clients one run serves at most; one more gets 503.
+pub const MAX_WATCHERS: usize = 32;
+
+/// One watcher's place among a run's [`MAX_WATCHERS`]; given back when dropped.
+#[derive(Debug)]
+pub struct Watcher(Arc<std::sync::atomic::AtomicUsize>);
+
+impl Drop for Watcher {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, std::sync::atomic::Ordering::AcqRel);
+    }
+}
+
 impl ActiveRun {
-    /// Subscribes to its live frames.
-    pub fn subscribe(&self) -> broadcast::Receiver<Bytes> {
-        self.live.subscribe()
+    /// Subscribes to its live frames, if fewer than [`MAX_WATCHERS`] watch already.
+    pub fn subscribe(&self) -> Option<(Watcher, broadcast::Receiver<Bytes>)> {
+        use std::sync::atomic::Ordering;
+        self.watchers
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < MAX_WATCHERS).then_some(n + 1)
+            })
+            .ok()?;
+        Some((Watcher(Arc::clone(&self.watchers)), self.live.subscribe()))
     }
 }
 
@@ -215,6 +235,7 @@ impl RunManager {
                 live: live_tx.clone(),
                 telemetry,
                 estop,
+                watchers: Arc::default(),
                 done: done_rx,
             },
         );

@@ -397,9 +397,11 @@ pub async fn create_job(
             ));
         }
     };
+    let ticket = s.jobs.admit()?;
     let job = insert_job(&s, kind, &input).await?;
     let (pool, id, stage_id) = (s.db.clone(), job.id, common.stage_id);
     tokio::spawn(async move {
+        let _worker = ticket.start().await;
         set_progress(&pool, id, 0.1).await;
         let outcome = tokio::task::spawn_blocking(move || work.run()).await;
         set_progress(&pool, id, 0.9).await;

@@ -14,7 +14,7 @@ use crate::serve::runs::fetch_run;
 
 /// Upgrades to a WebSocket streaming the run's frames until it ends.
 #[utoipa::path(get, path = "/api/runs/{id}/live",
-    responses((status = 101, description = "binary frames, docs/live-frames.md"), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody)))]
+    responses((status = 101, description = "binary frames, docs/live-frames.md"), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody), (status = 503, body = api::lab::ErrorBody)))]
 pub async fn live(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -30,13 +30,22 @@ pub async fn live(
             ),
         ));
     };
-    let rx = active.subscribe();
-    Ok(ws.on_upgrade(move |socket| stream(socket, rx)))
+    let Some((watcher, rx)) = active.subscribe() else {
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!(
+                "run {id} has {} live clients already (the most one run serves)",
+                crate::serve::experiment::MAX_WATCHERS
+            ),
+        ));
+    };
+    Ok(ws.on_upgrade(move |socket| stream(socket, rx, watcher)))
 }
 
 async fn stream(
     mut socket: WebSocket,
     mut rx: tokio::sync::broadcast::Receiver<axum::body::Bytes>,
+    _watcher: crate::serve::experiment::Watcher,
 ) {
     loop {
         match rx.recv().await {

@@ -19,10 +19,12 @@ pub mod experiment;
 pub mod guard;
 pub mod jobs;
 pub mod limits;
+pub mod listen;
 pub mod live;
 pub mod machine;
 pub mod openapi;
 pub mod plots;
+pub mod pool;
 pub mod received;
 pub mod recordings;
 pub mod resources;
@@ -81,6 +83,8 @@ pub struct AppState {
     pub site: guard::SitePolicy,
     /// API tokens recently found valid.
     pub tokens: auth::TokenCache,
+    /// Identification and diagnosis jobs: a bounded pool with a bounded queue.
+    pub jobs: pool::JobPool,
     /// The front-end bundle's folder.
     pub static_dir: PathBuf,
     /// What every loop thread asks of the OS.
@@ -255,6 +259,7 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
         token_required,
         site: guard::SitePolicy::new(&config.allowed_hosts, token_required),
         tokens: auth::TokenCache::default(),
+        jobs: pool::JobPool::default(),
         static_dir: config.static_dir.clone(),
         rt: config.rt,
         machine: machine.clone(),
@@ -284,9 +289,7 @@ impl Running {
             machine.cancel();
             runs.stop_all(Duration::from_secs(30)).await;
         };
-        axum::serve(self.listener, self.router)
-            .with_graceful_shutdown(stop)
-            .await?;
+        listen::serve(self.listener, self.router, stop).await?;
         Ok(())
     }
 }

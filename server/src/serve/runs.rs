@@ -402,6 +402,7 @@ fn prepare(
         safe_output_v: None,
         reply_wait_us: None,
         watchdog_ticks: 20,
+        device_watchdog_periods: None,
     })
     .map_err(setup_error)?;
     let backend = AnyBackend::open(setup.spec).map_err(|e| {
