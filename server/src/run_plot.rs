@@ -13,7 +13,7 @@
 //! let r: Vec<f64> = t.iter().map(|t| (6.0 * t).sin()).collect();
 //! let y: Vec<f64> = t.iter().map(|t| 0.9 * (6.0 * t - 0.2).sin()).collect();
 //! let u: Vec<f64> = y.iter().map(|y| 10.0 * y + 1.0).collect();
-//! let trace = RunTrace { ts_s: 1e-3, t0_s: 0.0, r: &r, y: &y, u_v: &u, unit: "um", title: "run 7", model_y: None };
+//! let trace = RunTrace { ts_s: 1e-3, t0_s: 0.0, r: &r, y: &y, u_v: &u, unit: "um", title: "run 7", model_y: None, ticks: None };
 //! let kind: RunPlotKind = "hysteresis".parse()?;
 //! let svg = run_plot_svg(kind, &trace, 800, 600)?;
 //! assert!(svg.contains("u (V)") && svg.contains("y (um)"));
@@ -67,6 +67,10 @@ pub struct RunTrace<'a> {
     /// A model's output for the same input, drawn beside `y` in the hysteresis loop
     /// (measured versus model); as long as `y`.
     pub model_y: Option<&'a [f64]>,
+    /// For a reduced trace (a long run read in bounded memory): the sample number of
+    /// each value, counted from the first, and the number of samples of the whole run.
+    /// `None`: the values are every sample.
+    pub ticks: Option<(&'a [u64], u64)>,
 }
 
 /// Which plot of a run.
@@ -395,8 +399,30 @@ impl<'a> Prepared<'a> {
         self.frame.px(base)
     }
 
+    /// The time of value `i`.
     fn time(&self, i: usize) -> f64 {
-        self.trace.t0_s + i as f64 * self.trace.ts_s
+        let k = match self.trace.ticks {
+            Some((ticks, _)) => ticks[i] as f64,
+            None => i as f64,
+        };
+        self.trace.t0_s + k * self.trace.ts_s
+    }
+
+    /// The time span of the whole run.
+    fn time_span(&self) -> (f64, f64) {
+        let last = match self.trace.ticks {
+            Some((_, total)) => total.saturating_sub(1) as f64,
+            None => self.trace.y.len().saturating_sub(1) as f64,
+        };
+        (self.trace.t0_s, self.trace.t0_s + last * self.trace.ts_s)
+    }
+
+    /// Which values to draw of `values` on `columns` pixel columns.
+    fn kept(&self, values: &[f64], columns: usize) -> Vec<usize> {
+        match self.trace.ticks {
+            Some((ticks, total)) => decimate::min_max_columns_at(ticks, total, values, columns),
+            None => decimate::min_max_columns(values, columns),
+        }
     }
 
     /// Draws the plot on any plotters backend.
@@ -421,7 +447,8 @@ impl<'a> Prepared<'a> {
         let t = self.trace;
         let unit = t.unit;
         let n = t.y.len();
-        let x_range = (self.time(0), self.time(n - 1));
+        let _ = n;
+        let x_range = self.time_span();
         let (series, y_range, y_desc): (Vec<(&[f64], RGBColor, String)>, _, _) = match self.kind {
             RunPlotKind::Error => {
                 let e = &self.error;
@@ -465,7 +492,7 @@ impl<'a> Prepared<'a> {
         let stroke = self.px(1.5);
         let swatch = self.px(20.0) as i32;
         for (values, color, label) in series {
-            let kept = decimate::min_max_columns(values, columns);
+            let kept = self.kept(values, columns);
             let points = kept.iter().map(|&i| (self.time(i), values[i])).collect();
             draw_polyline(&mut chart, points, color, stroke, joins)?
                 .label(label)

@@ -35,6 +35,7 @@ impl Columns {
     fn trace<'a>(&'a self, ts_s: f64, title: &'a str) -> RunTrace<'a> {
         RunTrace {
             model_y: None,
+            ticks: None,
             ts_s,
             t0_s: 0.0,
             r: &self.r,
@@ -414,6 +415,7 @@ fn bad_data_are_errors_naming_the_column() {
     assert!(e.contains("u_v and y") && e.contains("got 0"), "{e}");
     let empty = RunTrace {
         model_y: None,
+        ticks: None,
         r: &[],
         y: &[],
         u_v: &[],

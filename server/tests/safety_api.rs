@@ -274,3 +274,56 @@ async fn a_run_serves_a_bounded_number_of_live_clients() {
     let (s, v) = lab.post(&format!("/api/runs/{id}/stop"), &json!({})).await;
     assert_eq!(s, 200, "{v}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_streamed_recording_reads_back_the_same_in_every_format() {
+    use server::recording::{Mapping, csv, json, mat};
+    let lab = Lab::start(false).await;
+    let ids = lab.setup("bench", "ming2018-stage", "mpc-i").await;
+    let id = start_run(&lab, ids, 1.3).await;
+    lab.wait_run(id).await;
+    let get = |format: &'static str| {
+        let url = lab.url(&format!("/api/runs/{id}/recording?format={format}"));
+        let http = lab.http.clone();
+        async move {
+            let r = http.get(url).send().await.unwrap();
+            assert_eq!(r.status(), 200);
+            r.bytes().await.unwrap().to_vec()
+        }
+    };
+    let (csv_bytes, json_bytes, mat_bytes) =
+        (get("csv").await, get("json").await, get("mat").await);
+    let from_json = json::read(&json_bytes).expect("the streamed JSON reads back");
+    let (_, run) = lab.get(&format!("/api/runs/{id}")).await;
+    assert_eq!(
+        from_json.len() as i64,
+        run["samples"].as_i64().unwrap(),
+        "every sample"
+    );
+    let names: Vec<&str> = from_json.columns().iter().map(|c| c.name()).collect();
+    assert_eq!(names, ["r", "u", "y"]);
+    // The in-memory CSV writer, on what the JSON holds, writes the streamed CSV's bytes.
+    let mut again = Vec::new();
+    csv::write(&from_json, &mut again, Some("t")).unwrap();
+    assert_eq!(again, csv_bytes, "CSV streamed and written whole differ");
+    // The MAT reader (the matfile crate) reads the streamed, uncompressed vectors.
+    let mapping = Mapping::time_column("t", "u", "y");
+    let from_mat = mat::read(&mat_bytes, &mapping).expect("the streamed MAT reads back");
+    let from_csv = csv::read(&csv_bytes, &mapping).expect("the streamed CSV reads back");
+    for rec in [&from_mat, &from_csv] {
+        assert_eq!(rec.values("u"), from_json.values("u"));
+        assert_eq!(rec.values("y"), from_json.values("y"));
+        assert!((rec.sample_rate_hz() - 5000.0).abs() < 1e-6);
+    }
+    // Plots come from the reduced trace of the same samples.
+    for kind in ["trace.svg", "error.png", "hysteresis.svg"] {
+        let r = lab
+            .http
+            .get(lab.url(&format!("/api/runs/{id}/plot/{kind}")))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200, "{kind}");
+        assert!(r.bytes().await.unwrap().len() > 1000, "{kind}");
+    }
+}

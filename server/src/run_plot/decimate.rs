@@ -55,6 +55,44 @@ pub fn min_max_columns(values: &[f64], columns: usize) -> Vec<usize> {
     kept
 }
 
+/// [`min_max_columns`] for values that are a subset of a longer record: `ticks[j]` is
+/// the sample number of `values[j]` (increasing) in a record of `total` samples, and
+/// value `j` falls in column `ticks[j] * columns / total`. Of each column the first
+/// smallest and largest finite value are kept, in order.
+pub fn min_max_columns_at(ticks: &[u64], total: u64, values: &[f64], columns: usize) -> Vec<usize> {
+    let mut kept = Vec::new();
+    if columns == 0 || total == 0 {
+        return kept;
+    }
+    let column = |j: usize| (u128::from(ticks[j]) * columns as u128 / u128::from(total)) as usize;
+    let n = ticks.len().min(values.len());
+    let mut j = 0;
+    while j < n {
+        let c = column(j);
+        let mut min: Option<(usize, f64)> = None;
+        let mut max: Option<(usize, f64)> = None;
+        while j < n && column(j) == c {
+            let v = values[j];
+            if v.is_finite() {
+                if min.is_none_or(|(_, m)| v < m) {
+                    min = Some((j, v));
+                }
+                if max.is_none_or(|(_, m)| v > m) {
+                    max = Some((j, v));
+                }
+            }
+            j += 1;
+        }
+        if let (Some((a, _)), Some((b, _))) = (min, max) {
+            kept.push(a.min(b));
+            if a != b {
+                kept.push(a.max(b));
+            }
+        }
+    }
+    kept
+}
+
 /// A move of at least this many pixels between two kept points of a path is a jump
 /// (a spike, a step) that thinning keeps.
 const JUMP_PX: f64 = 3.0;
@@ -193,6 +231,13 @@ mod tests {
                 got,
                 brute_force(&values, columns),
                 "n = {n}, columns = {columns}"
+            );
+            // Every sample given with its number: the same columns, the same picks.
+            let ticks: Vec<u64> = (0..n as u64).collect();
+            assert_eq!(
+                min_max_columns_at(&ticks, n as u64, &values, columns),
+                got,
+                "n = {n}, columns = {columns}, with ticks"
             );
             assert!(got.len() <= 2 * columns);
             assert!(got.windows(2).all(|w| w[0] < w[1]));

@@ -30,6 +30,7 @@ pub mod recordings;
 pub mod resources;
 pub mod runs;
 pub mod share;
+pub mod stream;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;

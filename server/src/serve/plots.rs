@@ -12,7 +12,7 @@ use crate::run_plot::{RunPlotKind, RunTrace, run_plot_png, run_plot_svg};
 use crate::serve::AppState;
 use crate::serve::body;
 use crate::serve::error::{ApiError, ApiResult};
-use crate::serve::runs::{fetch_run, samples};
+use crate::serve::runs::fetch_run;
 
 /// An image format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -91,25 +91,31 @@ pub async fn run_plot(s: &AppState, id: i64, file: &str, raw: Option<&str>) -> A
     let (kind, format) = plot_file(file)?;
     let q: SizeQuery = body::query(raw)?;
     let run = fetch_run(s, id).await?;
-    let all = samples(s, id).await?;
-    let r: Vec<f64> = all.iter().map(|x| x.r).collect();
-    let y: Vec<f64> = all.iter().map(|x| x.y).collect();
-    let u: Vec<f64> = all.iter().map(|x| x.u_v).collect();
+    // Read in bounded memory: the samples the plot can show, whatever the run's length.
+    let src = crate::serve::stream::RunSource {
+        pool: s.db.clone(),
+        run_id: id,
+        sample_rate_hz: run.sample_rate_hz,
+        unit: run.output_unit.clone(),
+        samples: run.samples.max(0) as u64,
+    };
+    let sub = crate::serve::stream::plot_subset(&src, kind == RunPlotKind::Hysteresis).await?;
     let title = format!("run {id}: {} ({})", run.label, run.reference);
     let (w, h) = (q.width.unwrap_or(900), q.height.unwrap_or(500));
     let ts_s = 1.0 / run.sample_rate_hz;
-    let t0_s = all.first().map_or(0.0, |x| x.k as f64 * ts_s);
-    // Rendering a million samples is CPU work: keep it off the async workers.
+    let t0_s = sub.k0 as f64 * ts_s;
+    // Rendering is CPU work: keep it off the async workers.
     tokio::task::spawn_blocking(move || {
         let trace = RunTrace {
             model_y: None,
             ts_s,
             t0_s,
-            r: &r,
-            y: &y,
-            u_v: &u,
+            r: &sub.r,
+            y: &sub.y,
+            u_v: &sub.u_v,
             unit: &run.output_unit,
             title: &title,
+            ticks: Some((&sub.k, sub.total)),
         };
         image(
             format,
@@ -325,6 +331,7 @@ pub async fn recording_loop(
             .map_err(|e| ApiError::invalid("model_id", &e))?;
         let trace = RunTrace {
             model_y: Some(&y_model),
+            ticks: None,
             ts_s,
             t0_s,
             r: &y_model,

@@ -649,9 +649,19 @@ pub async fn samples(s: &AppState, id: i64) -> ApiResult<Vec<Sample>> {
 }
 
 /// The recording of run `id` as a file in `format` (csv, json, mat).
+///
+/// Streamed from the database a chunk at a time, so any run downloads in bounded memory.
 pub async fn recording_file(s: &AppState, id: i64, format: Option<&str>) -> ApiResult<Response> {
-    let rec = run_recording(s, id).await?;
-    crate::serve::recordings::file_response(&rec, format, &format!("run-{id}"))
+    let format = crate::serve::stream::Format::of(format)?;
+    let run = fetch_run(s, id).await?;
+    let src = crate::serve::stream::RunSource {
+        pool: s.db.clone(),
+        run_id: id,
+        sample_rate_hz: run.sample_rate_hz,
+        unit: run.output_unit,
+        samples: run.samples.max(0) as u64,
+    };
+    crate::serve::stream::download(src, format, &format!("run-{id}")).await
 }
 
 /// The recording of run `id` as a [`Recording`] with the columns `r`, `u` (V) and `y`.
