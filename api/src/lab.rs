@@ -243,6 +243,10 @@ pub struct RunOut {
     pub ended_at: Option<String>,
     /// Metrics, once it ended.
     pub metrics: Option<RunMetricsOut>,
+    /// What the operator should know before trusting the run (in the answer to its
+    /// start only), e.g. that this machine's check found it unable to hold the rate.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// A stored recording.

@@ -8,6 +8,11 @@
 //!    again without; the loop's lateness p99.9 and missed deadlines of each, side by
 //!    side. The loop asks for SCHED_FIFO 80 on CPU 1 with locked memory.
 //!
+//! 3. E-stop: `PIEZOLAB_ESTOPS` times (default 40), a 20 kHz run with 10 WebSocket
+//!    clients on its live stream while 100 REST clients write, e-stopped after 0.3 s;
+//!    the latency from the request's arrival to the first safe command written to the
+//!    backend, as the run's `estop` event records it: p50, p99, max.
+//!
 //! `cargo bench -p server --bench load`
 
 use std::sync::Arc;
@@ -179,40 +184,7 @@ async fn main() {
     // 1. REST.
     let deadline = Instant::now() + Duration::from_secs_f64(load_s);
     let latencies = Arc::new(std::sync::Mutex::new(Vec::<f64>::new()));
-    let mut tasks = Vec::new();
-    for c in 0..100 {
-        let (http, base, latencies) = (http.clone(), base.clone(), Arc::clone(&latencies));
-        tasks.push(tokio::spawn(async move {
-            let mut mine = Vec::new();
-            let mut i = 0u64;
-            while Instant::now() < deadline {
-                let t0 = Instant::now();
-                let r = match i % 3 {
-                    0 => {
-                        http.get(format!("{base}/api/configs?limit=20"))
-                            .send()
-                            .await
-                    }
-                    1 => {
-                        http.get(format!("{base}/api/models/{}", ids.1))
-                            .send()
-                            .await
-                    }
-                    _ => {
-                        http.post(format!("{base}/api/stages"))
-                            .json(&json!({"name": format!("client {c} stage {i}")}))
-                            .send()
-                            .await
-                    }
-                };
-                let ok = r.map(|r| r.status().is_success()).unwrap_or(false);
-                assert!(ok, "a request failed under load");
-                mine.push(t0.elapsed().as_secs_f64() * 1e3);
-                i += 1;
-            }
-            latencies.lock().unwrap().extend(mine);
-        }));
-    }
+    let tasks = rest_clients(&http, &base, ids, deadline, &latencies);
     for t in tasks {
         t.await.unwrap();
     }
@@ -234,6 +206,113 @@ async fn main() {
             "20 kHz run of {run_s} s with {clients:2} WebSocket clients: lateness p99.9 {p999:.1} µs, missed deadlines {missed}; frames received {frames}, skipped {skipped}"
         );
     }
+    // 3. The e-stop under load.
+    let estops = env_s("PIEZOLAB_ESTOPS", 40.0) as usize;
+    let deadline = Instant::now() + Duration::from_secs(3600);
+    let sink = Arc::new(std::sync::Mutex::new(Vec::<f64>::new()));
+    let load = rest_clients(&http, &base, ids, deadline, &sink);
+    let mut lat = Vec::new();
+    for _ in 0..estops {
+        lat.push(estop_once(&http, &base, ids).await);
+    }
+    for t in load {
+        t.abort();
+    }
+    lat.sort_by(f64::total_cmp);
+    println!(
+        "e-stop of a 20 kHz run with 10 WebSocket clients and 100 REST clients writing, {} times: request to first safe command p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+        lat.len(),
+        quantile(&lat, 0.5),
+        quantile(&lat, 0.99),
+        lat.last().copied().unwrap_or(f64::NAN)
+    );
     let _ = stop_tx.send(());
     server.await.unwrap().unwrap();
+}
+
+/// 100 clients looping over a list, an item and a create until `deadline`, their
+/// latencies (ms) into `latencies`.
+fn rest_clients(
+    http: &reqwest::Client,
+    base: &str,
+    ids: (i64, i64, i64),
+    deadline: Instant,
+    latencies: &Arc<std::sync::Mutex<Vec<f64>>>,
+) -> Vec<tokio::task::JoinHandle<()>> {
+    (0..100)
+        .map(|c| {
+            let (http, base, latencies) = (http.clone(), base.to_owned(), Arc::clone(latencies));
+            tokio::spawn(async move {
+                let mut mine = Vec::new();
+                let mut i = 0u64;
+                while Instant::now() < deadline {
+                    let t0 = Instant::now();
+                    let r = match i % 3 {
+                        0 => {
+                            http.get(format!("{base}/api/configs?limit=20"))
+                                .send()
+                                .await
+                        }
+                        1 => {
+                            http.get(format!("{base}/api/models/{}", ids.1))
+                                .send()
+                                .await
+                        }
+                        _ => {
+                            http.post(format!("{base}/api/stages"))
+                                .json(&json!({"name": format!("client {c} stage {i} {:?}", t0)}))
+                                .send()
+                                .await
+                        }
+                    };
+                    let ok = r.map(|r| r.status().is_success()).unwrap_or(false);
+                    assert!(ok, "a request failed under load");
+                    mine.push(t0.elapsed().as_secs_f64() * 1e3);
+                    i += 1;
+                }
+                latencies.lock().unwrap().extend(mine);
+            })
+        })
+        .collect()
+}
+
+/// One 20 kHz run with 10 live clients, e-stopped after 0.3 s; the e-stop's latency, µs.
+async fn estop_once(http: &reqwest::Client, base: &str, ids: (i64, i64, i64)) -> f64 {
+    let run = post(
+        http,
+        format!("{base}/api/runs"),
+        json!({"stage_id": ids.0, "model_id": ids.1, "config_id": ids.2,
+               "reference": "sine:amp_um=30,offset_um=35,freq_hz=10", "duration_s": 60.0}),
+    )
+    .await;
+    let id = run["id"].as_i64().unwrap();
+    let url = base.replace("http://", "ws://") + &format!("/api/runs/{id}/live");
+    let mut readers = Vec::new();
+    for _ in 0..10 {
+        let url = url.clone();
+        readers.push(tokio::spawn(async move {
+            let (mut socket, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+            while let Some(Ok(_)) = socket.next().await {}
+        }));
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    post(http, format!("{base}/api/runs/{id}/estop"), json!({})).await;
+    for r in readers {
+        let _ = r.await;
+    }
+    let events: Value = http
+        .get(format!("{base}/api/runs/{id}/events"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    events
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["kind"] == "estop")
+        .and_then(|e| e["detail"]["latency_us"].as_f64())
+        .unwrap_or(f64::NAN)
 }

@@ -55,6 +55,11 @@ pub fn run(a: &CheckMachineArgs) -> Result<()> {
         );
     }
     let report = probe(&opts)?;
+    if let Err(e) =
+        server::machine_check::remember(&server::machine_check::Verdict::of(&report, a.rate_hz))
+    {
+        eprintln!("piezolab check-machine: keeping the verdict: {e}");
+    }
     if a.json {
         say!(
             "{}",

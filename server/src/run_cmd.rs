@@ -138,7 +138,14 @@ pub fn run(a: &RunArgs) -> Result<()> {
         device_watchdog_periods: a.device_watchdog_periods,
     })
     .with_context(|| format!("option `--backend {}`", a.backend))?;
-    if stage.is_none() && BackendKind::of(&a.backend).is_some_and(BackendKind::is_device) {
+    let device = BackendKind::of(&a.backend).is_some_and(BackendKind::is_device);
+    if device
+        && let Some(w) =
+            server::machine_check::warning_for(fs_hz, &server::machine_check::verdicts())
+    {
+        eprintln!("piezolab run: warning: {w}");
+    }
+    if stage.is_none() && device {
         eprintln!(
             "piezolab run: warning: no hard limits given (--data DIR --stage ID); the output is clamped to the model's input range only"
         );

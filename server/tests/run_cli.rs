@@ -182,7 +182,15 @@ fn a_dead_device_trips_the_watchdog_and_the_samples_so_far_are_kept() {
         &format!("udp://{}", emu.addr),
         &out,
         "2",
-        &["--reply-wait-us", "2000", "--watchdog-ticks", "25"],
+        // The device's own watchdog is not under test: a stalled host must not trip it.
+        &[
+            "--reply-wait-us",
+            "2000",
+            "--watchdog-ticks",
+            "25",
+            "--device-watchdog-periods",
+            "5000",
+        ],
     );
     assert!(!output.status.success(), "an aborted run fails the process");
     let stderr = String::from_utf8_lossy(&output.stderr);
@@ -243,11 +251,22 @@ fn ctrl_c_stops_the_run_with_the_output_ramped_down_and_the_samples_kept() {
 fn check_machine_reports_the_gaps_it_saw_and_names_a_bad_option() {
     // A 1 Hz "loop" has a 1 s period: no gap of a 50 ms spin can be that long, so the
     // check passes on any machine and the report is complete.
+    let state = tempfile::tempdir().expect("temp dir");
     let output = Command::new(env!("CARGO_BIN_EXE_piezolab"))
         .args(["check-machine", "--rate-hz", "1", "--seconds", "0.3"])
         .args(["--width-s", "0.05", "--window-s", "0.1", "--json"])
+        .env("PIEZOLAB_STATE_DIR", state.path())
         .output()
         .expect("the piezolab binary runs");
+    // The verdict is kept on this machine for later runs.
+    let kept: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(state.path().join("machine-checks.json")).expect("kept"),
+    )
+    .expect("JSON");
+    assert_eq!(
+        (kept[0]["rate_hz"].as_f64(), kept[0]["holds_rate"].as_bool()),
+        (Some(1.0), Some(true))
+    );
     assert!(
         output.status.success(),
         "{}",
@@ -300,4 +319,120 @@ fn check_machine_reports_the_gaps_it_saw_and_names_a_bad_option() {
         err.contains("option `--width-s`: 2 is not allowed (allowed: 0 < width_s <= window_s)"),
         "{err}"
     );
+}
+
+/// A verdict file of this machine in `dir` saying it cannot hold 5 kHz.
+fn failed_check_at_5_khz(dir: &Path) {
+    let verdict = serde_json::json!([{"rate_hz": 5000.0, "holds_rate": false,
+        "verdict": "the CPU was taken for longer than a period 40 times.", "at_unix_s": 1}]);
+    std::fs::write(dir.join("machine-checks.json"), verdict.to_string()).unwrap();
+}
+
+#[test]
+fn a_device_run_at_a_rate_the_machine_failed_is_warned_on_the_command_line() {
+    let state = tempfile::tempdir().expect("temp dir");
+    failed_check_at_5_khz(state.path());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let emu = Emulator::spawn(&[]);
+    let go = |backend: &str| {
+        let ex = examples();
+        Command::new(env!("CARGO_BIN_EXE_piezolab"))
+            .args(["run", "--backend", backend, "--model"])
+            .arg(ex.join("ming2018-stage.json"))
+            .arg("--controller")
+            .arg(ex.join("ff-mpc-i.json"))
+            .args(["--reference", REFERENCE, "--duration-s", "0.1", "--json"])
+            .args(["--max-overruns", "1000000000", "--reply-wait-us", "20000"])
+            .args(["--device-watchdog-periods", "5000", "--out"])
+            .arg(dir.path().join("rec.csv"))
+            .env("PIEZOLAB_STATE_DIR", state.path())
+            .output()
+            .expect("the piezolab binary runs")
+    };
+    let out = go(&format!("udp://{}", emu.addr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: this machine's check at 5000 Hz found"),
+        "{stderr}"
+    );
+    // A simulated stage cannot be harmed by a late sample: no warning.
+    let out = go("sim");
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("check at 5000 Hz"));
+}
+
+#[tokio::test]
+async fn a_device_run_at_a_rate_the_machine_failed_is_warned_by_the_server() {
+    use serde_json::{Value, json};
+    let state = tempfile::tempdir().expect("temp dir");
+    failed_check_at_5_khz(state.path());
+    let data = tempfile::tempdir().expect("temp dir");
+    let mut server = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data"])
+        .arg(data.path())
+        .env("PIEZOLAB_STATE_DIR", state.path())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("piezolab serve starts");
+    let mut line = String::new();
+    BufReader::new(server.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let base = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap()
+        .to_owned();
+    let emu = Emulator::spawn(&[]);
+    let http = reqwest::Client::new();
+    let get = async |path: &str| -> Value {
+        let r = http.get(format!("{base}{path}")).send().await.unwrap();
+        r.json().await.unwrap()
+    };
+    let post = async |path: &str, body: Value| -> Value {
+        let r = http
+            .post(format!("{base}{path}"))
+            .json(&body)
+            .send()
+            .await
+            .unwrap();
+        r.json().await.unwrap()
+    };
+    let stage = get("/api/stages").await["items"][0]["id"].clone();
+    let model = get("/api/models").await["items"][0]["id"].clone();
+    let open_loop: Value =
+        serde_json::from_str(&std::fs::read_to_string(examples().join("open-loop.json")).unwrap())
+            .unwrap();
+    let config = post("/api/configs", json!({"name": "ol", "config": open_loop})).await;
+    let limits = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+        .args(["stage", "limits", "--data"])
+        .arg(data.path())
+        .args([
+            "--stage",
+            &stage.to_string(),
+            "--u-min",
+            "0",
+            "--u-max",
+            "10",
+        ])
+        .args(["--slew-v-per-s", "10000"])
+        .output()
+        .unwrap();
+    assert!(limits.status.success());
+    let run = post(
+        "/api/runs",
+        json!({"stage_id": stage, "model_id": model, "config_id": config["id"],
+               "reference": REFERENCE, "duration_s": 0.2,
+               "backend": format!("udp://{}", emu.addr)}),
+    )
+    .await;
+    let warnings = run["warnings"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no warnings: {run}"));
+    assert!(
+        warnings[0].as_str().unwrap().contains("check at 5000 Hz"),
+        "{run}"
+    );
+    let _ = server.kill();
+    let _ = server.wait();
 }

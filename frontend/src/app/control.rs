@@ -388,7 +388,19 @@ pub fn ControlPage() -> impl IntoView {
                         let id = a.body["id"].as_i64().unwrap_or(0);
                         run_id.set(Some(id));
                         running.set(true);
-                        message.set(format!("run {id} started"));
+                        let warnings: Vec<String> = a.body["warnings"]
+                            .as_array()
+                            .map(|w| {
+                                w.iter()
+                                    .filter_map(|x| x.as_str().map(str::to_owned))
+                                    .collect()
+                            })
+                            .unwrap_or_default();
+                        message.set(if warnings.is_empty() {
+                            format!("run {id} started")
+                        } else {
+                            format!("run {id} started. Warning: {}", warnings.join(" "))
+                        });
                         let rec = Rc::clone(&record);
                         let opened = net::open_live(id, move |frame| {
                             let mut r = rec.borrow_mut();

@@ -122,7 +122,13 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
             }
         };
         let result = match outcome {
-            Ok(Ok(report)) => Ok(report_json(&report, rate_hz)),
+            Ok(Ok(report)) => {
+                let kept = crate::machine_check::Verdict::of(&report, rate_hz);
+                if let Err(e) = crate::machine_check::remember(&kept) {
+                    eprintln!("piezolab serve: keeping the machine check's verdict: {e}");
+                }
+                Ok(report_json(&report, rate_hz))
+            }
             Ok(Err(e)) => Err(e.to_string()),
             Err(e) => Err(format!("the machine check stopped unexpectedly: {e}")),
         };

@@ -74,6 +74,7 @@ pub fn run_row(r: &SqliteRow) -> ApiResult<RunOut> {
         started_at: r.try_get("started_at")?,
         ended_at: r.try_get("ended_at")?,
         metrics,
+        warnings: Vec::new(),
     })
 }
 
@@ -300,7 +301,17 @@ pub async fn start_run(
             .await?;
         return Err(ApiError::internal("starting the loop", &e));
     }
-    Ok((StatusCode::CREATED, Json(fetch_run(&s, id).await?)))
+    let mut out = fetch_run(&s, id).await?;
+    let device = run_setup::BackendKind::of(input.backend.as_deref().unwrap_or("sim"))
+        .is_some_and(run_setup::BackendKind::is_device);
+    if device {
+        let kept = crate::machine_check::verdicts();
+        out.warnings.extend(crate::machine_check::warning_for(
+            model.sample_rate_hz(),
+            &kept,
+        ));
+    }
+    Ok((StatusCode::CREATED, Json(out)))
 }
 
 fn busy_error(stage_id: i64, run_id: i64) -> ApiError {
