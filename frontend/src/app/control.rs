@@ -229,12 +229,21 @@ pub fn ControlPage() -> impl IntoView {
         };
         let mut list = Vec::new();
         for st in s.body["items"].as_array().cloned().unwrap_or_default() {
+            // The stage's hard limits, set on the lab machine (absent: none).
+            let l = &st["limits"];
+            let limits = match (l["u_min_v"].as_f64(), l["u_max_v"].as_f64()) {
+                (Some(lo), Some(hi)) => format!(
+                    " · hard limits {lo}..{hi} V, {} V/s",
+                    l["slew_v_per_s"].as_f64().unwrap_or(f64::NAN)
+                ),
+                _ => " · no hard limits (sim only)".to_owned(),
+            };
             for md in m.body["items"].as_array().cloned().unwrap_or_default() {
                 if md["stage_id"] == st["id"] {
                     list.push((
                         st["id"].as_i64().unwrap_or(0),
                         format!(
-                            "{} — model {}",
+                            "{} — model {}{limits}",
                             st["name"].as_str().unwrap_or(""),
                             md["name"].as_str().unwrap_or("")
                         ),
