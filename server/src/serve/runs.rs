@@ -28,6 +28,9 @@ use crate::serve::experiment::{Prepared, RunCommand};
 /// Longest run, s.
 pub const MAX_DURATION_S: f64 = 3600.0;
 
+/// Runs going on at once at most (on as many stages); one more is answered 429.
+pub const MAX_RUNS: usize = 8;
+
 fn unprocessable(field: &str, error: String, allowed: &str) -> ApiError {
     ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, error, allowed)
 }
@@ -245,6 +248,14 @@ pub async fn start_run(
     let _no_check = s.machine.run_may_start().await?;
     if let Some(busy) = s.runs.running_on(input.stage_id) {
         return Err(busy_error(input.stage_id, busy));
+    }
+    // Each run has a loop thread (on a core of its own, ideally) and a recorder.
+    let going = s.runs.running().len();
+    if going >= MAX_RUNS {
+        return Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!("{going} runs are going on, the most this server runs at once ({MAX_RUNS})"),
+        ));
     }
     let stage = crate::serve::limits::load(&s.db, input.stage_id).await?;
     // The set-up resolves a device's name and opens its socket: off the async workers.
