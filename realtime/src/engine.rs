@@ -8,6 +8,7 @@ use control::controller::Controller;
 use rtrb::{Consumer, Producer, RingBuffer};
 use thiserror::Error;
 
+use crate::abort::AbortLatch;
 use crate::backend::{Backend, Fault};
 use crate::estop::EStopLatch;
 use crate::rings::{Bucket, Command, Decimator, Sample, flags};
@@ -128,6 +129,8 @@ pub struct EngineLinks<C> {
     pub telemetry: Arc<Telemetry>,
     /// The e-stop, checked by every tick.
     pub estop: Arc<EStopLatch>,
+    /// The abort request (e.g. storage failed), checked by every tick.
+    pub abort: Arc<AbortLatch>,
 }
 
 /// Where a run is.
@@ -177,6 +180,7 @@ pub struct Engine<B: Backend, C: LoopController> {
     retired: Producer<Box<C>>,
     telemetry: Arc<Telemetry>,
     estop: Arc<EStopLatch>,
+    abort: Arc<AbortLatch>,
 }
 
 impl<B: Backend, C: LoopController> Engine<B, C> {
@@ -208,6 +212,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
         let (retired_tx, retired_rx) = RingBuffer::new(cfg.command_ring);
         let telemetry = Arc::new(Telemetry::new());
         let estop = Arc::new(EStopLatch::new());
+        let abort = Arc::new(AbortLatch::new());
         let engine = Self {
             backend,
             controller: Box::new(controller),
@@ -232,6 +237,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             retired: retired_tx,
             telemetry: Arc::clone(&telemetry),
             estop: Arc::clone(&estop),
+            abort: Arc::clone(&abort),
         };
         let links = EngineLinks {
             commands: commands_tx,
@@ -240,6 +246,7 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
             buckets: buckets_rx,
             telemetry,
             estop,
+            abort,
         };
         Ok((engine, links))
     }
@@ -295,9 +302,12 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
         if let Phase::Done(r) = self.phase {
             return TickStatus::Done(r);
         }
-        // The e-stop first: no queued command runs once it is set.
+        // The e-stop first, then an abort request: no queued command runs once
+        // either is set.
         if self.estop.is_set() {
             self.request_end(EndReason::EStop);
+        } else if let Some(cause) = self.abort.requested() {
+            self.request_end(cause.end_reason());
         } else {
             self.handle_commands();
         }

@@ -40,6 +40,7 @@
 //! assert_eq!(samples.last().unwrap().u_v, 0.0);
 //! ```
 
+pub mod abort;
 pub mod backend;
 pub mod clock;
 pub mod comedi;
@@ -56,6 +57,7 @@ pub mod sim;
 pub mod telemetry;
 pub mod udp;
 
+pub use abort::{AbortCause, AbortLatch};
 pub use backend::{Backend, BackendError, Fault, LinkCounters};
 pub use clock::{Clock, MonotonicClock, SimClock};
 pub use engine::{Engine, EngineConfig, EngineError, EngineLinks, LoopController, TickStatus};

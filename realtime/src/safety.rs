@@ -258,6 +258,9 @@ pub enum EndReason {
         /// The tick that panicked.
         tick: u64,
     },
+    /// The run's samples could not be stored (a full disk, say): the program asked
+    /// the loop to end through its abort latch ([`crate::abort::AbortLatch`]).
+    Storage,
 }
 
 impl EndReason {
@@ -299,6 +302,7 @@ impl std::fmt::Display for EndReason {
             EndReason::Panicked { tick } => {
                 write!(f, "aborted: the loop panicked (at tick {tick})")
             }
+            EndReason::Storage => write!(f, "aborted: storage"),
         }
     }
 }

@@ -95,3 +95,52 @@ fn a_tick_allocates_nothing_with_any_controller_of_either_paper() {
         );
     }
 }
+
+/// An abort request from outside (storage failed): the ticks that see it and ramp the
+/// output to the safe value allocate nothing, and the run ends `Storage` at the safe
+/// output.
+#[test]
+fn an_abort_request_ramps_to_safe_without_allocating() {
+    let model = Model::from_json(&read("yang2014-stage.json")).expect("stage model");
+    let cfg = ControllerConfig::from_json(&read("pi-hc-is-sp.json")).expect("config");
+    let controller = cfg.build(&model).expect("controller");
+    let (u_min, u_max) = model.input_range();
+    let fs = model.sample_rate_hz();
+    let limits = SafetyLimits::new(u_min, u_max, (u_max - u_min) * 100.0, u_min).expect("limits");
+    let peak = 0.5 * model.simulate(&[u_max; 2000]).expect("sim")[1999];
+    let r = vec![peak; 20_000];
+    let (mut engine, mut links) = Engine::new(
+        SimBackend::new(SimulatedStage::new(&model)),
+        controller,
+        &r,
+        EngineConfig::new(1.0 / fs, limits),
+    )
+    .expect("engine");
+    engine.start().expect("start");
+    let mut allocs = 0;
+    let mut last_u = f64::NAN;
+    let mut end = None;
+    for k in 0..20_000 {
+        if k == 1000 {
+            assert!(links.abort.trip(realtime::AbortCause::Storage));
+        }
+        let mut status = TickStatus::Running;
+        allocs += count_allocs(|| status = engine.tick());
+        while let Ok(s) = links.samples.pop() {
+            last_u = s.u_v;
+        }
+        while links.buckets.pop().is_ok() {}
+        if let TickStatus::Done(reason) = status {
+            end = Some((k, reason));
+            break;
+        }
+    }
+    assert_eq!(allocs, 0, "a tick allocated");
+    let (k, reason) = end.expect("the run ended");
+    assert_eq!(reason, realtime::EndReason::Storage);
+    assert!(
+        k < 1000 + 200,
+        "ended at tick {k}: the ramp takes at most 1/100 s"
+    );
+    assert_eq!(last_u, u_min, "the last command is the safe output");
+}
