@@ -5,8 +5,8 @@ use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
-use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Connection as _, SqlitePool};
 
 /// The database file's name inside the data directory.
 pub const DB_FILE: &str = "piezolab.sqlite";
@@ -59,10 +59,25 @@ pub async fn open(data_dir: &Path) -> Result<SqlitePool, sqlx::Error> {
         .busy_timeout(Duration::from_secs(5));
     let pool = SqlitePoolOptions::new()
         .max_connections(4)
+        .after_release(|conn, _| Box::pin(still_clean(conn)))
         .connect_with(options)
         .await?;
     sqlx::migrate!("../migrations").run(&pool).await?;
     Ok(pool)
+}
+
+/// Whether a connection given back to the pool may be used again: not if sqlx still
+/// counts a transaction on it. That happens after a write failed with a full disk:
+/// SQLite rolls the transaction back by itself, sqlx's ROLLBACK then fails and its
+/// count stays at one, and the connection's next transaction would begin with a
+/// SAVEPOINT that a failure leaves open, holding the write lock ("database is
+/// locked" for every other connection). Such a connection is closed (SQLite rolls
+/// back whatever it holds) and the pool opens a fresh one.
+async fn still_clean(conn: &mut sqlx::SqliteConnection) -> Result<bool, sqlx::Error> {
+    // The ROLLBACK of a transaction dropped on an error is queued on the connection;
+    // the ping runs after it.
+    conn.ping().await?;
+    Ok(!conn.is_in_transaction())
 }
 
 /// Marks the runs that were going on when the server last stopped without ending

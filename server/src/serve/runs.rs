@@ -267,6 +267,7 @@ pub async fn start_run(
     };
     prepared.options.rt = s.rt;
 
+    let _claim = s.runs.claim_stage(input.stage_id).await?;
     let row = sqlx::query(&format!(
         "INSERT INTO runs (id, stage_id, model_id, config_id, label, model_json, config_json, reference, \
          duration_s, backend, extra_physics, software_version, sample_rate_hz, output_unit, created_at, \
