@@ -553,7 +553,8 @@ pub struct SwapIn {
 pub struct RunEvent {
     /// RFC 3339 UTC.
     pub at: String,
-    /// `swap`, `stop` or `estop`.
+    /// `swap`, `stop`, `estop` (its detail holds `latency_us`, request to first safe
+    /// command) or `storage` (a recording chunk could not be stored; the run ended).
     pub kind: String,
     /// For a swap, the new configuration.
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
