@@ -327,3 +327,31 @@ async fn a_streamed_recording_reads_back_the_same_in_every_format() {
         assert!(r.bytes().await.unwrap().len() > 1000, "{kind}");
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ninth_run_at_once_is_refused() {
+    let lab = Lab::start(false).await;
+    let (_, model, config) = lab.setup("stage 0", "ming2018-stage", "mpc-i").await;
+    let mut ids = Vec::new();
+    for i in 0..server::serve::runs::MAX_RUNS {
+        let (s, st) = lab
+            .post("/api/stages", &json!({"name": format!("stage {}", i + 1)}))
+            .await;
+        assert_eq!(s, 201, "{st}");
+        ids.push(start_run(&lab, (st["id"].as_i64().unwrap(), model, config), 30.0).await);
+    }
+    let before = lab.totals().await;
+    let (s, v) = lab
+        .post(
+            "/api/runs",
+            &json!({"stage_id": 1, "model_id": model, "config_id": config,
+                    "reference": REFERENCE, "duration_s": 1.0}),
+        )
+        .await;
+    assert_eq!(s, 429, "{v}");
+    assert_eq!(lab.totals().await, before, "the refused run stored nothing");
+    for id in ids {
+        let (s, v) = lab.post(&format!("/api/runs/{id}/stop"), &json!({})).await;
+        assert_eq!(s, 200, "{v}");
+    }
+}
