@@ -271,6 +271,11 @@ impl<B: Backend, C: LoopController> Engine<B, C> {
         &self.cfg
     }
 
+    /// Samples of the reference (the run's length, before the ramp at its end).
+    pub fn reference_len(&self) -> usize {
+        self.n
+    }
+
     /// Ticks recorded so far.
     pub fn ticks(&self) -> u64 {
         self.k

@@ -23,7 +23,7 @@ pub struct ServeArgs {
     /// Ask for a bearer token even on loopback.
     #[arg(long)]
     require_token: bool,
-    /// A host name that reaches this server besides `localhost` and IP addresses (the
+    /// A host name that reaches this server besides `localhost` and its address (the
     /// machine's DNS name, a reverse proxy's public name); repeatable. Requests whose
     /// `Host` names anything else are refused (421), so that no DNS-rebinding page
     /// can reach the API.

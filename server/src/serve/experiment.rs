@@ -359,6 +359,8 @@ impl RunManager {
             backend,
         } = prepared;
         let ts_s = engine.config().ts_s;
+        // The samples to expect: the reference, and room for the ramp at its end.
+        let expected = engine.reference_len() + engine.reference_len() / 64 + 4096;
         let (cmd_tx, cmd_rx) = std_mpsc::channel();
         let (live_tx, _) = broadcast::channel(LIVE_BACKLOG);
         let (done_tx, done_rx) = watch::channel(false);
@@ -389,6 +391,7 @@ impl RunManager {
         let recorder = Recorder {
             run_id,
             ts_s,
+            expected,
             links,
             commands: cmd_rx,
             live: live_tx,
@@ -410,6 +413,9 @@ impl RunManager {
 struct Recorder {
     run_id: i64,
     ts_s: f64,
+    /// Samples the run should have, to size the buffer once: a growing buffer briefly
+    /// holds its old and its doubled copy (three times the samples).
+    expected: usize,
     links: realtime::EngineLinks<ConfiguredController>,
     commands: std_mpsc::Receiver<RunCommand>,
     live: broadcast::Sender<Bytes>,
@@ -423,7 +429,7 @@ struct Recorder {
 impl Recorder {
     fn run(mut self, thread: LoopThread<AnyBackend, ConfiguredController>) {
         let os = thread.os.clone();
-        let mut all: Vec<Sample> = Vec::new();
+        let mut all: Vec<Sample> = Vec::with_capacity(self.expected);
         let mut chunk_from = 0usize;
         let mut chunk_seq = 0i64;
         let mut frame_seq = 0u32;

@@ -1,7 +1,8 @@
 //! Cross-site protection, on by default: no web page the operator happens to visit
 //! can drive the stage.
 //!
-//! - **Host** must name this server: `localhost`, an IP literal, or a name given with
+//! - **Host** must name this server: `localhost` or a loopback address, the address
+//!   it is bound to (any IP address when bound to all of them), or a name given with
 //!   `--allowed-host`. A DNS-rebinding page reaches the server under its own domain
 //!   name and is answered 421 before any handler runs.
 //! - **Origin**: a state-changing request (any method but GET, HEAD, OPTIONS) and every
@@ -32,11 +33,14 @@ pub struct SitePolicy {
     allowed_hosts: Arc<[String]>,
     /// Whether `/api` needs a bearer token (then forwarding headers are allowed).
     token_required: bool,
+    /// The address the server is bound to.
+    bound: Option<IpAddr>,
 }
 
 impl SitePolicy {
-    /// The policy for `allowed_hosts` (names, case-insensitive, with or without port).
-    pub fn new(allowed_hosts: &[String], token_required: bool) -> Self {
+    /// The policy of a server bound to `bound`, for `allowed_hosts` (names,
+    /// case-insensitive, with or without port).
+    pub fn new(bound: IpAddr, allowed_hosts: &[String], token_required: bool) -> Self {
         let names: Vec<String> = allowed_hosts
             .iter()
             .map(|h| host_name(h.trim()).to_ascii_lowercase())
@@ -45,19 +49,22 @@ impl SitePolicy {
         Self {
             allowed_hosts: names.into(),
             token_required,
+            bound: Some(bound),
         }
     }
 
     /// Whether `name` (a host without port) names this server.
     pub fn host_allowed(&self, name: &str) -> bool {
         let name = name.to_ascii_lowercase();
-        name == "localhost"
-            || name
-                .trim_start_matches('[')
-                .trim_end_matches(']')
-                .parse::<IpAddr>()
-                .is_ok()
-            || self.allowed_hosts.contains(&name)
+        let ip = name
+            .trim_start_matches('[')
+            .trim_end_matches(']')
+            .parse::<IpAddr>()
+            .ok();
+        let bound = |ip: IpAddr| {
+            ip.is_loopback() || self.bound.is_none_or(|b| b.is_unspecified() || b == ip)
+        };
+        name == "localhost" || ip.is_some_and(bound) || self.allowed_hosts.contains(&name)
     }
 
     /// Why the request is refused, if it is.
@@ -71,7 +78,7 @@ impl SitePolicy {
                 StatusCode::MISDIRECTED_REQUEST,
                 "Host",
                 format!("header `Host`: `{host}` does not name this server"),
-                "localhost, an IP address, or a name given with `piezolab serve --allowed-host`",
+                "localhost, this server's address, or a name given with `piezolab serve --allowed-host`",
             ));
         }
         if !self.token_required && FORWARDED.iter().any(|h| headers.contains_key(*h)) {
@@ -211,16 +218,27 @@ mod tests {
         assert_eq!(host_name("127.0.0.1:8080"), "127.0.0.1");
         assert_eq!(host_name("[::1]:8080"), "::1");
         assert_eq!(host_name("lab.example.org"), "lab.example.org");
-        let p = SitePolicy::new(&["Lab.Example.org:443".to_owned()], false);
+        let loopback: IpAddr = "127.0.0.1".parse().unwrap();
+        let p = SitePolicy::new(loopback, &["Lab.Example.org:443".to_owned()], false);
         assert!(p.host_allowed("lab.example.org"));
         assert!(p.host_allowed("LOCALHOST"));
         assert!(p.host_allowed("::1"));
+        assert!(p.host_allowed("127.0.0.2"));
         assert!(!p.host_allowed("attacker.example"));
+        assert!(
+            !p.host_allowed("192.0.2.1"),
+            "another address is not this loopback server"
+        );
+        let lab: IpAddr = "192.0.2.1".parse().unwrap();
+        assert!(SitePolicy::new(lab, &[], true).host_allowed("192.0.2.1"));
+        assert!(!SitePolicy::new(lab, &[], true).host_allowed("192.0.2.9"));
+        let all: IpAddr = "0.0.0.0".parse().unwrap();
+        assert!(SitePolicy::new(all, &[], true).host_allowed("192.0.2.9"));
     }
 
     #[test]
     fn cross_site_writes_are_refused_and_same_site_ones_pass() {
-        let p = SitePolicy::new(&[], false);
+        let p = SitePolicy::new("127.0.0.1".parse().unwrap(), &[], false);
         let post = Method::POST;
         let same = headers(&[
             ("host", "127.0.0.1:8080"),
@@ -257,7 +275,7 @@ mod tests {
         let proxied = headers(&[("host", "127.0.0.1:8080"), ("x-forwarded-for", "10.0.0.9")]);
         assert!(p.check(&Method::GET, "/api/runs", &proxied).is_some());
         assert!(
-            SitePolicy::new(&[], true)
+            SitePolicy::new("127.0.0.1".parse().unwrap(), &[], true)
                 .check(&Method::GET, "/api/runs", &proxied)
                 .is_none()
         );

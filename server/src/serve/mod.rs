@@ -10,6 +10,7 @@
 
 pub mod auth;
 pub mod body;
+pub mod budget;
 pub mod chunks;
 pub mod compare;
 pub mod db;
@@ -86,6 +87,8 @@ pub struct AppState {
     pub tokens: auth::TokenCache,
     /// Identification and diagnosis jobs: a bounded pool with a bounded queue.
     pub jobs: pool::JobPool,
+    /// The memory the runs going on may take.
+    pub memory: budget::MemoryBudget,
     /// The front-end bundle's folder.
     pub static_dir: PathBuf,
     /// What every loop thread asks of the OS.
@@ -258,9 +261,10 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
         db,
         runs: runs.clone(),
         token_required,
-        site: guard::SitePolicy::new(&config.allowed_hosts, token_required),
+        site: guard::SitePolicy::new(addr.ip(), &config.allowed_hosts, token_required),
         tokens: auth::TokenCache::default(),
         jobs: pool::JobPool::default(),
+        memory: budget::MemoryBudget::default(),
         static_dir: config.static_dir.clone(),
         rt: config.rt,
         machine: machine.clone(),

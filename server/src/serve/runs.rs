@@ -257,6 +257,8 @@ pub async fn start_run(
             format!("{going} runs are going on, the most this server runs at once ({MAX_RUNS})"),
         ));
     }
+    let samples = run_setup::samples_of(&model, input.duration_s).map_err(setup_error)?;
+    s.memory.reserve(&s.runs, input.stage_id, samples)?;
     let stage = crate::serve::limits::load(&s.db, input.stage_id).await?;
     // The set-up resolves a device's name and opens its socket: off the async workers.
     let mut prepared = {
