@@ -38,7 +38,9 @@ pub enum IdentifyError {
 /// The sensor offset removed before a hysteresis fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum OutputOffset {
-    /// The mean of the window's first 50 samples (the stage at rest).
+    /// The mean of the window's first 50 samples when the stage is at rest there (input
+    /// and output still), else fitted with the weights, as `Fit` (a recording that
+    /// starts mid-motion has no sample that reads the offset).
     Auto,
     /// This value, in the output unit.
     Value(f64),
@@ -103,6 +105,30 @@ pub struct HysteresisOutcome {
     pub fit_max_pct: f64,
     /// RMSE of the prediction after the window, % of the output range (if any samples follow).
     pub validation_rmse_pct: Option<f64>,
+    /// How the offset was found, in words.
+    pub offset_source: &'static str,
+    /// What the user must know before trusting the model (a fit that does not describe
+    /// the recording); empty when none.
+    pub warnings: Vec<String>,
+}
+
+/// Samples at the window's start that `auto` reads the offset from when they are still.
+const REST_SAMPLES: usize = 50;
+
+/// How much the input and the output may move over those samples and still count as at
+/// rest, as a fraction of their ranges over the window.
+const REST_SPREAD: f64 = 0.01;
+
+/// An RMSE above this, % of the output range, means the model does not describe the
+/// recording: the outcome says so loudly.
+pub const POOR_FIT_PCT: f64 = 10.0;
+
+/// Whether the stage is at rest over the first samples of `u` and `y` (a window): both
+/// move by at most [`REST_SPREAD`] of their ranges over the whole window.
+pub fn starts_at_rest(u: &[f64], y: &[f64]) -> bool {
+    let n = REST_SAMPLES.min(u.len()).min(y.len());
+    let still = |v: &[f64]| range_of(&v[..n]) <= REST_SPREAD * range_of(v);
+    n >= 2 && still(u) && still(y)
 }
 
 /// Checks an operator count.
@@ -170,21 +196,37 @@ pub fn identify_hysteresis(
             allowed: format!("at least 2 of the recording's {} samples", u.len()),
         });
     }
-    let fit_offset = req.output_offset == OutputOffset::Fit;
+    let at_rest = starts_at_rest(&u[win.clone()], &y_raw[win.clone()]);
+    let (fit_offset, offset_source) = match req.output_offset {
+        OutputOffset::Fit => (true, "fitted with the weights (asked for)"),
+        OutputOffset::Value(_) => (false, "given"),
+        OutputOffset::Auto if at_rest => {
+            (false, "the mean of the window's first 50 samples, at rest")
+        }
+        OutputOffset::Auto => (
+            true,
+            "fitted with the weights: the window does not start at rest",
+        ),
+    };
     if fit_offset && req.nonneg {
         return Err(IdentifyError::Option {
             field: "output_offset",
-            value: "fit".to_owned(),
-            allowed: "auto or a number when the weights are kept >= 0".to_owned(),
+            value: if req.output_offset == OutputOffset::Auto {
+                "auto, on a window that does not start at rest".to_owned()
+            } else {
+                "fit".to_owned()
+            },
+            allowed: "a number when the weights are kept >= 0 (or a window that starts at rest)"
+                .to_owned(),
         });
     }
     let off = match req.output_offset {
-        OutputOffset::Fit => 0.0,
         OutputOffset::Value(v) => v,
-        OutputOffset::Auto => {
-            let head = &y_raw[win.start..win.start + win.len().min(50)];
+        OutputOffset::Auto if !fit_offset => {
+            let head = &y_raw[win.start..win.start + win.len().min(REST_SAMPLES)];
             head.iter().sum::<f64>() / head.len() as f64
         }
+        _ => 0.0,
     };
     let gain = match &req.base {
         Some(m) => m.dynamics().dc_gain().map_err(|e| {
@@ -251,13 +293,37 @@ pub fn identify_hysteresis(
         file.extensions
             .push(ExtensionSpec::OutputOffset { value: off });
     }
+    let warnings = poor_fit_warnings(fit.rmse_pct_of_range, validation_rmse_pct);
     Ok(HysteresisOutcome {
         file,
         offset: off,
         fit_rmse_pct: fit.rmse_pct_of_range,
         fit_max_pct: fit.max_pct_of_range,
         validation_rmse_pct,
+        offset_source,
+        warnings,
     })
+}
+
+/// The warnings of a P-I fit whose RMSE on the window or after it exceeds
+/// [`POOR_FIT_PCT`] of the output range.
+fn poor_fit_warnings(fit_pct: f64, validation_pct: Option<f64>) -> Vec<String> {
+    let mut out = Vec::new();
+    // A NaN figure (an empty range) is poor too.
+    let poor = |pct: f64| pct.is_nan() || pct > POOR_FIT_PCT;
+    if poor(fit_pct) {
+        out.push(format!(
+            "RMSE {fit_pct:.1} % of the output range on the fitted window: the model does not describe this recording (check the columns, the window and the offset; more operators may help)"
+        ));
+    }
+    if let Some(v) = validation_pct
+        && poor(v)
+    {
+        out.push(format!(
+            "RMSE {v:.1} % of the output range after the window: the model does not predict the rest of the recording"
+        ));
+    }
+    out
 }
 
 /// What a linear-dynamics fit is asked for (000 §2.3.1, 001 §3.3).
@@ -430,4 +496,41 @@ pub fn identify_dynamics(
         fit_percent,
         frf,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_window_is_at_rest_only_when_input_and_output_are_still_at_its_start() {
+        // Held for 100 samples, then a ramp up and down.
+        let u: Vec<f64> = (0..1000)
+            .map(|k| {
+                if k < 100 {
+                    0.0
+                } else {
+                    ((k - 100) as f64 * 0.1).sin() * 50.0
+                }
+            })
+            .collect();
+        let y: Vec<f64> = u.iter().map(|v| 0.4 * v + 3.0).collect();
+        assert!(starts_at_rest(&u, &y));
+        // The same record from sample 200 on: mid-motion.
+        assert!(!starts_at_rest(&u[200..], &y[200..]));
+        // Still input, but the output creeps by more than 1 % of its range.
+        let creeping: Vec<f64> = y
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + (k.min(50) as f64) * 0.05)
+            .collect();
+        assert!(!starts_at_rest(&u, &creeping));
+    }
+
+    #[test]
+    fn poor_fits_are_warned_about_on_the_window_and_after_it() {
+        assert!(poor_fit_warnings(1.0, Some(2.0)).is_empty());
+        assert_eq!(poor_fit_warnings(25.0, None).len(), 1);
+        assert_eq!(poor_fit_warnings(1.0, Some(f64::NAN)).len(), 1);
+    }
 }

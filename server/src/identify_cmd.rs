@@ -85,8 +85,9 @@ pub struct FitArgs {
     #[arg(long, default_value_t = 10)]
     operators: usize,
     /// Sensor offset removed from the output before the fit: `auto` (the mean of the
-    /// window's first 50 samples, which must be at rest), a number, or `fit` (fitted
-    /// with the weights and written as an `output_offset` extension; hysteresis only).
+    /// window's first 50 samples when input and output are still there, else fitted as
+    /// with `fit`), a number, or `fit` (fitted with the weights and written as an
+    /// `output_offset` extension; hysteresis only).
     #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     output_offset: String,
     /// Where to write the model file.
@@ -210,12 +211,13 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
     pb.finish_and_clear();
     let outcome = outcome.context("fitting the P-I weights")?;
     say!(
-        "fit on t = {:.4} .. {:.4} s ({} samples, offset {:.6} {} removed): RMSE {:.3} %, max {:.3} % of the output range",
+        "fit on t = {:.4} .. {:.4} s ({} samples, offset {:.6} {} removed, {}): RMSE {:.3} %, max {:.3} % of the output range",
         rec.time_at_s(win.start),
         rec.time_at_s(win.end - 1),
         win.len(),
         outcome.offset,
         f.mapping.output_unit,
+        outcome.offset_source,
         outcome.fit_rmse_pct,
         outcome.fit_max_pct
     );
@@ -226,6 +228,9 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
             rec.time_at_s(rec.len() - 1),
             rec.len() - win.end,
         );
+    }
+    for w in &outcome.warnings {
+        eprintln!("piezolab identify hysteresis: WARNING: {w}");
     }
     write_model(outcome.file, &f.out_model)?;
     say!("wrote {}", f.out_model.display());

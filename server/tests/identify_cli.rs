@@ -61,6 +61,61 @@ fn identify_hysteresis_writes_a_model_that_predicts_the_held_out_cycles() {
     assert!(text.starts_with("<svg") && text.contains("<polyline"));
 }
 
+/// Issue 15: a window that starts mid-motion has no sample that reads the sensor
+/// offset. The default (`auto`) must see that and fit the offset, as `fit` does, instead
+/// of taking the first samples' mean (which gave 25 % RMSE); a fit that does not
+/// describe the recording is warned about loudly.
+#[test]
+fn identify_hysteresis_defaults_fit_the_offset_of_a_window_that_does_not_start_at_rest() {
+    let fit_line = |stdout: &str| -> f64 {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with("fit on"))
+            .expect("a fit line");
+        let rmse = line.split("RMSE ").nth(1).expect("an RMSE");
+        rmse.split(' ').next().unwrap().parse().expect("a number")
+    };
+    let run = |extra: &[&str]| {
+        let out = tmp("pi.json");
+        let mut args = vec![
+            "identify",
+            "hysteresis",
+            "--recording",
+            REC,
+            "--fit-from-s",
+            "3.2572",
+            "--fit-to-s",
+            "6.2572",
+            "--out-model",
+        ];
+        args.push(out.to_str().unwrap());
+        args.extend_from_slice(extra);
+        let o = piezolab(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let model = Model::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        (
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+            model,
+        )
+    };
+    let (default_out, default_err, default_model) = run(&[]);
+    let (fit_out, _, fit_model) = run(&["--output-offset", "fit"]);
+    assert!(
+        default_out.contains("the window does not start at rest"),
+        "{default_out}"
+    );
+    // The same fit as `fit`, to the printed digits, and a model that describes the data.
+    assert_eq!(fit_line(&default_out), fit_line(&fit_out));
+    assert!(fit_line(&default_out) < 3.0, "{default_out}");
+    assert_eq!(default_model.output_offset(), fit_model.output_offset());
+    assert!(!default_err.contains("WARNING"), "{default_err}");
+    // A wrong offset given by hand: the fit is poor, and it says so.
+    let (_, err, _) = run(&["--output-offset", "40"]);
+    assert!(err.contains("WARNING: RMSE"), "{err}");
+    assert!(err.contains("does not describe this recording"), "{err}");
+}
+
 #[test]
 fn identify_inverse_writes_a_compensator() {
     let out = tmp("inv.json");

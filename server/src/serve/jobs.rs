@@ -124,6 +124,8 @@ impl Work {
                     "fit_max_pct": o.fit_max_pct,
                     "validation_rmse_pct": o.validation_rmse_pct,
                     "output_offset": o.offset,
+                    "output_offset_source": o.offset_source,
+                    "warnings": o.warnings,
                 });
                 Ok((
                     o.file,
