@@ -632,22 +632,15 @@ async fn a_page_of_another_site_can_neither_start_nor_stop_a_run() {
     .json()
     .await
     .unwrap();
-    let stages: Value = http
-        .get(format!("{base}/api/stages"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let models: Value = http
-        .get(format!("{base}/api/models"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let get = |path: String| {
+        let (http, url) = (http.clone(), format!("{base}{path}"));
+        async move {
+            let r = http.get(url).send().await.unwrap();
+            r.json::<Value>().await.unwrap()
+        }
+    };
+    let stages = get("/api/stages".into()).await;
+    let models = get("/api/models".into()).await;
     // The papers' 000 stage and model (5 kHz), for mpc-i; a spare stage for the attack,
     // so that the attacker's run would be a valid one if the server let it through.
     let (stage000, model) = (&stages["items"][0]["id"], &models["items"][0]["id"]);
@@ -668,15 +661,7 @@ async fn a_page_of_another_site_can_neither_start_nor_stop_a_run() {
     let totals = || async {
         let mut out = Vec::new();
         for list in ["stages", "models", "configs", "runs", "recordings"] {
-            let v: Value = http
-                .get(format!("{base}/api/{list}"))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
-            out.push(v["total"].as_i64().unwrap());
+            out.push(get(format!("/api/{list}")).await["total"].as_i64().unwrap());
         }
         out
     };
@@ -730,14 +715,7 @@ async function attempt(name, f) {{ try {{ out.push(name + ":" + await f()); }} c
         before,
         "the foreign page changed the database: {out}"
     );
-    let run: Value = http
-        .get(format!("{base}/api/runs/{running_id}"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let run = get(format!("/api/runs/{running_id}")).await;
     assert_eq!(run["status"], "running", "{run}");
     // The dashboard's own page, same origin, is not affected: it stops the run.
     c.goto(&format!("{base}/#/")).await.unwrap();

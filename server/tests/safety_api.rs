@@ -5,7 +5,7 @@
 mod common;
 
 use common::Lab;
-use serde_json::{Value, json};
+use serde_json::json;
 
 const REFERENCE: &str = "sine:amp_um=2.5,offset_um=2.5,freq_hz=5,phase_rad=-1.5707963267948966";
 
@@ -50,24 +50,7 @@ async fn the_e_stop_ramps_at_the_slew_limit_and_logs_its_latency() {
 
     // The samples: the ramp starts where the loop was and moves at most one slew step
     // (the model's range × 1000 per second) per sample down to the safe output.
-    let r = lab
-        .http
-        .get(lab.url(&format!("/api/runs/{id}/recording?format=json")))
-        .send()
-        .await
-        .unwrap();
-    let rec: Value = r.json().await.unwrap();
-    let u: Vec<f64> = rec["columns"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|c| c["name"] == "u")
-        .expect("a u column")["values"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let u = lab.commands(id).await;
     assert_eq!(*u.last().unwrap(), 0.0, "ends at the safe output");
     let model = common::example("ming2018-stage");
     let range = model["input"]["max"].as_f64().unwrap() - model["input"]["min"].as_f64().unwrap();

@@ -28,28 +28,6 @@ fn stage_limits(lab: &Lab, stage: i64, args: &[&str]) -> Result<String, String> 
     }
 }
 
-/// The `u` column of run `id`'s recording.
-async fn commands(lab: &Lab, id: i64) -> Vec<f64> {
-    let r = lab
-        .http
-        .get(lab.url(&format!("/api/runs/{id}/recording?format=json")))
-        .send()
-        .await
-        .unwrap();
-    let rec: Value = r.json().await.unwrap();
-    rec["columns"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|c| c["name"] == "u")
-        .expect("a u column")["values"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn limits_are_set_on_the_lab_machine_and_only_read_by_the_api() {
     let lab = Lab::start(false).await;
@@ -147,7 +125,7 @@ async fn limits_are_set_on_the_lab_machine_and_only_read_by_the_api() {
     assert_eq!(s, 201, "{started}");
     let id = started["id"].as_i64().unwrap();
     lab.wait_run(id).await;
-    let u = commands(&lab, id).await;
+    let u = lab.commands(id).await;
     let top = u.iter().copied().fold(f64::MIN, f64::max);
     assert!(
         (top - 6.5).abs() < 1e-12,
@@ -195,7 +173,7 @@ async fn limits_are_set_on_the_lab_machine_and_only_read_by_the_api() {
             .contains("sensor read outside"),
         "{ended}"
     );
-    assert_eq!(commands(&lab, id).await.last(), Some(&0.0));
+    assert_eq!(lab.commands(id).await.last(), Some(&0.0));
     stage_limits(&lab, stage, &["--clear"]).expect("cleared");
     let (_, v) = lab.get(&format!("/api/stages/{stage}")).await;
     assert_eq!(v["limits"], Value::Null, "{v}");
@@ -298,7 +276,7 @@ fn no_run_leaves_the_stage_limits_whatever_model_gains_and_reference() {
             if s != 201 { return None; }
             let id = run["id"].as_i64().unwrap();
             lab.wait_run(id).await;
-            Some(commands(&lab, id).await)
+            Some(lab.commands(id).await)
         });
         if let Some(u) = outcome {
             ran.set(ran.get() + 1);

@@ -74,7 +74,7 @@ impl SitePolicy {
             .and_then(|v| v.to_str().ok())
             .unwrap_or("");
         if !self.host_allowed(host_name(host)) {
-            return Some(refusal(
+            return Some(ApiError::field(
                 StatusCode::MISDIRECTED_REQUEST,
                 "Host",
                 format!("header `Host`: `{host}` does not name this server"),
@@ -82,7 +82,7 @@ impl SitePolicy {
             ));
         }
         if !self.token_required && FORWARDED.iter().any(|h| headers.contains_key(*h)) {
-            return Some(refusal(
+            return Some(ApiError::field(
                 StatusCode::FORBIDDEN,
                 "Forwarded",
                 "this server runs without tokens and refuses proxied requests".to_owned(),
@@ -97,7 +97,7 @@ impl SitePolicy {
                 .get(header::ORIGIN)
                 .and_then(|v| v.to_str().ok())
                 .unwrap_or("?");
-            return Some(refusal(
+            return Some(ApiError::field(
                 StatusCode::FORBIDDEN,
                 "Origin",
                 format!("header `Origin`: a request from `{origin}` may not change anything here"),
@@ -105,7 +105,7 @@ impl SitePolicy {
             ));
         }
         if changes_state(method) && needs_json(path) && has_body(headers) && !is_json(headers) {
-            return Some(refusal(
+            return Some(ApiError::field(
                 StatusCode::UNSUPPORTED_MEDIA_TYPE,
                 "Content-Type",
                 "header `Content-Type`: this endpoint reads JSON".to_owned(),
@@ -184,10 +184,6 @@ fn is_json(headers: &HeaderMap) -> bool {
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.split(';').next())
         .is_some_and(|v| v.trim().eq_ignore_ascii_case("application/json"))
-}
-
-fn refusal(status: StatusCode, field: &str, error: String, allowed: &str) -> ApiError {
-    ApiError::field(status, field, error, allowed)
 }
 
 /// The rules of the module doc, as middleware (outside the token check).

@@ -97,7 +97,6 @@ pub async fn run_plot(s: &AppState, id: i64, file: &str, raw: Option<&str>) -> A
         run_id: id,
         sample_rate_hz: run.sample_rate_hz,
         unit: run.output_unit.clone(),
-        samples: run.samples.max(0) as u64,
     };
     let sub = crate::serve::stream::plot_subset(&src, kind == RunPlotKind::Hysteresis).await?;
     let title = format!("run {id}: {} ({})", run.label, run.reference);

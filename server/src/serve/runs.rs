@@ -198,25 +198,8 @@ pub async fn start_run(
     bytes: Bytes,
 ) -> ApiResult<(StatusCode, Json<RunOut>)> {
     let input: RunIn = body::json(&bytes)?;
-    if !(input.duration_s.is_finite()
-        && input.duration_s > 0.0
-        && input.duration_s <= MAX_DURATION_S)
-    {
-        return Err(unprocessable(
-            "duration_s",
-            format!("field `duration_s`: {} is not allowed", input.duration_s),
-            "0 < duration_s <= 3600",
-        ));
-    }
-    let reference = if let Some(rest) = input.reference.trim().strip_prefix("recording:") {
-        RunReference::Recorded(recorded_reference(&s, rest).await?)
-    } else {
-        RunReference::Generated(input.reference.parse().map_err(|e| {
-            let mut err = ApiError::invalid("reference", &e);
-            err.body.field = Some("reference".to_owned());
-            err
-        })?)
-    };
+    check_duration(input.duration_s)?;
+    let reference = run_reference(&s, &input.reference).await?;
     stored_json(
         &s,
         "SELECT name FROM stages WHERE id = ?",
@@ -246,10 +229,69 @@ pub async fn start_run(
         ControllerConfig::from_json(&config_json).map_err(|e| ApiError::invalid("config", &e))?;
     // Held until the loop has started: a machine check cannot begin meanwhile.
     let _no_check = s.machine.run_may_start().await?;
-    if let Some(busy) = s.runs.running_on(input.stage_id) {
-        return Err(busy_error(input.stage_id, busy));
+    admit(&s, input.stage_id)?;
+    let samples = run_setup::samples_of(&model, input.duration_s).map_err(setup_error)?;
+    s.memory.reserve(&s.runs, input.stage_id, samples)?;
+    let stage = crate::serve::limits::load(&s.db, input.stage_id).await?;
+    // The set-up resolves a device's name and opens its socket: off the async workers.
+    let mut prepared = {
+        let (input, model, config) = (input.clone(), model.clone(), config.clone());
+        tokio::task::spawn_blocking(move || {
+            prepare(&input, &model, &config, reference, samples, stage)
+        })
+        .await
+        .map_err(|e| ApiError::internal("setting up the run", &e))??
+    };
+    prepared.options.rt = s.rt;
+
+    let _claim = s.runs.claim_stage(input.stage_id).await?;
+    let texts = RunTexts {
+        label: input
+            .label
+            .clone()
+            .unwrap_or_else(|| prepared.label.clone()),
+        reference: prepared.reference_text.clone(),
+        backend: prepared.backend.clone(),
+    };
+    let id = insert_run(&s, &input, &texts, &model, &model_json, &config_json).await?;
+    launch(&s, id, input.stage_id, prepared).await?;
+    let mut out = fetch_run(&s, id).await?;
+    out.warnings = device_warnings(&input, &model);
+    Ok((StatusCode::CREATED, Json(out)))
+}
+
+/// 422 unless `0 < duration_s <= MAX_DURATION_S`.
+fn check_duration(duration_s: f64) -> ApiResult<()> {
+    if duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S {
+        return Ok(());
     }
-    // Each run has a loop thread (on a core of its own, ideally) and a recorder.
+    Err(unprocessable(
+        "duration_s",
+        format!("field `duration_s`: {duration_s} is not allowed"),
+        "0 < duration_s <= 3600",
+    ))
+}
+
+/// The reference a run's `reference` text names: a stored recording's column, or one of
+/// the generated kinds.
+async fn run_reference(s: &AppState, text: &str) -> ApiResult<RunReference> {
+    if let Some(rest) = text.trim().strip_prefix("recording:") {
+        return Ok(RunReference::Recorded(recorded_reference(s, rest).await?));
+    }
+    let generated = text.parse().map_err(|e| {
+        let mut err = ApiError::invalid("reference", &e);
+        err.body.field = Some("reference".to_owned());
+        err
+    })?;
+    Ok(RunReference::Generated(generated))
+}
+
+/// 409 when the stage is busy, 429 when [`MAX_RUNS`] go on already (each run has a
+/// loop thread, on a core of its own ideally, and a recorder).
+fn admit(s: &AppState, stage_id: i64) -> ApiResult<()> {
+    if let Some(busy) = s.runs.running_on(stage_id) {
+        return Err(busy_error(stage_id, busy));
+    }
     let going = s.runs.running().len();
     if going >= MAX_RUNS {
         return Err(ApiError::new(
@@ -257,19 +299,26 @@ pub async fn start_run(
             format!("{going} runs are going on, the most this server runs at once ({MAX_RUNS})"),
         ));
     }
-    let samples = run_setup::samples_of(&model, input.duration_s).map_err(setup_error)?;
-    s.memory.reserve(&s.runs, input.stage_id, samples)?;
-    let stage = crate::serve::limits::load(&s.db, input.stage_id).await?;
-    // The set-up resolves a device's name and opens its socket: off the async workers.
-    let mut prepared = {
-        let (input, model, config) = (input.clone(), model.clone(), config.clone());
-        tokio::task::spawn_blocking(move || prepare(&input, &model, &config, reference, stage))
-            .await
-            .map_err(|e| ApiError::internal("setting up the run", &e))??
-    };
-    prepared.options.rt = s.rt;
+    Ok(())
+}
 
-    let _claim = s.runs.claim_stage(input.stage_id).await?;
+/// What a run's row says of its set-up in words.
+struct RunTexts {
+    label: String,
+    reference: String,
+    backend: String,
+}
+
+/// Writes the run's row, `running`, with everything it runs with; its id. A second
+/// running run of the stage (a race the index catches) is 409.
+async fn insert_run(
+    s: &AppState,
+    input: &RunIn,
+    texts: &RunTexts,
+    model: &Model,
+    model_json: &str,
+    config_json: &str,
+) -> ApiResult<i64> {
     let row = sqlx::query(&format!(
         "INSERT INTO runs (id, stage_id, model_id, config_id, label, model_json, config_json, reference, \
          duration_s, backend, extra_physics, software_version, sample_rate_hz, output_unit, created_at, \
@@ -279,53 +328,59 @@ pub async fn start_run(
     .bind(input.stage_id)
     .bind(input.model_id)
     .bind(input.config_id)
-    .bind(input.label.clone().unwrap_or_else(|| prepared.label.clone()))
-    .bind(&model_json)
-    .bind(&config_json)
-    .bind(&prepared.reference_text)
+    .bind(&texts.label)
+    .bind(model_json)
+    .bind(config_json)
+    .bind(&texts.reference)
     .bind(input.duration_s)
-    .bind(&prepared.backend)
+    .bind(&texts.backend)
     .bind(&input.extra_physics)
     .bind(env!("CARGO_PKG_VERSION"))
     .bind(model.sample_rate_hz())
     .bind(&model.file().output.unit)
     .fetch_one(&s.db)
     .await;
-    let id: i64 = match row {
-        Ok(r) => r.try_get("id")?,
+    match row {
+        Ok(r) => Ok(r.try_get("id")?),
         Err(sqlx::Error::Database(d)) if d.is_unique_violation() => {
             let busy = s.runs.running_on(input.stage_id).unwrap_or(0);
-            return Err(busy_error(input.stage_id, busy));
+            Err(busy_error(input.stage_id, busy))
         }
-        Err(e) => return Err(e.into()),
-    };
-    // Starting waits for a device's READY (up to its start timeout): off the workers too.
-    let (runs, stage_id) = (s.runs.clone(), input.stage_id);
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Starts the loop of run `id` off the async workers (a device's READY may take up to
+/// its start timeout); a loop that cannot start marks the run failed.
+async fn launch(s: &AppState, id: i64, stage_id: i64, prepared: Prepared) -> ApiResult<()> {
+    let runs = s.runs.clone();
     let started = tokio::task::spawn_blocking(move || runs.start(id, stage_id, prepared))
         .await
         .map_err(|e| ApiError::internal("starting the loop", &e))?;
-    if let Err(e) = started {
-        let q = format!(
-            "UPDATE runs SET status = 'failed', ended_at = {NOW}, end_reason = ? WHERE id = ?"
-        );
-        sqlx::query(&q)
-            .bind(format!("failed: {e}"))
-            .bind(id)
-            .execute(&s.db)
-            .await?;
-        return Err(ApiError::internal("starting the loop", &e));
-    }
-    let mut out = fetch_run(&s, id).await?;
+    let Err(e) = started else {
+        return Ok(());
+    };
+    let q =
+        format!("UPDATE runs SET status = 'failed', ended_at = {NOW}, end_reason = ? WHERE id = ?");
+    sqlx::query(&q)
+        .bind(format!("failed: {e}"))
+        .bind(id)
+        .execute(&s.db)
+        .await?;
+    Err(ApiError::internal("starting the loop", &e))
+}
+
+/// What this machine's checks say of a run on a device at the model's rate.
+fn device_warnings(input: &RunIn, model: &Model) -> Vec<String> {
     let device = run_setup::BackendKind::of(input.backend.as_deref().unwrap_or("sim"))
         .is_some_and(run_setup::BackendKind::is_device);
-    if device {
-        let kept = crate::machine_check::verdicts();
-        out.warnings.extend(crate::machine_check::warning_for(
-            model.sample_rate_hz(),
-            &kept,
-        ));
+    if !device {
+        return Vec::new();
     }
-    Ok((StatusCode::CREATED, Json(out)))
+    let kept = crate::machine_check::verdicts();
+    crate::machine_check::warning_for(model.sample_rate_hz(), &kept)
+        .into_iter()
+        .collect()
 }
 
 fn busy_error(stage_id: i64, run_id: i64) -> ApiError {
@@ -399,13 +454,13 @@ fn prepare(
     model: &Model,
     config: &ControllerConfig,
     reference: RunReference,
+    n: usize,
     stage: Option<realtime::StageLimits>,
 ) -> ApiResult<Prepared> {
     let controller = config
         .build(model)
         .map_err(|e| ApiError::invalid("config", &e))?;
     let label = controller.kind().to_owned();
-    let n = run_setup::samples_of(model, input.duration_s).map_err(setup_error)?;
     let ts_s = 1.0 / model.sample_rate_hz();
     let (r, reference, reference_text) = reference_samples(reference, model, ts_s, n)?;
     let backend_text = input.backend.as_deref().unwrap_or("sim");
@@ -684,7 +739,6 @@ pub async fn recording_file(s: &AppState, id: i64, format: Option<&str>) -> ApiR
         run_id: id,
         sample_rate_hz: run.sample_rate_hz,
         unit: run.output_unit,
-        samples: run.samples.max(0) as u64,
     };
     crate::serve::stream::download(src, format, &format!("run-{id}")).await
 }

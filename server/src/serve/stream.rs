@@ -13,7 +13,6 @@
 use axum::body::{Body, Bytes};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use futures_util::StreamExt as _;
 use realtime::Sample;
 use sqlx::SqlitePool;
 
@@ -70,8 +69,6 @@ pub struct RunSource {
     pub sample_rate_hz: f64,
     /// The unit of `r` and `y`.
     pub unit: String,
-    /// Samples stored.
-    pub samples: u64,
 }
 
 impl RunSource {
@@ -628,14 +625,4 @@ impl Thinner {
         }
         self.kept
     }
-}
-
-/// The stream's pieces as one buffer (tests and small files).
-pub async fn collect(body: Body) -> Result<Vec<u8>, axum::Error> {
-    let mut out = Vec::new();
-    let mut s = body.into_data_stream();
-    while let Some(piece) = s.next().await {
-        out.extend_from_slice(&piece?);
-    }
-    Ok(out)
 }

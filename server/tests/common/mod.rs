@@ -145,6 +145,28 @@ impl Lab {
         )
     }
 
+    /// The `u` column (the commands written to the backend) of run `id`'s recording.
+    pub async fn commands(&self, id: i64) -> Vec<f64> {
+        let r = self
+            .http
+            .get(self.url(&format!("/api/runs/{id}/recording?format=json")))
+            .send()
+            .await
+            .unwrap();
+        let rec: Value = r.json().await.unwrap();
+        rec["columns"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == "u")
+            .expect("a u column")["values"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    }
+
     /// Polls run `id` until it is no longer running.
     pub async fn wait_run(&self, id: i64) -> Value {
         for _ in 0..600 {
