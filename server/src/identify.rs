@@ -196,38 +196,8 @@ pub fn identify_hysteresis(
             allowed: format!("at least 2 of the recording's {} samples", u.len()),
         });
     }
-    let at_rest = starts_at_rest(&u[win.clone()], &y_raw[win.clone()]);
-    let (fit_offset, offset_source) = match req.output_offset {
-        OutputOffset::Fit => (true, "fitted with the weights (asked for)"),
-        OutputOffset::Value(_) => (false, "given"),
-        OutputOffset::Auto if at_rest => {
-            (false, "the mean of the window's first 50 samples, at rest")
-        }
-        OutputOffset::Auto => (
-            true,
-            "fitted with the weights: the window does not start at rest",
-        ),
-    };
-    if fit_offset && req.nonneg {
-        return Err(IdentifyError::Option {
-            field: "output_offset",
-            value: if req.output_offset == OutputOffset::Auto {
-                "auto, on a window that does not start at rest".to_owned()
-            } else {
-                "fit".to_owned()
-            },
-            allowed: "a number when the weights are kept >= 0 (or a window that starts at rest)"
-                .to_owned(),
-        });
-    }
-    let off = match req.output_offset {
-        OutputOffset::Value(v) => v,
-        OutputOffset::Auto if !fit_offset => {
-            let head = &y_raw[win.start..win.start + win.len().min(REST_SAMPLES)];
-            head.iter().sum::<f64>() / head.len() as f64
-        }
-        _ => 0.0,
-    };
+    let (fit_offset, off, offset_source) =
+        chosen_offset(req, &u[win.clone()], &y_raw[win.clone()])?;
     let gain = match &req.base {
         Some(m) => m.dynamics().dc_gain().map_err(|e| {
             IdentifyError::Fit(format!("the base model's dynamics have no DC gain: {e}"))
@@ -303,6 +273,48 @@ pub fn identify_hysteresis(
         offset_source,
         warnings,
     })
+}
+
+/// Whether the offset is fitted with the weights, the offset removed before the fit
+/// (0 when fitted), and how it was found, for `req` on the window's `u` and `y`.
+fn chosen_offset(
+    req: &HysteresisRequest,
+    u: &[f64],
+    y: &[f64],
+) -> Result<(bool, f64, &'static str), IdentifyError> {
+    let at_rest = starts_at_rest(u, y);
+    let (fit, source) = match req.output_offset {
+        OutputOffset::Fit => (true, "fitted with the weights (asked for)"),
+        OutputOffset::Value(_) => (false, "given"),
+        OutputOffset::Auto if at_rest => {
+            (false, "the mean of the window's first 50 samples, at rest")
+        }
+        OutputOffset::Auto => (
+            true,
+            "fitted with the weights: the window does not start at rest",
+        ),
+    };
+    if fit && req.nonneg {
+        return Err(IdentifyError::Option {
+            field: "output_offset",
+            value: if req.output_offset == OutputOffset::Auto {
+                "auto, on a window that does not start at rest".to_owned()
+            } else {
+                "fit".to_owned()
+            },
+            allowed: "a number when the weights are kept >= 0 (or a window that starts at rest)"
+                .to_owned(),
+        });
+    }
+    let off = match req.output_offset {
+        OutputOffset::Value(v) => v,
+        OutputOffset::Auto if !fit => {
+            let head = &y[..y.len().min(REST_SAMPLES)];
+            head.iter().sum::<f64>() / head.len() as f64
+        }
+        _ => 0.0,
+    };
+    Ok((fit, off, source))
 }
 
 /// The warnings of a P-I fit whose RMSE on the window or after it exceeds

@@ -112,44 +112,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .try_samples(ts_s, n)
         .map_err(|e| anyhow::anyhow!("option `--reference`: {e}"))?;
 
-    let stage = stage_limits(a)?;
-    let setup = run_setup::plan(RunPlan {
-        backend: &a.backend,
-        offered: &[
-            BackendKind::Sim,
-            BackendKind::Udp,
-            BackendKind::Replay,
-            BackendKind::Comedi,
-        ],
-        model: &model,
-        controller: &controller,
-        extra_physics: a
-            .extra_physics
-            .as_deref()
-            .map(read_extra_physics)
-            .transpose()?,
-        stage,
-        // On the lab machine itself the model's range stands in for missing limits.
-        device_needs_limits: false,
-        slew_v_per_s: a.slew_v_per_s,
-        safe_output_v: a.safe_output_v,
-        reply_wait_us: a.reply_wait_us,
-        watchdog_ticks: a.watchdog_ticks,
-        device_watchdog_periods: a.device_watchdog_periods,
-    })
-    .with_context(|| format!("option `--backend {}`", a.backend))?;
-    let device = BackendKind::of(&a.backend).is_some_and(BackendKind::is_device);
-    if device
-        && let Some(w) =
-            server::machine_check::warning_for(fs_hz, &server::machine_check::verdicts())
-    {
-        eprintln!("piezolab run: warning: {w}");
-    }
-    if stage.is_none() && device {
-        eprintln!(
-            "piezolab run: warning: no hard limits given (--data DIR --stage ID); the output is clamped to the model's input range only"
-        );
-    }
+    let setup = plan(a, &model, &controller)?;
     let cfg = setup.engine;
     let spec = setup.spec;
     let backend = AnyBackend::open(spec).context("opening the backend")?;
@@ -157,7 +120,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let (engine, mut links) =
         Engine::new(backend, controller, &r, cfg).context("setting up the loop")?;
 
-    let mut writer = match &a.out {
+    let writer = match &a.out {
         Some(path) => {
             let file = File::create(path)
                 .with_context(|| format!("creating the recording {}", path.display()))?;
@@ -170,56 +133,9 @@ pub fn run(a: &RunArgs) -> Result<()> {
         rt: a.rt.request(),
         ..LoopOptions::default()
     };
-    // Ctrl-C or SIGTERM asks the loop to stop: the output ramps to the safe value and
-    // the samples are kept, instead of the process dying with the stage driven.
-    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    {
-        let flag = std::sync::Arc::clone(&interrupted);
-        // A second handler cannot be installed (e.g. in tests that call `run` twice);
-        // the loop then simply runs without one.
-        let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
-    }
     let thread = LoopThread::spawn(engine, options).context("starting the loop")?;
     let os = thread.os.clone();
-
-    // The recorder: drain the ring every few milliseconds, append to the file and
-    // flush about twice a second, so a crash loses at most the last half second.
-    let mut samples: Vec<Sample> = Vec::with_capacity(n + 1024);
-    let mut since_flush = 0usize;
-    let flush_every = (fs_hz / 2.0) as usize + 1;
-    let mut record = |links: &mut realtime::EngineLinks<ConfiguredController>,
-                      writer: &mut Option<RowWriter<File>>|
-     -> Result<()> {
-        while let Ok(s) = links.samples.pop() {
-            if let Some(w) = writer.as_mut() {
-                w.write_row(&[s.k as f64 * ts_s, s.r, s.u_v, s.y])?;
-            }
-            samples.push(s);
-            since_flush += 1;
-        }
-        while links.buckets.pop().is_ok() {}
-        while links.retired.pop().is_ok() {}
-        if since_flush >= flush_every {
-            if let Some(w) = writer.as_mut() {
-                w.flush()?;
-            }
-            since_flush = 0;
-        }
-        Ok(())
-    };
-    let mut stop_sent = false;
-    while !thread.is_finished() {
-        if !stop_sent && interrupted.load(std::sync::atomic::Ordering::Relaxed) {
-            stop_sent = links.commands.push(realtime::Command::Stop).is_ok();
-        }
-        record(&mut links, &mut writer)?;
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let outcome = thread.join();
-    record(&mut links, &mut writer)?;
-    if let Some(w) = writer.as_mut() {
-        w.flush()?;
-    }
+    let (outcome, samples) = record(thread, &mut links, writer, n, fs_hz)?;
     let link = outcome.engine.backend().link_counters();
 
     let tracked: Vec<&Sample> = samples
@@ -265,6 +181,118 @@ pub fn run(a: &RunArgs) -> Result<()> {
         bail!("the run {}", report.end);
     }
     Ok(())
+}
+
+/// The run `a` asks for, set up by [`run_setup::plan`] with every backend offered;
+/// warns when this machine's check failed at the rate, or a device run has no hard
+/// limits.
+fn plan(
+    a: &RunArgs,
+    model: &control::model::Model,
+    controller: &ConfiguredController,
+) -> Result<run_setup::RunSetup> {
+    let stage = stage_limits(a)?;
+    let setup = run_setup::plan(RunPlan {
+        backend: &a.backend,
+        offered: &[
+            BackendKind::Sim,
+            BackendKind::Udp,
+            BackendKind::Replay,
+            BackendKind::Comedi,
+        ],
+        model,
+        controller,
+        extra_physics: a
+            .extra_physics
+            .as_deref()
+            .map(read_extra_physics)
+            .transpose()?,
+        stage,
+        // On the lab machine itself the model's range stands in for missing limits.
+        device_needs_limits: false,
+        slew_v_per_s: a.slew_v_per_s,
+        safe_output_v: a.safe_output_v,
+        reply_wait_us: a.reply_wait_us,
+        watchdog_ticks: a.watchdog_ticks,
+        device_watchdog_periods: a.device_watchdog_periods,
+    })
+    .with_context(|| format!("option `--backend {}`", a.backend))?;
+    let device = BackendKind::of(&a.backend).is_some_and(BackendKind::is_device);
+    if device
+        && let Some(w) = server::machine_check::warning_for(
+            model.sample_rate_hz(),
+            &server::machine_check::verdicts(),
+        )
+    {
+        eprintln!("piezolab run: warning: {w}");
+    }
+    if stage.is_none() && device {
+        eprintln!(
+            "piezolab run: warning: no hard limits given (--data DIR --stage ID); the output is clamped to the model's input range only"
+        );
+    }
+    Ok(setup)
+}
+
+/// The recorder: drains the loop's rings every few milliseconds into `writer` (flushed
+/// about twice a second, so a crash loses at most the last half second) until the
+/// loop ends. Ctrl-C or SIGTERM asks the loop to stop: the output ramps to the safe
+/// value and the samples are kept, instead of the process dying with the stage driven.
+fn record(
+    thread: LoopThread<AnyBackend, ConfiguredController>,
+    links: &mut realtime::EngineLinks<ConfiguredController>,
+    mut writer: Option<RowWriter<File>>,
+    n: usize,
+    fs_hz: f64,
+) -> Result<(
+    realtime::RunOutcome<AnyBackend, ConfiguredController>,
+    Vec<Sample>,
+)> {
+    let ts_s = 1.0 / fs_hz;
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    {
+        let flag = std::sync::Arc::clone(&interrupted);
+        // A second handler cannot be installed (e.g. in tests that call `run` twice);
+        // the loop then simply runs without one.
+        let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
+    }
+    let mut samples: Vec<Sample> = Vec::with_capacity(n + 1024);
+    let mut since_flush = 0usize;
+    let flush_every = (fs_hz / 2.0) as usize + 1;
+    let mut drain = |links: &mut realtime::EngineLinks<ConfiguredController>,
+                     writer: &mut Option<RowWriter<File>>|
+     -> Result<()> {
+        while let Ok(s) = links.samples.pop() {
+            if let Some(w) = writer.as_mut() {
+                w.write_row(&[s.k as f64 * ts_s, s.r, s.u_v, s.y])?;
+            }
+            samples.push(s);
+            since_flush += 1;
+        }
+        while links.buckets.pop().is_ok() {}
+        while links.retired.pop().is_ok() {}
+        if since_flush >= flush_every {
+            if let Some(w) = writer.as_mut() {
+                w.flush()?;
+            }
+            since_flush = 0;
+        }
+        Ok(())
+    };
+    let mut stop_sent = false;
+    while !thread.is_finished() {
+        if !stop_sent && interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+            stop_sent = links.commands.push(realtime::Command::Stop).is_ok();
+        }
+        drain(links, &mut writer)?;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let outcome = thread.join();
+    drain(links, &mut writer)?;
+    if let Some(w) = writer.as_mut() {
+        w.flush()?;
+    }
+    Ok((outcome, samples))
 }
 
 /// The hard limits of `--stage` in the lab database of `--data`, if both are given.

@@ -190,7 +190,7 @@ fn short_field(field: &str) -> String {
 
 #[component]
 pub fn ControlPage() -> impl IntoView {
-    let stages = RwSignal::new(Vec::<(i64, String, i64, f64, String)>::new());
+    let stages = RwSignal::new(Vec::<StageChoice>::new());
     let stage_ix = RwSignal::new(0usize);
     let preset_ix = RwSignal::new(3usize);
     let gains = RwSignal::new(Vec::<(String, String)>::new());
@@ -219,46 +219,7 @@ pub fn ControlPage() -> impl IntoView {
     let loop_ref = NodeRef::<leptos::html::Canvas>::new();
 
     // The stages and their models.
-    leptos::task::spawn_local(async move {
-        let (Ok(s), Ok(m)) = (
-            net::get("/api/stages?limit=500").await,
-            net::get("/api/models?limit=500").await,
-        ) else {
-            message.set("the server does not answer".into());
-            return;
-        };
-        let mut list = Vec::new();
-        for st in s.body["items"].as_array().cloned().unwrap_or_default() {
-            // The stage's hard limits, set on the lab machine (absent: none).
-            let l = &st["limits"];
-            let limits = match (l["u_min_v"].as_f64(), l["u_max_v"].as_f64()) {
-                (Some(lo), Some(hi)) => format!(
-                    " · hard limits {lo}..{hi} V, {} V/s",
-                    l["slew_v_per_s"].as_f64().unwrap_or(f64::NAN)
-                ),
-                _ => " · no hard limits (sim only)".to_owned(),
-            };
-            for md in m.body["items"].as_array().cloned().unwrap_or_default() {
-                if md["stage_id"] == st["id"] {
-                    list.push((
-                        st["id"].as_i64().unwrap_or(0),
-                        format!(
-                            "{} — model {}{limits}",
-                            st["name"].as_str().unwrap_or(""),
-                            md["name"].as_str().unwrap_or("")
-                        ),
-                        md["id"].as_i64().unwrap_or(0),
-                        md["sample_rate_hz"].as_f64().unwrap_or(0.0),
-                        md["model"]["output"]["unit"]
-                            .as_str()
-                            .unwrap_or("um")
-                            .to_owned(),
-                    ));
-                }
-            }
-        }
-        stages.set(list);
-    });
+    leptos::task::spawn_local(load_stages(stages, message));
 
     // A preset fills the panel and picks a stage of its rate.
     let load_preset = move |i: usize| {
@@ -397,19 +358,7 @@ pub fn ControlPage() -> impl IntoView {
                         let id = a.body["id"].as_i64().unwrap_or(0);
                         run_id.set(Some(id));
                         running.set(true);
-                        let warnings: Vec<String> = a.body["warnings"]
-                            .as_array()
-                            .map(|w| {
-                                w.iter()
-                                    .filter_map(|x| x.as_str().map(str::to_owned))
-                                    .collect()
-                            })
-                            .unwrap_or_default();
-                        message.set(if warnings.is_empty() {
-                            format!("run {id} started")
-                        } else {
-                            format!("run {id} started. Warning: {}", warnings.join(" "))
-                        });
+                        message.set(started_message(id, &a.body));
                         let rec = Rc::clone(&record);
                         let opened = net::open_live(id, move |frame| {
                             let mut r = rec.borrow_mut();
@@ -642,5 +591,65 @@ pub fn ControlPage() -> impl IntoView {
             <canvas id="command" node_ref=command_ref width="900" height="200"></canvas>
             <canvas id="loop" node_ref=loop_ref width="420" height="320"></canvas>
         </section>
+    }
+}
+
+/// A stage of the Control page: stage id, label (with its model and hard limits),
+/// model id, sample rate (Hz) and output unit.
+type StageChoice = (i64, String, i64, f64, String);
+
+/// Fills `stages` with every stage and model pair of the lab, each labelled with the
+/// stage's hard limits (set on the lab machine) or that it has none.
+async fn load_stages(stages: RwSignal<Vec<StageChoice>>, message: RwSignal<String>) {
+    let (Ok(s), Ok(m)) = (
+        net::get("/api/stages?limit=500").await,
+        net::get("/api/models?limit=500").await,
+    ) else {
+        message.set("the server does not answer".into());
+        return;
+    };
+    let mut list = Vec::new();
+    for st in s.body["items"].as_array().cloned().unwrap_or_default() {
+        // The stage's hard limits, set on the lab machine (absent: none).
+        let l = &st["limits"];
+        let limits = match (l["u_min_v"].as_f64(), l["u_max_v"].as_f64()) {
+            (Some(lo), Some(hi)) => format!(
+                " · hard limits {lo}..{hi} V, {} V/s",
+                l["slew_v_per_s"].as_f64().unwrap_or(f64::NAN)
+            ),
+            _ => " · no hard limits (sim only)".to_owned(),
+        };
+        for md in m.body["items"].as_array().cloned().unwrap_or_default() {
+            if md["stage_id"] == st["id"] {
+                list.push((
+                    st["id"].as_i64().unwrap_or(0),
+                    format!(
+                        "{} — model {}{limits}",
+                        st["name"].as_str().unwrap_or(""),
+                        md["name"].as_str().unwrap_or("")
+                    ),
+                    md["id"].as_i64().unwrap_or(0),
+                    md["sample_rate_hz"].as_f64().unwrap_or(0.0),
+                    md["model"]["output"]["unit"]
+                        .as_str()
+                        .unwrap_or("um")
+                        .to_owned(),
+                ));
+            }
+        }
+    }
+    stages.set(list);
+}
+
+/// The message after a run started: its id, and any warning of the server.
+fn started_message(id: i64, body: &Value) -> String {
+    let warnings: Vec<&str> = body["warnings"]
+        .as_array()
+        .map(|w| w.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
+    if warnings.is_empty() {
+        format!("run {id} started")
+    } else {
+        format!("run {id} started. Warning: {}", warnings.join(" "))
     }
 }

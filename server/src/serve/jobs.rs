@@ -18,6 +18,7 @@ use crate::identify::{
     DynamicsRequest, HysteresisRequest, OutputOffset, check_operators, identify_dynamics,
     identify_hysteresis,
 };
+use crate::recording::Recording;
 use crate::serve::AppState;
 use crate::serve::body;
 use crate::serve::db::NOW;
@@ -168,7 +169,108 @@ pub async fn create_job(
     bytes: Bytes,
 ) -> ApiResult<(StatusCode, Json<JobOut>)> {
     let input: JobIn = body::json(&bytes)?;
-    let (kind, common) = match input.clone() {
+    let Some((kind, common)) = identification_of(&input) else {
+        return match input {
+            JobIn::CheckMachine { .. } => crate::serve::machine::start_job(&s, input).await,
+            _ => crate::serve::diagnoses::start_job(&s, input).await,
+        };
+    };
+    let name = body::name("name", &common.name)?;
+    let recording_id = common.recording_id;
+    let rec = job_recording(&s, recording_id).await?;
+    let column =
+        |field: &str, name: Option<String>, default: &str| -> ApiResult<(String, Vec<f64>)> {
+            let name = name.unwrap_or_else(|| default.to_owned());
+            let col = rec.column(&name).ok_or_else(|| {
+                let names: Vec<&str> = rec.columns().iter().map(|c| c.name()).collect();
+                unprocessable(
+                    field,
+                    format!("field `{field}`: the recording has no column `{name}`"),
+                    names.join(", "),
+                )
+            })?;
+            Ok((col.unit().to_owned(), col.values().to_vec()))
+        };
+    let (input_unit, u) = column("input", common.input.clone(), "u")?;
+    let (output_unit, y) = column("output", common.output.clone(), "y")?;
+    let (start, end) = job_window(&rec, common.fit_from_s, common.fit_to_s)?;
+    let base = base_model(&s, common.base_model_id).await?;
+    let work = match input.clone() {
+        JobIn::IdentifyHysteresis {
+            operators,
+            output_offset,
+            nonneg,
+            ..
+        } => {
+            let operators = operators.unwrap_or(10);
+            check_operators(operators).map_err(option)?;
+            let offset: OutputOffset = output_offset
+                .as_deref()
+                .unwrap_or("auto")
+                .parse()
+                .map_err(option)?;
+            Work::Hysteresis(
+                rec.clone(),
+                u,
+                y,
+                HysteresisRequest {
+                    operators,
+                    window: start..end,
+                    output_offset: offset,
+                    nonneg,
+                    base,
+                    input_min: None,
+                    input_max: None,
+                    input_unit,
+                    output_unit,
+                },
+            )
+        }
+        JobIn::IdentifyDynamics {
+            order,
+            relative_degree,
+            delay_samples,
+            min_coherence,
+            ..
+        } => {
+            let (order, relative_degree, min_coherence) =
+                dynamics_options(order, relative_degree, min_coherence, end - start)?;
+            Work::Dynamics(
+                rec.sample_rate_hz(),
+                u,
+                y,
+                DynamicsRequest {
+                    window: start..end,
+                    order,
+                    relative_degree,
+                    delay_samples,
+                    max_delay_samples: 20,
+                    segment: None,
+                    band_hz: (None, None),
+                    min_coherence,
+                    base,
+                    input_unit,
+                    output_unit,
+                },
+            )
+        }
+        JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } => {
+            return Err(ApiError::internal(
+                "starting a job",
+                &"a diagnosis reached the identification path",
+            ));
+        }
+    };
+    let ticket = s.jobs.admit()?;
+    let job = insert_job(&s, kind, &input).await?;
+    spawn_identification(&s, &job, ticket, work, name, common.stage_id, recording_id);
+    Ok((StatusCode::ACCEPTED, Json(job)))
+}
+
+/// An identification job's kind and the fields both kinds share; `None` for the
+/// other kinds.
+fn identification_of(input: &JobIn) -> Option<(&'static str, Common)> {
+    Some(match input.clone() {
         JobIn::IdentifyHysteresis {
             recording_id,
             name,
@@ -215,16 +317,13 @@ pub async fn create_job(
                 stage_id,
             },
         ),
-        JobIn::Diagnose { .. } => {
-            return crate::serve::diagnoses::start_job(&s, input).await;
-        }
-        JobIn::CheckMachine { .. } => {
-            return crate::serve::machine::start_job(&s, input).await;
-        }
-    };
-    let name = body::name("name", &common.name)?;
-    let recording_id = common.recording_id;
-    let rec = recordings::load(&s, recording_id).await.map_err(|e| {
+        JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } => return None,
+    })
+}
+
+/// The stored recording `recording_id` of a job; 422 naming the field when none.
+async fn job_recording(s: &AppState, recording_id: i64) -> ApiResult<Recording> {
+    recordings::load(s, recording_id).await.map_err(|e| {
         if e.status == StatusCode::NOT_FOUND {
             unprocessable(
                 "recording_id",
@@ -234,22 +333,15 @@ pub async fn create_job(
         } else {
             e
         }
-    })?;
-    let column =
-        |field: &str, name: Option<String>, default: &str| -> ApiResult<(String, Vec<f64>)> {
-            let name = name.unwrap_or_else(|| default.to_owned());
-            let col = rec.column(&name).ok_or_else(|| {
-                let names: Vec<&str> = rec.columns().iter().map(|c| c.name()).collect();
-                unprocessable(
-                    field,
-                    format!("field `{field}`: the recording has no column `{name}`"),
-                    names.join(", "),
-                )
-            })?;
-            Ok((col.unit().to_owned(), col.values().to_vec()))
-        };
-    let (input_unit, u) = column("input", common.input.clone(), "u")?;
-    let (output_unit, y) = column("output", common.output.clone(), "y")?;
+    })
+}
+
+/// The samples `fit_from_s .. fit_to_s` of `rec` (default: all), at least 2.
+fn job_window(
+    rec: &Recording,
+    fit_from_s: Option<f64>,
+    fit_to_s: Option<f64>,
+) -> ApiResult<(usize, usize)> {
     let n = rec.len();
     let index = |t: Option<f64>, field: &str, default: usize| -> ApiResult<usize> {
         match t {
@@ -265,8 +357,8 @@ pub async fn create_job(
             )),
         }
     };
-    let start = index(common.fit_from_s, "fit_from_s", 0)?;
-    let end = index(common.fit_to_s, "fit_to_s", n)?;
+    let start = index(fit_from_s, "fit_from_s", 0)?;
+    let end = index(fit_to_s, "fit_to_s", n)?;
     if end < start + 2 {
         return Err(unprocessable(
             "fit_to_s",
@@ -281,7 +373,12 @@ pub async fn create_job(
             ),
         ));
     }
-    let base = match common.base_model_id {
+    Ok((start, end))
+}
+
+/// The model a job starts from, if it names one.
+async fn base_model(s: &AppState, base_model_id: Option<i64>) -> ApiResult<Option<Model>> {
+    Ok(match base_model_id {
         Some(id) => {
             let json: String = sqlx::query_scalar("SELECT model_json FROM models WHERE id = ?")
                 .bind(id)
@@ -300,108 +397,66 @@ pub async fn create_job(
             )
         }
         None => None,
-    };
-    let work = match input.clone() {
-        JobIn::IdentifyHysteresis {
-            operators,
-            output_offset,
-            nonneg,
-            ..
-        } => {
-            let operators = operators.unwrap_or(10);
-            check_operators(operators).map_err(option)?;
-            let offset: OutputOffset = output_offset
-                .as_deref()
-                .unwrap_or("auto")
-                .parse()
-                .map_err(option)?;
-            Work::Hysteresis(
-                rec.clone(),
-                u,
-                y,
-                HysteresisRequest {
-                    operators,
-                    window: start..end,
-                    output_offset: offset,
-                    nonneg,
-                    base,
-                    input_min: None,
-                    input_max: None,
-                    input_unit,
-                    output_unit,
-                },
-            )
-        }
-        JobIn::IdentifyDynamics {
-            order,
-            relative_degree,
-            delay_samples,
-            min_coherence,
-            ..
-        } => {
-            let order = order.unwrap_or(6);
-            if !(1..=20).contains(&order) {
-                return Err(unprocessable(
-                    "order",
-                    format!("field `order`: {order} is not allowed"),
-                    "1..=20",
-                ));
-            }
-            let relative_degree = relative_degree.unwrap_or(1);
-            if relative_degree > 1 {
-                return Err(unprocessable(
-                    "relative_degree",
-                    format!("field `relative_degree`: {relative_degree} is not allowed"),
-                    "0 or 1",
-                ));
-            }
-            let min_coherence = min_coherence.unwrap_or(0.9);
-            if !(0.0..1.0).contains(&min_coherence) {
-                return Err(unprocessable(
-                    "min_coherence",
-                    format!("field `min_coherence`: {min_coherence} is not allowed"),
-                    "0 <= min_coherence < 1",
-                ));
-            }
-            if end - start < 64 {
-                return Err(unprocessable(
-                    "fit_to_s",
-                    format!(
-                        "fields `fit_from_s`/`fit_to_s`: the window holds {} samples",
-                        end - start
-                    ),
-                    "at least 64 samples",
-                ));
-            }
-            Work::Dynamics(
-                rec.sample_rate_hz(),
-                u,
-                y,
-                DynamicsRequest {
-                    window: start..end,
-                    order,
-                    relative_degree,
-                    delay_samples,
-                    max_delay_samples: 20,
-                    segment: None,
-                    band_hz: (None, None),
-                    min_coherence,
-                    base,
-                    input_unit,
-                    output_unit,
-                },
-            )
-        }
-        JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } => {
-            return Err(ApiError::internal(
-                "starting a job",
-                &"a diagnosis reached the identification path",
-            ));
-        }
-    };
-    let ticket = s.jobs.admit()?;
-    let job = insert_job(&s, kind, &input).await?;
-    let (pool, id, stage_id) = (s.db.clone(), job.id, common.stage_id);
+    })
+}
+
+/// A dynamics job's order, relative degree and coherence threshold, checked (and that
+/// the window holds at least 64 samples).
+fn dynamics_options(
+    order: Option<usize>,
+    relative_degree: Option<usize>,
+    min_coherence: Option<f64>,
+    window: usize,
+) -> ApiResult<(usize, usize, f64)> {
+    let order = order.unwrap_or(6);
+    if !(1..=20).contains(&order) {
+        return Err(unprocessable(
+            "order",
+            format!("field `order`: {order} is not allowed"),
+            "1..=20",
+        ));
+    }
+    let relative_degree = relative_degree.unwrap_or(1);
+    if relative_degree > 1 {
+        return Err(unprocessable(
+            "relative_degree",
+            format!("field `relative_degree`: {relative_degree} is not allowed"),
+            "0 or 1",
+        ));
+    }
+    let min_coherence = min_coherence.unwrap_or(0.9);
+    if !(0.0..1.0).contains(&min_coherence) {
+        return Err(unprocessable(
+            "min_coherence",
+            format!("field `min_coherence`: {min_coherence} is not allowed"),
+            "0 <= min_coherence < 1",
+        ));
+    }
+    if window < 64 {
+        return Err(unprocessable(
+            "fit_to_s",
+            format!(
+                "fields `fit_from_s`/`fit_to_s`: the window holds {} samples",
+                window
+            ),
+            "at least 64 samples",
+        ));
+    }
+    Ok((order, relative_degree, min_coherence))
+}
+
+/// Runs the identification `work` of `job` in the pool's turn, stores the model and
+/// finishes the job.
+fn spawn_identification(
+    s: &AppState,
+    job: &JobOut,
+    ticket: crate::serve::pool::Ticket,
+    work: Work,
+    name: String,
+    stage_id: Option<i64>,
+    recording_id: i64,
+) {
+    let (pool, id) = (s.db.clone(), job.id);
     tokio::spawn(async move {
         let _worker = ticket.start().await;
         set_progress(&pool, id, 0.1).await;
@@ -426,7 +481,6 @@ pub async fn create_job(
         };
         finish(&pool, id, result).await;
     });
-    Ok((StatusCode::ACCEPTED, Json(job)))
 }
 
 /// Validates the fitted model and stores it with its provenance.
