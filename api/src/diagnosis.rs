@@ -35,6 +35,10 @@ pub struct DiagnosisReport {
     pub noise_rms_um: f64,
     /// The findings, most important first (empty when `mismatch` is false).
     pub findings: Vec<FindingReport>,
+    /// Candidates that would have cut the held-out RMSE but are not named, with the
+    /// reason (absent in reports written before they were kept: none).
+    #[serde(default)]
+    pub rejected: Vec<RejectedReport>,
     /// The residual tests of the model as given.
     pub residual_before: ResidualReport,
     /// The residual tests of the model with the findings added.
@@ -64,6 +68,40 @@ pub struct FindingReport {
     pub rmse_before_um: f64,
     /// Held-out RMSE after adding it.
     pub rmse_after_um: f64,
+    /// The standard error of each fitted parameter, by name (a jackknife over the
+    /// fitting blocks); empty for `unexplained` and in older reports.
+    #[serde(default)]
+    pub uncertainty: BTreeMap<String, f64>,
+}
+
+/// A candidate that was fitted but not named.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct RejectedReport {
+    /// The candidate's name.
+    pub effect: String,
+    /// Why it is not named, in words.
+    pub reason: String,
+    /// What kind of reason: `unphysical`, `at_search_bound` or `no_longer_significant`.
+    pub reason_kind: RejectionKind,
+    /// Its fitted parameters, by name.
+    pub parameters: BTreeMap<String, f64>,
+    /// Held-out RMSE it would have given (`null` for one dropped after the joint refit).
+    pub rmse_after_um: Option<f64>,
+}
+
+/// The kind of a rejection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum RejectionKind {
+    /// A parameter outside what a real stage can do.
+    Unphysical,
+    /// A parameter at the edge of the range searched.
+    AtSearchBound,
+    /// Dropped by the backward elimination after the joint refit.
+    NoLongerSignificant,
 }
 
 /// The residual's tests (as MATLAB's `resid`, plus spectrum, motion phase and trend).
@@ -171,6 +209,7 @@ mod tests {
             rmse_after_um: 0.01,
             noise_rms_um: 0.01,
             findings: vec![],
+            rejected: vec![],
             residual_before: residual.clone(),
             residual_after: residual,
         };

@@ -65,6 +65,9 @@ pub fn run(a: &DiagnoseArgs) -> Result<()> {
             d.noise_rms
         );
     }
+    for r in &d.rejected {
+        say!("rejected: {}", r.explanation());
+    }
     if let Some(path) = &a.out_model {
         std::fs::write(path, d.model.to_json() + "\n")
             .with_context(|| format!("writing the model {}", path.display()))?;

@@ -4,10 +4,10 @@
 
 use api::diagnosis::{
     BandReport, CorrelationTest, DIAGNOSIS_FORMAT, DiagnosisReport, FindingReport, MotionPhase,
-    ResidualReport,
+    RejectedReport, RejectionKind, ResidualReport,
 };
 use control::diagnose::residual::{self, ResidualTests};
-use control::diagnose::{DiagnoseError, DiagnoseOptions, Diagnosis, diagnose};
+use control::diagnose::{DiagnoseError, DiagnoseOptions, Diagnosis, RejectReason, diagnose};
 use control::model::Model;
 use thiserror::Error;
 
@@ -97,6 +97,11 @@ fn residual_report(t: &ResidualTests) -> ResidualReport {
     }
 }
 
+/// Named values as a JSON object's map.
+fn named(p: &[(&str, f64)]) -> std::collections::BTreeMap<String, f64> {
+    p.iter().map(|(k, v)| ((*k).to_owned(), *v)).collect()
+}
+
 /// The report of `d`, a diagnosis of `model` on a recording of `samples` samples.
 pub fn report(d: &Diagnosis, model: &Model, samples: usize) -> DiagnosisReport {
     let findings = d
@@ -107,11 +112,7 @@ pub fn report(d: &Diagnosis, model: &Model, samples: usize) -> DiagnosisReport {
             explanation: f.explanation.clone(),
             time_windows_s: f.time_windows_s.iter().map(|&(a, b)| [a, b]).collect(),
             band_hz: f.band_hz.map(|(a, b)| [a, b]),
-            parameters: f
-                .parameters
-                .iter()
-                .map(|(k, v)| ((*k).to_owned(), *v))
-                .collect(),
+            parameters: named(&f.parameters),
             // An extension is an enum of numbers: it always serialises.
             extension: f
                 .extension
@@ -119,6 +120,22 @@ pub fn report(d: &Diagnosis, model: &Model, samples: usize) -> DiagnosisReport {
                 .and_then(|e| serde_json::to_value(e).ok()),
             rmse_before_um: f.rmse_before,
             rmse_after_um: f.rmse_after,
+            uncertainty: named(&f.uncertainty),
+        })
+        .collect();
+    let rejected = d
+        .rejected
+        .iter()
+        .map(|r| RejectedReport {
+            effect: r.effect.to_owned(),
+            reason: r.explanation(),
+            reason_kind: match r.reason {
+                RejectReason::Unphysical { .. } => RejectionKind::Unphysical,
+                RejectReason::AtSearchBound { .. } => RejectionKind::AtSearchBound,
+                RejectReason::NoLongerSignificant { .. } => RejectionKind::NoLongerSignificant,
+            },
+            parameters: named(&r.parameters),
+            rmse_after_um: r.rmse_after.is_finite().then_some(r.rmse_after),
         })
         .collect();
     DiagnosisReport {
@@ -131,6 +148,7 @@ pub fn report(d: &Diagnosis, model: &Model, samples: usize) -> DiagnosisReport {
         rmse_after_um: d.rmse_after,
         noise_rms_um: d.noise_rms,
         findings,
+        rejected,
         residual_before: residual_report(&d.residual_before),
         residual_after: residual_report(&d.residual_after),
     }

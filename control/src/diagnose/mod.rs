@@ -20,13 +20,21 @@
 //! remains that no candidate explains, the finder reports it as `unexplained`, with
 //! where it is, rather than force a name on it.
 
+mod bounds;
 mod candidates;
+mod data;
+mod explain;
+mod refine;
 pub mod residual;
+mod search;
 
 use thiserror::Error;
 
-pub use candidates::CANDIDATES;
-use candidates::{Data, Fitted, extended};
+pub use bounds::RejectReason;
+use bounds::verdict;
+pub use candidates::{CANDIDATES, Candidate};
+use candidates::{Fitted, extended};
+use data::Data;
 pub use residual::{ResidualTests, residual_tests};
 
 use crate::model::{ExtensionSpec, Model};
@@ -117,6 +125,31 @@ pub struct Finding {
     pub rmse_before: f64,
     /// Judged RMSE after, output unit.
     pub rmse_after: f64,
+    /// The standard error of each fitted parameter (a delete-a-group jackknife over
+    /// the fitting blocks), by name; empty for `unexplained`.
+    pub uncertainty: Vec<(&'static str, f64)>,
+}
+
+/// A candidate that was fitted but not named, with the reason.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rejected {
+    /// The candidate's name.
+    pub effect: &'static str,
+    /// Why it is not named.
+    pub reason: RejectReason,
+    /// Its fitted parameters, by name.
+    pub parameters: Vec<(&'static str, f64)>,
+    /// Judged RMSE before it was tried, output unit.
+    pub rmse_before: f64,
+    /// Judged RMSE it would have given, output unit.
+    pub rmse_after: f64,
+}
+
+impl Rejected {
+    /// The rejection in plain words.
+    pub fn explanation(&self) -> String {
+        format!("`{}` is not named: {}", self.effect, self.reason)
+    }
 }
 
 /// The finder's answer.
@@ -132,6 +165,10 @@ pub struct Diagnosis {
     pub noise_rms: f64,
     /// The findings, most important first.
     pub findings: Vec<Finding>,
+    /// Candidates that would have cut the held-out RMSE but are not named: a
+    /// parameter outside what a real stage can do or at the edge of its search, or
+    /// dropped by the backward elimination.
+    pub rejected: Vec<Rejected>,
     /// The model with the findings added.
     pub model: Model,
     /// The residual tests of the model as given.
@@ -155,58 +192,6 @@ fn noise_rms(e: &[f64]) -> f64 {
     let mid = d.len() / 2;
     let (_, median, _) = d.select_nth_unstable_by(mid, f64::total_cmp);
     *median / 0.6745 / 6f64.sqrt()
-}
-
-fn explain(f: &Fitted, before: f64, after: f64, unit: &str) -> String {
-    let cut = 100.0 * (1.0 - after / before);
-    let what = match f.extension {
-        ExtensionSpec::InputDelay { samples } => format!(
-            "the stage responds {samples} sample(s) later than the model ({:.3} ms more delay)",
-            f.parameters.get(1).map_or(0.0, |p| p.1 * 1e3)
-        ),
-        ExtensionSpec::GainError { factor } => format!(
-            "the output is {:.2} % {} than the model's (a static gain of {factor:.4}: load, sensor or stroke calibration)",
-            (factor - 1.0).abs() * 100.0,
-            if factor > 1.0 { "larger" } else { "smaller" }
-        ),
-        ExtensionSpec::SensorDrift {
-            um_per_s,
-            initial_um,
-        } => format!(
-            "the sensor's offset drifts by {um_per_s:.4} {unit}/s (from {initial_um:.4} {unit} at the start)"
-        ),
-        ExtensionSpec::Creep { tau_s, gain } => format!(
-            "after each change of level the output keeps creeping, with a time constant of {tau_s:.2} s and {:.2} % of the hysteresis output",
-            gain * 100.0
-        ),
-        ExtensionSpec::UnmodeledResonance {
-            freq_hz,
-            zeta,
-            gain,
-        } => format!(
-            "a lightly damped mode the model lacks, at {freq_hz:.1} Hz (damping {zeta:.3}, gain {gain:.4})"
-        ),
-        ExtensionSpec::RateDependentHysteresis { rate_s } => format!(
-            "the hysteresis loop widens as the input moves faster: each play threshold grows by {rate_s:.3e} s × the input's rate (the loop is rate dependent)"
-        ),
-        ExtensionSpec::AsymmetricHysteresis {
-            centre_v,
-            quadratic,
-            cubic,
-        } => format!(
-            "the loop is asymmetric in a way the symmetric P-I cannot follow: a term {quadratic:.3e}·(v − {centre_v:.3})² + {cubic:.3e}·(v − {centre_v:.3})³ adds to its output"
-        ),
-        ExtensionSpec::InputSaturation { min, max } => format!(
-            "the amplifier clips the command to {min:.3}..{max:.3} (inside the model's nominal input range)"
-        ),
-        ExtensionSpec::SlewRateLimit { v_per_s } => format!(
-            "the amplifier cannot follow the command faster than {v_per_s:.4e} per second (slew-rate limit)"
-        ),
-        _ => String::new(),
-    };
-    format!(
-        "{what}; adding it cuts the held-out RMSE from {before:.4} to {after:.4} {unit} ({cut:.0} %)"
-    )
 }
 
 /// The `unexplained` finding for a structured remainder, if there is one.
@@ -285,6 +270,7 @@ fn unexplained(t: &ResidualTests, rmse_now: f64, noise: f64, unit: &str) -> Opti
         extension: None,
         rmse_before: rmse_now,
         rmse_after: rmse_now,
+        uncertainty: Vec::new(),
     })
 }
 
@@ -311,9 +297,23 @@ pub fn diagnose(
     options: DiagnoseOptions,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Diagnosis, DiagnoseError> {
-    if u.len() != y.len() {
+    diagnose_with_inputs(model, ts_s, u, y, &[], options, progress)
+}
+
+/// Checks the recording's shape; returns the block and chunk lengths in samples.
+fn check_recording(
+    ts_s: f64,
+    u: &[f64],
+    y: &[f64],
+    others: &[&[f64]],
+    options: &DiagnoseOptions,
+) -> Result<(usize, usize), DiagnoseError> {
+    if let Some(o) = std::iter::once(u)
+        .chain(others.iter().copied())
+        .find(|o| o.len() != y.len())
+    {
         return Err(DiagnoseError::Lengths {
-            u: u.len(),
+            u: o.len(),
             y: y.len(),
         });
     }
@@ -327,8 +327,6 @@ pub fn diagnose(
             block_s: options.block_s,
         });
     }
-    // Chunks of the located windows (a quarter of them make a test's hot windows).
-    let chunk = ((options.window_s / ts_s).round() as usize).max(1);
     let (lo, hi) = y
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
@@ -338,9 +336,150 @@ pub fn diagnose(
     if range.is_nan() || range <= 0.0 {
         return Err(DiagnoseError::FlatOutput { range });
     }
-    let unit = model.file().output.unit.clone();
-    let data = Data::new(u, y, ts_s, block);
+    // Chunks of the located windows (a quarter of them make a test's hot windows).
+    Ok((block, ((options.window_s / ts_s).round() as usize).max(1)))
+}
+
+/// The greedy selection: each round fits every remaining candidate on top of the
+/// effects kept so far and keeps the best one that passes its checks and cuts the
+/// held-out RMSE by `min_gain`. Significant fits that fail their checks are returned
+/// as rejected.
+fn select(
+    model: &Model,
+    data: &Data,
+    noise: f64,
+    rmse_before: f64,
+    options: &DiagnoseOptions,
+    progress: &mut dyn FnMut(f64),
+) -> (Vec<Fitted>, Vec<Rejected>) {
+    let (mut kept, mut rejected) = (Vec::<Fitted>::new(), Vec::<Rejected>::new());
     let mut current = model.clone();
+    let mut rmse_now = rmse_before;
+    let mut remaining: Vec<Candidate> = Candidate::ALL.to_vec();
+    let steps = (options.max_effects * Candidate::ALL.len()).max(1) as f64;
+    let mut done = 0.0;
+    // Stop at the sensor's noise: nothing more can be told apart from it.
+    while kept.len() < options.max_effects && !remaining.is_empty() && rmse_now > 1.2 * noise {
+        let significant = |r: f64| r < rmse_now * (1.0 - options.min_gain);
+        let mut best: Option<(Fitted, f64)> = None;
+        for &c in &remaining {
+            done += 1.0;
+            progress((0.8 * done / steps).min(0.8));
+            let Some(f) = candidates::fit(c, &current, data) else {
+                continue;
+            };
+            let Some((_, judged)) = data.judged(&current, &f.extension) else {
+                continue;
+            };
+            if let Some(reason) = verdict(&f.checks) {
+                if significant(judged) && !rejected.iter().any(|r| r.effect == c.name()) {
+                    rejected.push(Rejected {
+                        effect: c.name(),
+                        reason,
+                        parameters: f.parameters.clone(),
+                        rmse_before: rmse_now,
+                        rmse_after: judged,
+                    });
+                }
+                continue;
+            }
+            if best.as_ref().is_none_or(|b| judged < b.1) {
+                best = Some((f, judged));
+            }
+        }
+        let Some((f, after)) = best.filter(|b| significant(b.1)) else {
+            break;
+        };
+        let Some(next) = extended(&current, &f.extension) else {
+            break;
+        };
+        remaining.retain(|c| *c != f.candidate);
+        current = next;
+        rmse_now = after;
+        kept.push(f);
+    }
+    (kept, rejected)
+}
+
+/// What the report of the kept effects starts from.
+struct Start<'a> {
+    e0: Vec<f64>,
+    rmse: f64,
+    tests: ResidualTests,
+    noise: f64,
+    block: usize,
+    chunk: usize,
+    unit: &'a str,
+}
+
+/// The findings of `kept`, added one after the other in this order, each with its
+/// cut, its windows, its band and its parameters' uncertainty; and the augmented
+/// model with its residual and tests.
+fn findings_of(
+    model: &Model,
+    kept: &[Fitted],
+    data: &Data,
+    start: &Start,
+) -> Option<(Vec<Finding>, Model, f64, ResidualTests)> {
+    let mut current = model.clone();
+    let (mut e_now, mut rmse_now, mut tests_now) =
+        (start.e0.clone(), start.rmse, start.tests.clone());
+    let mut findings = Vec::new();
+    for (i, f) in kept.iter().enumerate() {
+        let others = refine::assemble(model, kept, Some(i))?;
+        let uncertainty = refine::spread(f, &others, data, start.block);
+        let next = extended(&current, &f.extension)?;
+        let e_next = data.residual(&next)?;
+        let after = data.rmse(&e_next, true);
+        let tests_next = residual_tests(&e_next, data.u, data.ts_s, start.noise, start.chunk);
+        let band_hz = match f.candidate {
+            Candidate::TimeDelay => band_of_change(&tests_now, &tests_next),
+            _ => f.band_hz,
+        };
+        // Where the part of the residual it explains is largest.
+        let explained: Vec<f64> = e_now.iter().zip(&e_next).map(|(a, b)| a - b).collect();
+        findings.push(Finding {
+            effect: f.candidate.name(),
+            explanation: explain::explain(
+                &f.extension,
+                &f.parameters,
+                &uncertainty,
+                rmse_now,
+                after,
+                start.unit,
+            ),
+            time_windows_s: residual::largest_windows(&explained, data.ts_s, start.chunk),
+            band_hz,
+            parameters: f.parameters.clone(),
+            extension: Some(f.extension.clone()),
+            rmse_before: rmse_now,
+            rmse_after: after,
+            uncertainty,
+        });
+        current = next;
+        rmse_now = after;
+        tests_now = tests_next;
+        e_now = e_next;
+    }
+    Some((findings, current, rmse_now, tests_now))
+}
+
+/// Diagnoses `model` against the recording (`u`, `y`, and the other actuators'
+/// commands `others`, channel 1 first) sampled every `ts_s`: the greedy selection,
+/// the joint refit of what it kept, backward elimination, then the report;
+/// `progress` is told the fraction done.
+pub fn diagnose_with_inputs(
+    model: &Model,
+    ts_s: f64,
+    u: &[f64],
+    y: &[f64],
+    others: &[&[f64]],
+    options: DiagnoseOptions,
+    progress: &mut dyn FnMut(f64),
+) -> Result<Diagnosis, DiagnoseError> {
+    let (block, chunk) = check_recording(ts_s, u, y, others, &options)?;
+    let unit = model.file().output.unit.clone();
+    let data = Data::new(u, y, others, ts_s, block);
     let e0 = model
         .simulate(u)
         .map(|s| y.iter().zip(&s).map(|(a, b)| a - b).collect::<Vec<f64>>())
@@ -348,63 +487,39 @@ pub fn diagnose(
     let noise = noise_rms(&e0);
     let residual_before = residual_tests(&e0, u, ts_s, noise, chunk);
     let rmse_before = data.rmse(&e0, true);
-    let mut rmse_now = rmse_before;
-    let mut tests_now = residual_before.clone();
-    let mut e_now = e0;
-    let mut findings = Vec::new();
-    let mut remaining: Vec<&'static str> = CANDIDATES.to_vec();
-    let steps = (options.max_effects * CANDIDATES.len()).max(1) as f64;
-    let mut done = 0.0;
-    while findings.len() < options.max_effects && !remaining.is_empty() {
-        // Already at the sensor's noise: nothing more can be told apart from it.
-        if rmse_now <= 1.2 * noise {
-            break;
-        }
-        let mut best: Option<(Fitted, f64)> = None;
-        for &c in &remaining {
-            if let Some(f) = candidates::fit(c, &current, &data)
-                && let Some((_, judged_rmse)) = data.judged(&current, &f.extension)
-                && best.as_ref().is_none_or(|b| judged_rmse < b.1)
-            {
-                best = Some((f, judged_rmse));
-            }
-            done += 1.0;
-            progress((done / steps).min(0.99));
-        }
-        let Some((f, after)) = best else { break };
-        let significant = after < rmse_now * (1.0 - options.min_gain);
-        if !significant {
-            break;
-        }
-        let Some(next) = extended(&current, &f.extension) else {
-            break;
-        };
-        let Some(e_next) = data.residual(&next) else {
-            break;
-        };
-        let tests_next = residual_tests(&e_next, u, ts_s, noise, chunk);
-        let band_hz = match f.effect {
-            "time_delay" => band_of_change(&tests_now, &tests_next),
-            _ => f.band_hz,
-        };
-        // Where the part of the residual it explains is largest.
-        let explained: Vec<f64> = e_now.iter().zip(&e_next).map(|(a, b)| a - b).collect();
-        findings.push(Finding {
-            effect: f.effect,
-            explanation: explain(&f, rmse_now, after, &unit),
-            time_windows_s: residual::largest_windows(&explained, ts_s, chunk),
-            band_hz,
-            parameters: f.parameters.clone(),
-            extension: Some(f.extension.clone()),
-            rmse_before: rmse_now,
-            rmse_after: after,
+    let (mut kept, mut rejected) = select(model, &data, noise, rmse_before, &options, progress);
+    refine::refit_together(model, &mut kept, &data, 2);
+    for (f, cut) in refine::eliminate(model, &mut kept, &data, options.min_gain) {
+        rejected.push(Rejected {
+            effect: f.candidate.name(),
+            reason: RejectReason::NoLongerSignificant {
+                cut_pct: 100.0 * cut,
+                min_pct: 100.0 * options.min_gain,
+            },
+            parameters: f.parameters,
+            rmse_before,
+            rmse_after: f64::NAN,
         });
-        remaining.retain(|c| *c != f.effect);
-        current = next;
-        rmse_now = after;
-        tests_now = tests_next;
-        e_now = e_next;
     }
+    // Most important first: the largest cut when it is the last one added.
+    let cuts = refine::leave_one_out(model, &kept, &data);
+    let mut order: Vec<usize> = (0..kept.len()).collect();
+    order.sort_by(|&a, &b| cuts[b].total_cmp(&cuts[a]));
+    let kept: Vec<Fitted> = order.into_iter().map(|i| kept[i].clone()).collect();
+    progress(0.9);
+    let start = Start {
+        e0,
+        rmse: rmse_before,
+        tests: residual_before.clone(),
+        noise,
+        block,
+        chunk,
+        unit: &unit,
+    };
+    let (mut findings, current, rmse_now, tests_now) = findings_of(model, &kept, &data, &start)
+        .ok_or_else(|| {
+            DiagnoseError::Model("the augmented model does not run on the recording".to_owned())
+        })?;
     if let Some(u) = unexplained(&tests_now, rmse_now, noise, &unit) {
         findings.push(u);
     }
@@ -415,6 +530,7 @@ pub fn diagnose(
         rmse_after: rmse_now,
         noise_rms: noise,
         findings,
+        rejected,
         model: current,
         residual_before,
         residual_after: tests_now,

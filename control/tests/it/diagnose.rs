@@ -4,7 +4,7 @@
 //! parameters near the true ones, a second recording with another excitation must be
 //! predicted better by the augmented model, and the null case must say "no mismatch".
 
-use control::diagnose::{DiagnoseOptions, diagnose};
+use control::diagnose::{DiagnoseOptions, RejectReason, diagnose};
 use control::model::{ExtensionSpec, Model};
 
 const TS_S: f64 = 2e-4;
@@ -358,4 +358,121 @@ fn the_residual_tests_pass_for_a_faithful_model_and_fail_for_a_delayed_stage() {
         after.rmse
     );
     assert!(d.findings[0].band_hz.is_some());
+}
+
+/// The dynamics' DC gain of the test stage, so a concealed branch can be stated as a
+/// fraction of the displacement.
+fn g1() -> f64 {
+    stage().dynamics().dc_gain().unwrap()
+}
+
+#[test]
+fn a_creep_of_impossible_sign_is_rejected_with_its_reason_not_named() {
+    // The stage "un-creeps" by 5 % of its displacement: no piezo does that, so a
+    // creep that fits it must not be named as physics.
+    let model = stage();
+    let truth = model
+        .with_extra(&[ExtensionSpec::Creep {
+            tau_s: 1.0,
+            gain: -0.05 * g1(),
+        }])
+        .unwrap();
+    let u = excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
+    let y = record(&truth, &u, 1);
+    let d = run(&model, &u, &y);
+    assert!(
+        d.findings.iter().all(|f| f.effect != "creep"),
+        "{:?}",
+        d.findings
+    );
+    let r = d
+        .rejected
+        .iter()
+        .find(|r| r.effect == "creep")
+        .expect("creep rejected");
+    assert!(
+        matches!(
+            r.reason,
+            RejectReason::Unphysical {
+                parameter: "fraction",
+                ..
+            }
+        ),
+        "{:?}",
+        r.reason
+    );
+    assert!(
+        r.explanation().contains("outside what a real stage can do"),
+        "{}",
+        r.explanation()
+    );
+}
+
+#[test]
+fn a_concealed_creep_is_stated_as_its_share_of_the_displacement_with_an_uncertainty() {
+    // Two lags, 0.6 s and 6 s, 1.5 % and 3 % of the displacement: 4.5 % in all.
+    let model = stage();
+    let g = g1();
+    let truth = model
+        .with_extra(&[
+            ExtensionSpec::Creep {
+                tau_s: 0.6,
+                gain: 0.015 * g,
+            },
+            ExtensionSpec::Creep {
+                tau_s: 6.0,
+                gain: 0.03 * g,
+            },
+        ])
+        .unwrap();
+    let u = excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
+    let y = record(&truth, &u, 1);
+    let d = run(&model, &u, &y);
+    let f = d.findings.first().unwrap();
+    assert_eq!(f.effect, "creep", "{:?}", d.findings);
+    let fraction = param(&f.parameters, "fraction");
+    // One lag over 8 s sees most of the 6 s lag and all of the 0.6 s one.
+    assert!((0.02..=0.06).contains(&fraction), "{fraction}");
+    let pct = format!("{:.2} %", fraction * 100.0);
+    assert!(f.explanation.contains(&pct), "{} / {pct}", f.explanation);
+    assert!(
+        f.explanation.contains("of the displacement"),
+        "{}",
+        f.explanation
+    );
+    // Every parameter has a finite, positive standard error, printed with it.
+    for (name, _) in &f.parameters {
+        let s = param(&f.uncertainty, name);
+        assert!(s.is_finite() && s >= 0.0, "{name}: {s}");
+    }
+    let s_tau = param(&f.uncertainty, "tau_s");
+    assert!(
+        s_tau > 0.0 && s_tau < param(&f.parameters, "tau_s"),
+        "{s_tau}"
+    );
+    assert!(f.explanation.contains(" ± "), "{}", f.explanation);
+}
+
+#[test]
+fn the_uncertainty_of_a_creep_covers_the_concealed_values() {
+    let model = stage();
+    let truth = model
+        .with_extra(&[ExtensionSpec::Creep {
+            tau_s: 2.0,
+            gain: 0.03 * g1(),
+        }])
+        .unwrap();
+    let u = excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
+    let y = record(&truth, &u, 1);
+    let d = run(&model, &u, &y);
+    let f = &d.findings[0];
+    assert_eq!(f.effect, "creep");
+    // Within four standard errors (plus 2 % for the single-lag bias) of the truth.
+    for (name, truth) in [("tau_s", 2.0), ("fraction", 0.03)] {
+        let (v, s) = (param(&f.parameters, name), param(&f.uncertainty, name));
+        assert!(
+            (v - truth).abs() <= 4.0 * s + 0.02 * truth,
+            "{name}: {v} ± {s} vs {truth}"
+        );
+    }
 }

@@ -76,6 +76,7 @@ fn Report(d: Value) -> impl IntoView {
     let r = d["report"].clone();
     let unit = r["unit"].as_str().unwrap_or("").to_owned();
     let findings = r["findings"].as_array().cloned().unwrap_or_default();
+    let rejected = r["rejected"].as_array().cloned().unwrap_or_default();
     let acceptable = findings.iter().any(|f| !f["extension"].is_null());
     let has_band = findings.iter().any(|f| !f["band_hz"].is_null());
     let accept_name = RwSignal::new(format!(
@@ -162,8 +163,12 @@ fn Report(d: Value) -> impl IntoView {
             <h2>"Findings, most important first"</h2>
             <ol id="findings">
                 {findings.into_iter().map(|f| {
+                    let spread = &f["uncertainty"];
                     let params: Vec<String> = f["parameters"].as_object().into_iter().flatten()
-                        .map(|(k, v)| format!("{k} = {}", num(v))).collect();
+                        .map(|(k, v)| match spread.get(k) {
+                            Some(s) if s.is_number() => format!("{k} = {} ± {}", num(v), num(s)),
+                            _ => format!("{k} = {}", num(v)),
+                        }).collect();
                     view! {
                         <li>
                             <b class="effect">{f["effect"].as_str().unwrap_or("").to_owned()}</b>": "
@@ -177,6 +182,14 @@ fn Report(d: Value) -> impl IntoView {
                     }
                 }).collect_view()}
             </ol>
+            {(!rejected.is_empty()).then(|| view! {
+                <h2>"Fitted but not named"</h2>
+                <ul id="rejected">
+                    {rejected.into_iter().map(|r| view! {
+                        <li>{r["reason"].as_str().unwrap_or("").to_owned()}</li>
+                    }).collect_view()}
+                </ul>
+            })}
             <div class="buttons">
                 <input name="accept_name" prop:value=move || accept_name.get() on:input=move |ev| accept_name.set(event_target_value(&ev))/>
                 <button id="accept" disabled={!acceptable} on:click=accept>"Accept: save the augmented model"</button>
