@@ -24,6 +24,7 @@ mod bounds;
 mod candidates;
 mod data;
 mod explain;
+mod par;
 mod refine;
 pub mod residual;
 mod search;
@@ -361,17 +362,18 @@ fn select(
     // Stop at the sensor's noise: nothing more can be told apart from it.
     while kept.len() < options.max_effects && !remaining.is_empty() && rmse_now > 1.2 * noise {
         let significant = |r: f64| r < rmse_now * (1.0 - options.min_gain);
+        // Every remaining candidate fitted on top of what is kept, on all cores.
+        let tried = par::par_map(&remaining, |&c| {
+            let f = candidates::fit(c, &current, data)?;
+            let (_, judged) = data.judged(&current, &f.extension)?;
+            Some((f, judged))
+        });
+        done += remaining.len() as f64;
+        progress((0.8 * done / steps).min(0.8));
         let mut best: Option<(Fitted, f64)> = None;
-        for &c in &remaining {
-            done += 1.0;
-            progress((0.8 * done / steps).min(0.8));
-            let Some(f) = candidates::fit(c, &current, data) else {
-                continue;
-            };
-            let Some((_, judged)) = data.judged(&current, &f.extension) else {
-                continue;
-            };
+        for (f, judged) in tried.into_iter().flatten() {
             if let Some(reason) = verdict(&f.checks) {
+                let c = f.candidate;
                 if significant(judged) && !rejected.iter().any(|r| r.effect == c.name()) {
                     rejected.push(Rejected {
                         effect: c.name(),

@@ -7,6 +7,7 @@
 use super::bounds::verdict;
 use super::candidates::{Fitted, extended, fit};
 use super::data::Data;
+use super::par::par_map;
 use crate::model::Model;
 
 /// `base` with every kept effect but `skip` added.
@@ -59,12 +60,11 @@ fn judged(data: &Data, model: &Model) -> f64 {
 /// `1 − rmse(all)/rmse(all but it)`.
 pub(crate) fn leave_one_out(base: &Model, kept: &[Fitted], data: &Data) -> Vec<f64> {
     let all = assemble(base, kept, None).map_or(f64::INFINITY, |m| judged(data, &m));
-    (0..kept.len())
-        .map(|i| {
-            let without = assemble(base, kept, Some(i)).map_or(f64::INFINITY, |m| judged(data, &m));
-            1.0 - all / without
-        })
-        .collect()
+    let which: Vec<usize> = (0..kept.len()).collect();
+    par_map(&which, |&i| {
+        let without = assemble(base, kept, Some(i)).map_or(f64::INFINITY, |m| judged(data, &m));
+        1.0 - all / without
+    })
 }
 
 /// Drops, one at a time, the kept effect whose leave-one-out cut is below
@@ -101,9 +101,13 @@ pub(crate) fn spread(
     data: &Data,
     block: usize,
 ) -> Vec<(&'static str, f64)> {
-    let refits: Vec<Fitted> = (0..GROUPS)
-        .filter_map(|g| fit(f.candidate, others, &data.without_group(block, g, GROUPS)))
-        .collect();
+    let groups: Vec<usize> = (0..GROUPS).collect();
+    let refits: Vec<Fitted> = par_map(&groups, |&g| {
+        fit(f.candidate, others, &data.without_group(block, g, GROUPS))
+    })
+    .into_iter()
+    .flatten()
+    .collect();
     if refits.len() < GROUPS {
         return Vec::new();
     }
