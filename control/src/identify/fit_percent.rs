@@ -5,6 +5,12 @@
 //! is negative for a model worse than the mean. The model's simulated output depends
 //! on its initial state, so [`compare`] takes an explicit [`InitialState`] policy and
 //! returns it next to the number.
+//!
+//! A linear model describes deviations from an operating point: a recording taken
+//! about a DC input `u₀` with a sensor offset reads `y₀ + G(1)·u₀` where the model
+//! alone gives `G(1)·u₀` (zero state: 0), and the constant alone can drive the figure
+//! far below zero. [`compare_about_operating_point`] removes the means of `u` and `y`
+//! first (MATLAB's `detrend(…, 0)` before `compare`).
 
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
@@ -136,6 +142,52 @@ pub fn compare(
         x0,
         y_hat,
     })
+}
+
+/// The operating point removed by [`compare_about_operating_point`]: the means of
+/// the input and of the output over the record.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OperatingPoint {
+    /// Mean of `u`, input unit.
+    pub u: f64,
+    /// Mean of `y`, output unit.
+    pub y: f64,
+}
+
+/// [`compare`] about the record's operating point: the means of `u` and `y` are
+/// removed, the model is simulated on `u − ū` from the initial state `initial_state`
+/// chooses, and `ŷ = ȳ + model[u − ū]` is compared with `y`.
+///
+/// The fit % is that of the deviations, so a constant offset of `y` (the sensor's or
+/// the operating point's) neither helps nor hurts the figure.
+pub fn compare_about_operating_point(
+    model: &DiscreteSs,
+    u: &[f64],
+    y: &[f64],
+    initial_state: InitialState,
+) -> Result<(Comparison, OperatingPoint), FitPercentError> {
+    if u.len() != y.len() {
+        return Err(FitPercentError::LengthMismatch {
+            field: "u",
+            got: u.len(),
+            expected: y.len(),
+        });
+    }
+    if y.is_empty() {
+        return Err(FitPercentError::Empty);
+    }
+    check_finite("u", u)?;
+    check_finite("y", y)?;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let op = OperatingPoint {
+        u: mean(u),
+        y: mean(y),
+    };
+    let du: Vec<f64> = u.iter().map(|v| v - op.u).collect();
+    let dy: Vec<f64> = y.iter().map(|v| v - op.y).collect();
+    let mut c = compare(model, &du, &dy, initial_state)?;
+    c.y_hat.iter_mut().for_each(|v| *v += op.y);
+    Ok((c, op))
 }
 
 /// Least-squares `x(0)` for the free response `y − ŷ_0`.

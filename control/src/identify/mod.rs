@@ -19,21 +19,33 @@
 //!
 //! The same machinery fits the modified P-I model of 001 (eq. 3), whose
 //! polynomial terms are two more linear columns.
+//!
+//! [`PiProblem`] is the fit a lab recording needs: operators that start from the
+//! record's rest state, the output offset fitted beside the weights, `cond(Φ)`, and
+//! plain, monotone or Tikhonov-regularised weights (`pi_fit.rs`).
 
 mod delay;
 mod dynamics;
 mod fit_percent;
 mod frequency_fit;
 mod pi_constrained;
+mod pi_fit;
 
 pub use delay::{DelayEstimate, estimate_delay};
 pub use dynamics::{DynamicsIdentification, IdentifyDynamicsError, identify_dynamics};
-pub use fit_percent::{Comparison, FitPercentError, InitialState, compare, fit_percent};
+pub use fit_percent::{
+    Comparison, FitPercentError, InitialState, OperatingPoint, compare,
+    compare_about_operating_point, fit_percent,
+};
 pub use frequency_fit::{
     COHERENCE_CAP, DynamicsFit, DynamicsFitConfig, DynamicsFitError, MAX_DELAY_SAMPLES, MAX_ORDER,
     fit_frequency_response, with_input_delay,
 };
 pub use pi_constrained::{PiOffsetFit, pi_least_squares_nonneg, pi_least_squares_offset};
+pub use pi_fit::{
+    AutoWeights, OSCILLATION_SHARE, PiProblem, PiSolution, WeightsMethod, evaluate_from,
+    negative_weight_share,
+};
 
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
@@ -197,34 +209,75 @@ fn check_records(
     Ok(hi - lo)
 }
 
-/// Solves `min ‖phi x − target‖₂`, or names the dependent columns.
+/// `min ‖Φ x − y‖₂` reduced to its small triangular factor: `Φ S = Q R` with `S` the
+/// inverse column norms, `b = Qᵀ y` (first `p` rows) and the SVD of `R`.
+///
+/// Every least-squares variant (plain, bounded, Tikhonov) is a problem in `R` and
+/// `b` alone, since `‖Φ x − y‖² = ‖R S⁻¹ x − b‖² + ‖y_⊥‖²`.
+pub(crate) struct Reduced {
+    /// The triangular factor of the column-scaled regressor.
+    pub(crate) r: DMatrix<f64>,
+    /// The first `p` entries of `Qᵀ y`.
+    pub(crate) b: DVector<f64>,
+    /// The SVD of `r`, with both sets of singular vectors.
+    pub(crate) svd: nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>,
+    /// The column norms of `Φ` (`S⁻¹`): the solution in `Φ`'s units is `x_s / scale`.
+    pub(crate) scale: Vec<f64>,
+    /// The numerical-rank tolerance on the singular values of `r`.
+    pub(crate) tol: f64,
+    /// `‖y‖² − ‖b‖²`: the residual no choice of `x` removes.
+    pub(crate) floor: f64,
+    /// Rows of `Φ`.
+    pub(crate) rows: usize,
+}
+
+impl Reduced {
+    /// `cond(Φ S)`: largest over smallest singular value of the column-scaled regressor.
+    pub(crate) fn cond(&self) -> f64 {
+        let s = &self.svd.singular_values;
+        s.max() / s.min()
+    }
+
+    /// The minimum-norm least-squares solution, in `Φ`'s units.
+    pub(crate) fn solve(&self) -> Vec<f64> {
+        let x = self
+            .svd
+            .solve(&self.b, self.tol)
+            .expect("singular vectors were computed");
+        x.iter().zip(&self.scale).map(|(v, s)| v / s).collect()
+    }
+}
+
+/// Scales, factors and rank-checks `phi` against `target`, or names the dependent columns.
 ///
 /// `names[j]` describes column `j`; `operator_offset` is the index of the first
-/// play-operator column (for the idle-operator hint).
-fn solve_columns(
+/// play-operator column (for the idle-operator hint); `idle` lists operators
+/// (0-based) already known not to move.
+pub(crate) fn reduce_columns(
     mut phi: DMatrix<f64>,
     target: &[f64],
     names: &[String],
     operator_offset: usize,
-) -> Result<Vec<f64>, IdentifyError> {
+    mut idle: Vec<usize>,
+) -> Result<Reduced, IdentifyError> {
     let (rows, cols) = phi.shape();
     // Unit-norm columns make the rank decision independent of the signal's units.
     let mut scale = vec![0.0; cols];
-    let mut idle = Vec::new();
     for j in 0..cols {
         let norm = phi.column(j).norm();
         scale[j] = norm;
         if norm > 0.0 {
             phi.column_mut(j).unscale_mut(norm);
-        } else if j >= operator_offset {
+        } else if j >= operator_offset && !idle.contains(&(j - operator_offset)) {
             idle.push(j - operator_offset);
         }
     }
+    idle.sort_unstable();
     let qr = phi.qr();
     let mut rhs = DVector::from_column_slice(target);
     qr.q_tr_mul(&mut rhs);
     let r = qr.r();
-    let svd = r.svd(true, true);
+    let svd = r.clone().svd(true, true);
     let sigma = &svd.singular_values;
     let sigma_max = sigma.max();
     // The usual numerical-rank tolerance (as in LAPACK-based rank tests).
@@ -258,11 +311,30 @@ fn solve_columns(
             idle_operators: idle,
         });
     }
-    let top = rhs.rows(0, cols).into_owned();
-    let x = svd
-        .solve(&top, tol)
-        .expect("singular vectors were computed");
-    Ok((0..cols).map(|j| x[j] / scale[j]).collect())
+    let b = rhs.rows(0, cols).into_owned();
+    let floor = rhs.rows(cols, rows - cols).norm_squared();
+    Ok(Reduced {
+        r,
+        b,
+        svd,
+        scale,
+        tol,
+        floor,
+        rows,
+    })
+}
+
+/// Solves `min ‖phi x − target‖₂`, or names the dependent columns.
+///
+/// `names[j]` describes column `j`; `operator_offset` is the index of the first
+/// play-operator column (for the idle-operator hint).
+fn solve_columns(
+    phi: DMatrix<f64>,
+    target: &[f64],
+    names: &[String],
+    operator_offset: usize,
+) -> Result<Vec<f64>, IdentifyError> {
+    Ok(reduce_columns(phi, target, names, operator_offset, Vec::new())?.solve())
 }
 
 /// Rows per block of the blocked normal equations: a block of ten columns stays in L1/L2.

@@ -580,3 +580,41 @@ fn pi_least_squares_matches_householder_qr() {
         }
     }
 }
+
+/// A recording about an operating point: the stage held at `u₀ = 40` V (steady state)
+/// with a sensor offset of 25, then a small sweep around `u₀`. The raw comparison reads
+/// far below zero for the true model with either initial-state policy (the constant
+/// offset dominates `‖y − ŷ‖`); about the operating point (means removed, `x(0)`
+/// estimated) the true model with measurement noise of σ reads `100 (1 − σ/σ_y)` %
+/// within 0.5 %, and above 90 %.
+#[test]
+fn fit_percent_about_the_operating_point_is_not_fooled_by_a_dc_offset() {
+    use control::identify::compare_about_operating_point;
+    let g = ming2018_repaired();
+    let (u0, y_off, run_in) = (40.0, 25.0, 4000);
+    let dev = sweep(1.0, 200.0, 2.0, 0.2, g.ts_s(), 0);
+    let u: Vec<f64> = std::iter::repeat_n(u0, run_in)
+        .chain(dev.iter().map(|d| u0 + d))
+        .collect();
+    // The run-in brings the model to its steady state at u₀; the recording starts after it.
+    let clean: Vec<f64> = g.dlsim(&u)[run_in..].iter().map(|v| v + y_off).collect();
+    let u = &u[run_in..];
+    let noise = gaussian(clean.len(), 1e-3, 11);
+    let y: Vec<f64> = clean.iter().zip(&noise).map(|(a, b)| a + b).collect();
+    for policy in [InitialState::Zero, InitialState::Estimated] {
+        let raw = compare(&g, u, &y, policy).unwrap().fit_percent;
+        assert!(raw < 0.0, "{policy:?}: {raw}");
+    }
+    let (c, op) = compare_about_operating_point(&g, u, &y, InitialState::Estimated).unwrap();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!((op.u - mean(u)).abs() < 1e-12 && (op.y - mean(&y)).abs() < 1e-12);
+    let spread = (y.iter().map(|v| (v - op.y).powi(2)).sum::<f64>() / y.len() as f64).sqrt();
+    let expected = 100.0 * (1.0 - 1e-3 / spread);
+    println!(
+        "about the operating point: {:.3} % (noise floor {expected:.3} %)",
+        c.fit_percent
+    );
+    assert!(c.fit_percent > 90.0, "{}", c.fit_percent);
+    assert!((c.fit_percent - expected).abs() < 0.5, "{}", c.fit_percent);
+    assert_eq!(c.y_hat.len(), y.len());
+}

@@ -5,6 +5,7 @@ use control::hysteresis::{ModifiedPrandtlIshlinskii, PrandtlIshlinskii, uniform_
 use control::identify::{
     IdentifyError, mpi_least_squares, pi_least_squares, pi_least_squares_nonneg,
 };
+use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -329,4 +330,273 @@ fn direct_inverse_of_an_asymmetric_stage_leaves_under_one_percent_loop_width() {
     println!("loop width: {width_raw:.2} % without, {width_hc:.3} % with the direct inverse");
     assert!(width_raw > 10.0, "{width_raw}");
     assert!(width_hc < 1.0, "{width_hc}");
+}
+
+/// A one-sided P-I written out here (000 eqs 1-3), every operator starting at `start`,
+/// plus the constant `c`: the generator the `PiProblem` tests check against.
+fn one_sided_pi(u: &[f64], r: &[f64], q: &[f64], start: f64, c: f64) -> Vec<f64> {
+    let mut w = vec![start; r.len()];
+    u.iter()
+        .map(|&uk| {
+            let mut out = c;
+            for i in 0..r.len() {
+                w[i] = (uk - r[i]).max(uk.min(w[i]));
+                out += q[i] * w[i];
+            }
+            out
+        })
+        .collect()
+}
+
+/// Held at `u_hold` for 500 samples, then cycles from `u_hold` of growing height up
+/// to `u_hold + 2·amp` (six cycles of 1000 samples), then two full cycles.
+fn held_then_growing(u_hold: f64, amp: f64) -> Vec<f64> {
+    let cycle =
+        |a: f64| (0..1000).map(move |k| u_hold + a * (1.0 - (2.0 * PI * k as f64 / 1000.0).cos()));
+    let mut u = vec![u_hold; 500];
+    for i in 1..=6 {
+        u.extend(cycle(amp * i as f64 / 6.0));
+    }
+    u.extend(cycle(amp).chain(cycle(amp)));
+    u
+}
+
+/// Held at +60 V before the record (so every operator sits at 60): with `start = 60`
+/// and the offset fitted, the weights and the offset are recovered to 1e-9; the zero
+/// state (a rise from 0 to 60) is a different history and leaves a residual.
+#[test]
+fn pi_problem_recovers_weights_and_offset_from_a_held_start() {
+    use control::identify::{PiProblem, WeightsMethod};
+    let u = held_then_growing(60.0, 40.0);
+    let r = uniform_thresholds(8, 80.0).unwrap();
+    let q = [0.3, 0.08, 0.06, 0.05, 0.04, 0.03, 0.02, 0.01];
+    let y = one_sided_pi(&u, &r, &q, 60.0, 1.5);
+    let problem = PiProblem {
+        u: &u,
+        y: &y,
+        thresholds: &r,
+        start: 60.0,
+        offset: true,
+    };
+    let s = problem.solve(WeightsMethod::Plain).unwrap();
+    assert!((s.offset - 1.5).abs() < 1e-9, "{}", s.offset);
+    for (a, b) in s.fit.model.weights().iter().zip(&q) {
+        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+    }
+    assert!(s.fit.rmse < 1e-9 && s.start == 60.0 && s.lambda.is_none());
+    let zero = PiProblem {
+        start: 0.0,
+        ..problem
+    }
+    .solve(WeightsMethod::Plain)
+    .unwrap();
+    assert!(
+        zero.fit.rmse_pct_of_range > 0.1,
+        "{}",
+        zero.fit.rmse_pct_of_range
+    );
+}
+
+/// `cond` is the ratio of the extreme singular values of the column-scaled regressor
+/// `[1 | F_{r_i}[u]]`, checked against nalgebra's SVD of that matrix built here.
+#[test]
+fn pi_problem_reports_the_condition_number_of_the_scaled_regressor() {
+    use control::identify::{PiProblem, WeightsMethod};
+    let u = held_then_growing(-20.0, 70.0);
+    let r = uniform_thresholds(10, 140.0).unwrap();
+    let q = [0.2, 0.05, 0.04, 0.04, 0.03, 0.03, 0.02, 0.02, 0.01, 0.01];
+    let y = one_sided_pi(&u, &r, &q, -20.0, 0.0);
+    let s = PiProblem {
+        u: &u,
+        y: &y,
+        thresholds: &r,
+        start: -20.0,
+        offset: true,
+    }
+    .solve(WeightsMethod::Plain)
+    .unwrap();
+    let mut phi = DMatrix::from_element(u.len(), r.len() + 1, 1.0);
+    for (j, &rj) in r.iter().enumerate() {
+        let mut w = -20.0;
+        for (k, &uk) in u.iter().enumerate() {
+            w = (uk - rj).max(uk.min(w));
+            phi[(k, j + 1)] = w;
+        }
+    }
+    for j in 0..phi.ncols() {
+        let n = phi.column(j).norm();
+        phi.column_mut(j).unscale_mut(n);
+    }
+    let sv = phi.svd(false, false).singular_values;
+    let cond = sv.max() / sv.min();
+    assert!((s.cond - cond).abs() < 1e-8 * cond, "{} vs {cond}", s.cond);
+}
+
+/// The monotone fit with a free offset: a truth with one clearly negative weight
+/// beyond the first; the fit sets it to zero and equals the plain fit without that
+/// operator (a second method), and the gradient at the bound pushes it below zero (KKT).
+#[test]
+fn monotone_fit_with_a_free_offset_equals_the_reduced_problem() {
+    use control::identify::{PiProblem, WeightsMethod};
+    let u = held_then_growing(-90.0, 90.0);
+    let r = uniform_thresholds(6, 180.0).unwrap();
+    let q = [0.2, 0.1, 0.08, -0.05, 0.06, 0.04];
+    let y = one_sided_pi(&u, &r, &q, -90.0, 3.0);
+    let problem = PiProblem {
+        u: &u,
+        y: &y,
+        thresholds: &r,
+        start: -90.0,
+        offset: true,
+    };
+    let m = problem.solve(WeightsMethod::Monotone).unwrap();
+    let qm = m.fit.model.weights();
+    assert_eq!(qm[3], 0.0);
+    assert!(qm[1..].iter().all(|&v| v >= 0.0));
+    let mut r_red = r.clone();
+    r_red.remove(3);
+    let red = PiProblem {
+        thresholds: &r_red,
+        ..problem
+    }
+    .solve(WeightsMethod::Plain)
+    .unwrap();
+    let mut q_red = red.fit.model.weights().to_vec();
+    q_red.insert(3, 0.0);
+    for (a, b) in qm.iter().zip(&q_red) {
+        assert!((a - b).abs() < 1e-8, "{a} vs {b}");
+    }
+    assert!(
+        (m.offset - red.offset).abs() < 1e-8,
+        "{} vs {}",
+        m.offset,
+        red.offset
+    );
+    // ∂/∂q_4 of ½‖c + Φq − y‖² ≥ 0 at q_4 = 0.
+    let fitted = one_sided_pi(&u, &r, qm, -90.0, m.offset);
+    let col = one_sided_pi(&u, &r, &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0], -90.0, 0.0);
+    let grad: f64 = col
+        .iter()
+        .zip(fitted.iter().zip(&y))
+        .map(|(p, (f, t))| p * (f - t))
+        .sum();
+    assert!(grad > 0.0, "{grad}");
+}
+
+/// The Tikhonov fit equals the normal equations `(ΦₛᵀΦₛ + λ²D) x = Φₛᵀy` (D = 1 on the
+/// operators, 0 on the offset) solved here at the λ it chose, and that λ is a local
+/// minimum of the GCV function computed here from the explicit hat matrix.
+#[test]
+fn regularised_fit_is_the_tikhonov_solution_at_the_gcv_minimum() {
+    use control::identify::{PiProblem, WeightsMethod};
+    let u: Vec<f64> = held_then_growing(-90.0, 90.0)
+        .into_iter()
+        .step_by(4)
+        .collect();
+    let r = uniform_thresholds(12, 180.0).unwrap();
+    let q: Vec<f64> = (0..12).map(|i| 0.1 * (-(i as f64) / 4.0).exp()).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let noise = Normal::new(0.0, 0.5).unwrap();
+    let y: Vec<f64> = one_sided_pi(&u, &r, &q, -90.0, 2.0)
+        .iter()
+        .map(|v| v + noise.sample(&mut rng))
+        .collect();
+    let s = PiProblem {
+        u: &u,
+        y: &y,
+        thresholds: &r,
+        start: -90.0,
+        offset: true,
+    }
+    .solve(WeightsMethod::Regularised)
+    .unwrap();
+    let lambda = s.lambda.unwrap();
+    let p = r.len() + 1;
+    let mut phi = DMatrix::from_element(u.len(), p, 1.0);
+    for (j, &rj) in r.iter().enumerate() {
+        let mut w = -90.0;
+        for (k, &uk) in u.iter().enumerate() {
+            w = (uk - rj).max(uk.min(w));
+            phi[(k, j + 1)] = w;
+        }
+    }
+    let norms: Vec<f64> = (0..p).map(|j| phi.column(j).norm()).collect();
+    for j in 0..p {
+        phi.column_mut(j).unscale_mut(norms[j]);
+    }
+    let yv = DVector::from_column_slice(&y);
+    let penalty = |l: f64| DMatrix::from_fn(p, p, |i, j| if i == j && i > 0 { l * l } else { 0.0 });
+    let gram = phi.tr_mul(&phi);
+    let xs = (&gram + penalty(lambda))
+        .lu()
+        .solve(&phi.tr_mul(&yv))
+        .unwrap();
+    assert!((s.offset - xs[0] / norms[0]).abs() < 1e-6 * s.offset.abs().max(1.0));
+    for (j, w) in s.fit.model.weights().iter().enumerate() {
+        let expect = xs[j + 1] / norms[j + 1];
+        assert!(
+            (w - expect).abs() < 1e-6 * expect.abs().max(1e-3),
+            "{w} vs {expect}"
+        );
+    }
+    let gcv = |l: f64| {
+        let inv = (&gram + penalty(l)).try_inverse().unwrap();
+        let hat = &phi * inv * phi.transpose();
+        let resid = &yv - &hat * &yv;
+        resid.norm_squared() / (u.len() as f64 - hat.trace()).powi(2)
+    };
+    let g0 = gcv(lambda);
+    assert!(
+        g0 <= gcv(lambda * 1.3) && g0 <= gcv(lambda / 1.3),
+        "λ = {lambda}"
+    );
+}
+
+/// The oscillation measure and the automatic choice: Table 1 (q_9 = −0.017) is plain;
+/// a truth with large alternating weights makes the plain fit oscillate, and `auto`
+/// takes the monotone fit and says why.
+#[test]
+fn auto_weights_take_the_monotone_fit_when_the_plain_weights_oscillate() {
+    use control::identify::{OSCILLATION_SHARE, PiProblem, negative_weight_share};
+    let table1 = PrandtlIshlinskii::ming2018_table1();
+    let share = negative_weight_share(table1.weights());
+    assert!((share - 0.017 / 1.7044).abs() < 1e-3 && share < OSCILLATION_SHARE);
+    assert_eq!(negative_weight_share(&[1.0, -1.0, 1.0, -1.0]), 0.5);
+    assert_eq!(negative_weight_share(&[-1.0, 1.0]), 0.0);
+    assert_eq!(negative_weight_share(&[]), 0.0);
+    let u = held_then_growing(-90.0, 90.0);
+    let r = uniform_thresholds(8, 180.0).unwrap();
+    let problem = |y| PiProblem {
+        u: &u,
+        y,
+        thresholds: &r,
+        start: -90.0,
+        offset: true,
+    };
+    let smooth = one_sided_pi(
+        &u,
+        &r,
+        &[0.2, 0.1, 0.08, 0.06, 0.05, 0.04, 0.03, 0.02],
+        -90.0,
+        0.0,
+    );
+    let a = problem(&smooth).solve_auto().unwrap();
+    assert_eq!(a.solution.method.name(), "plain");
+    assert!(a.reason.contains("do not oscillate"), "{}", a.reason);
+    let wild = one_sided_pi(
+        &u,
+        &r,
+        &[0.2, 0.5, -0.4, 0.3, -0.2, 0.1, 0.05, 0.02],
+        -90.0,
+        0.0,
+    );
+    let b = problem(&wild).solve_auto().unwrap();
+    assert!(b.plain_negative_share > OSCILLATION_SHARE);
+    assert_eq!(b.solution.method.name(), "monotone");
+    assert!(
+        b.solution.fit.model.weights()[1..]
+            .iter()
+            .all(|&q| q >= 0.0)
+    );
+    assert!(b.reason.contains("oscillate"), "{}", b.reason);
 }
