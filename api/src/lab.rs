@@ -355,7 +355,12 @@ pub enum JobIn {
         /// `auto`, `fit` or a number (default `auto`).
         #[serde(default)]
         output_offset: Option<String>,
-        /// Keep the weights beyond the first >= 0.
+        /// How the weights are found: `auto` (default: plain least squares unless its
+        /// weights oscillate, then monotone), `plain`, `monotone` (q_i >= 0 beyond the
+        /// first) or `regularised` (Tikhonov, lambda by generalized cross-validation).
+        #[serde(default)]
+        weights: Option<String>,
+        /// The same as `weights: monotone`.
         #[serde(default)]
         nonneg: bool,
         /// Fit from this time, s (default: the start).

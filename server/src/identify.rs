@@ -2,13 +2,19 @@
 //! server's identification jobs: each takes the input and output columns, a fit
 //! window and options, and returns the model file with the fit's figures of merit.
 //!
-//! So far: P-I weights by least squares (000 §2.3.2, eq 3), optionally with the
-//! sensor offset fitted alongside or with the weights beyond the first kept ≥ 0.
+//! P-I weights by least squares (000 §2.3.2, eq 3) with the defaults a real
+//! recording needs: thresholds by 000 eq 5's spacing over the window input's range,
+//! operators that start from the state the window starts in, the output offset
+//! fitted with the weights, `cond(Φ)` reported, and monotone weights when the plain
+//! ones oscillate; and the linear dynamics from a sweep, with the fit % taken about
+//! the recording's operating point.
 
 use std::ops::Range;
 
 use control::hysteresis::uniform_thresholds;
-use control::identify::{pi_least_squares, pi_least_squares_nonneg, pi_least_squares_offset};
+use control::identify::{
+    OSCILLATION_SHARE, PiProblem, PiSolution, WeightsMethod, evaluate_from, negative_weight_share,
+};
 use control::model::{
     DynamicsSpec, ExtensionSpec, HysteresisSpec, InputSpec, MODEL_FORMAT, Model, ModelFile,
     OutputSpec,
@@ -35,12 +41,12 @@ pub enum IdentifyError {
     Fit(String),
 }
 
-/// The sensor offset removed before a hysteresis fit.
+/// The output offset of a hysteresis fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum OutputOffset {
-    /// The mean of the window's first 50 samples when the stage is at rest there (input
-    /// and output still), else fitted with the weights, as `Fit` (a recording that
-    /// starts mid-motion has no sample that reads the offset).
+    /// Fitted with the weights, as `Fit`. A reading at rest is not the offset: the
+    /// one-sided P-I's output at rest is `Σ q_i w_i(0)`, not 0 (e.g. `−90 Σ q_i` held
+    /// at −90 V), and its loop is centred at `−Σ q_i r_i / 2` from the rest value.
     Auto,
     /// This value, in the output unit.
     Value(f64),
@@ -69,17 +75,45 @@ impl std::str::FromStr for OutputOffset {
     }
 }
 
+/// How the P-I weights are to be found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightsChoice {
+    /// Plain least squares unless its weights oscillate, then monotone
+    /// ([`PiProblem::solve_auto`]).
+    Auto,
+    /// This method, whatever the weights look like.
+    Forced(WeightsMethod),
+}
+
+impl std::str::FromStr for WeightsChoice {
+    type Err = IdentifyError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "plain" => Ok(Self::Forced(WeightsMethod::Plain)),
+            "monotone" => Ok(Self::Forced(WeightsMethod::Monotone)),
+            "regularised" => Ok(Self::Forced(WeightsMethod::Regularised)),
+            other => Err(IdentifyError::Option {
+                field: "weights",
+                value: format!("`{other}`"),
+                allowed: "auto, plain, monotone or regularised".to_owned(),
+            }),
+        }
+    }
+}
+
 /// What a P-I fit is asked for.
 #[derive(Debug, Clone)]
 pub struct HysteresisRequest {
-    /// Play operators (1-200), thresholds by 000 eq 5.
+    /// Play operators (1-200), thresholds by 000 eq 5 over the window input's range.
     pub operators: usize,
     /// The samples fitted; the samples after it validate the model.
     pub window: Range<usize>,
     /// The sensor offset.
     pub output_offset: OutputOffset,
-    /// Keep every weight beyond the first ≥ 0 (a monotone, invertible model).
-    pub nonneg: bool,
+    /// How the weights are found.
+    pub weights: WeightsChoice,
     /// Keep this model's dynamics and extensions and fit y / G(1).
     pub base: Option<Model>,
     /// Lowest safe input for the model file (default: the recording's minimum).
@@ -107,10 +141,27 @@ pub struct HysteresisOutcome {
     pub validation_rmse_pct: Option<f64>,
     /// How the offset was found, in words.
     pub offset_source: &'static str,
+    /// `cond(Φ S)` of the column-scaled least-squares problem (offset column included).
+    pub cond: f64,
+    /// How the weights were found.
+    pub weights_method: WeightsMethod,
+    /// Why that method, in one sentence.
+    pub weights_reason: String,
+    /// `λ` of the regularised fit (on the column-scaled weights).
+    pub lambda: Option<f64>,
+    /// Every operator's state before the window's first sample, input unit (0: zero state).
+    pub start_state: f64,
+    /// How the start state was chosen, in words.
+    pub start_source: String,
+    /// The thresholds' span `n·r_2`: the window input's `max − min`.
+    pub threshold_span: f64,
     /// What the user must know before trusting the model (a fit that does not describe
-    /// the recording); empty when none.
+    /// the recording, oscillating weights, an ill-conditioned problem); empty when none.
     pub warnings: Vec<String>,
 }
+
+/// Above this `cond(Φ S)` the weights are poorly determined by the window: warned about.
+pub const ILL_CONDITIONED: f64 = 1e5;
 
 /// Samples at the window's start that `auto` reads the offset from when they are still.
 const REST_SAMPLES: usize = 50;
@@ -180,6 +231,107 @@ pub fn rmse_pct(a: &[f64], b: &[f64]) -> f64 {
     100.0 * control::metrics::rmse(&e) / range_of(b)
 }
 
+/// The thresholds of 000 eq 5, `r_i = (i − 1)/n · (max − min)` of the window's input.
+///
+/// A one-sided operator `f_r` (000 eq 2) holds a band of width `r`, so an input that
+/// spans `max − min` moves every operator with `r < max − min`: this spacing is that
+/// of symmetric (±r) operators spread over the half-range `(max − min)/2`. It follows
+/// the recording's excursion, not its sign: `−90..+90` V and `−20..+120` V give
+/// 180 V and 140 V (`max|u|` gave 90 V and 120 V, and left the lower half of every
+/// branch of a bipolar loop without a breakpoint).
+pub fn window_thresholds(n: usize, u: &[f64]) -> Result<Vec<f64>, IdentifyError> {
+    uniform_thresholds(n, range_of(u)).map_err(|e| {
+        IdentifyError::Fit(format!(
+            "thresholds over the window input's range: {e} (the input must move)"
+        ))
+    })
+}
+
+/// The operator start states worth trying for a window, with how each was chosen.
+///
+/// A window that starts at rest at `u₀` (input and output still, [`starts_at_rest`])
+/// starts with every operator at `u₀`, the state that coming down to `u₀` and resting
+/// there leaves; for `u₀ > 0` the zero state (a rise from rest at 0 to `u₀`, the
+/// other history) is tried too and the better fit kept. A window that starts in
+/// motion has no reading of its history: the zero state, the model file's default.
+/// For `u₀ ≤ 0` the two agree (`f_r(u₀, 0) = u₀`).
+fn start_candidates(u: &[f64], y: &[f64]) -> Vec<(f64, String)> {
+    let u0 = u[0];
+    if !starts_at_rest(u, y) {
+        return vec![(
+            0.0,
+            "the zero state (the window starts in motion)".to_owned(),
+        )];
+    }
+    if u0 > 0.0 {
+        vec![
+            (
+                u0,
+                format!(
+                    "every operator at {u0} (the window starts at rest there, reached from above: it fits better than a rise from 0)"
+                ),
+            ),
+            (
+                0.0,
+                format!(
+                    "the zero state (the window starts at rest at {u0}, reached by a rise from 0: it fits better than a rest reached from above)"
+                ),
+            ),
+        ]
+    } else {
+        vec![(
+            u0,
+            format!("every operator at {u0} (the window starts at rest there)"),
+        )]
+    }
+}
+
+/// The weights for `problem` as `choice` asks, with the reason in one sentence.
+fn solve_weights(
+    problem: &PiProblem<'_>,
+    choice: WeightsChoice,
+) -> Result<(PiSolution, String), IdentifyError> {
+    let fit = |e: control::identify::IdentifyError| IdentifyError::Fit(e.to_string());
+    match choice {
+        WeightsChoice::Auto => {
+            let a = problem.solve_auto().map_err(fit)?;
+            Ok((a.solution, a.reason))
+        }
+        WeightsChoice::Forced(method) => {
+            let s = problem.solve(method).map_err(fit)?;
+            let reason = format!("{} (asked for)", method.name());
+            Ok((s, reason))
+        }
+    }
+}
+
+/// The best fit over the start candidates of the window `(uw, yw)`, and how its start
+/// state was chosen.
+fn fit_window(
+    uw: &[f64],
+    yw: &[f64],
+    thresholds: &[f64],
+    fit_offset: bool,
+    choice: WeightsChoice,
+) -> Result<(PiSolution, String, String), IdentifyError> {
+    let mut best: Option<(PiSolution, String, String)> = None;
+    for (start, source) in start_candidates(uw, yw) {
+        let problem = PiProblem {
+            u: uw,
+            y: yw,
+            thresholds,
+            start,
+            offset: fit_offset,
+        };
+        let (s, reason) = solve_weights(&problem, choice)?;
+        let better = best.as_ref().is_none_or(|b| s.fit.rmse < b.0.fit.rmse);
+        if better {
+            best = Some((s, reason, source));
+        }
+    }
+    best.ok_or_else(|| IdentifyError::Fit("no start state to try".to_owned()))
+}
+
 /// P-I weights by least squares on `u[window] → y[window]` (000 §2.3.2).
 pub fn identify_hysteresis(
     rec: &Recording,
@@ -196,8 +348,7 @@ pub fn identify_hysteresis(
             allowed: format!("at least 2 of the recording's {} samples", u.len()),
         });
     }
-    let (fit_offset, off, offset_source) =
-        chosen_offset(req, &u[win.clone()], &y_raw[win.clone()])?;
+    let (fit_offset, off, offset_source) = chosen_offset(req);
     let gain = match &req.base {
         Some(m) => m.dynamics().dc_gain().map_err(|e| {
             IdentifyError::Fit(format!("the base model's dynamics have no DC gain: {e}"))
@@ -206,36 +357,44 @@ pub fn identify_hysteresis(
     };
     let y: Vec<f64> = y_raw.iter().map(|v| (v - off) / gain).collect();
     let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
-    let amplitude = uw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let r = uniform_thresholds(req.operators, amplitude)
-        .map_err(|e| IdentifyError::Fit(format!("thresholds: {e}")))?;
-    let (fit, fitted_offset) = if fit_offset {
-        let o =
-            pi_least_squares_offset(uw, yw, &r).map_err(|e| IdentifyError::Fit(e.to_string()))?;
-        (o.fit, o.offset)
-    } else if req.nonneg {
-        (
-            pi_least_squares_nonneg(uw, yw, &r, 1)
-                .map_err(|e| IdentifyError::Fit(e.to_string()))?,
-            0.0,
-        )
-    } else {
-        (
-            pi_least_squares(uw, yw, &r).map_err(|e| IdentifyError::Fit(e.to_string()))?,
-            0.0,
-        )
-    };
-    let off = off + fitted_offset * gain;
+    let r = window_thresholds(req.operators, uw)?;
+    let (sol, weights_reason, start_source) = fit_window(uw, yw, &r, fit_offset, req.weights)?;
     let validation_rmse_pct = (win.end < rec.len()).then(|| {
         // The model runs on from the window's start; the rest of the record validates it.
-        let pred: Vec<f64> = fit
-            .model
-            .evaluate(&u[win.start..])
-            .iter()
-            .map(|w| w + fitted_offset)
-            .collect();
+        let pred = evaluate_from(&sol.fit.model, &u[win.start..], sol.start, sol.offset);
         rmse_pct(&pred[win.len()..], &y[win.end..])
     });
+    let mut warnings = poor_fit_warnings(sol.fit.rmse_pct_of_range, validation_rmse_pct);
+    warnings.extend(weight_warnings(&sol));
+    Ok(HysteresisOutcome {
+        file: hysteresis_file(rec, u, req, &sol, off + sol.offset * gain, fit_offset),
+        offset: off + sol.offset * gain,
+        fit_rmse_pct: sol.fit.rmse_pct_of_range,
+        fit_max_pct: sol.fit.max_pct_of_range,
+        validation_rmse_pct,
+        offset_source,
+        cond: sol.cond,
+        weights_method: sol.method,
+        weights_reason,
+        lambda: sol.lambda,
+        start_state: sol.start,
+        start_source,
+        threshold_span: range_of(uw),
+        warnings,
+    })
+}
+
+/// The model file of a P-I fit: the base model's (or a new frame), the fitted
+/// hysteresis, the offset `off` as an extension when it was fitted, and the operators'
+/// start state when it is not the zero state.
+fn hysteresis_file(
+    rec: &Recording,
+    u: &[f64],
+    req: &HysteresisRequest,
+    sol: &PiSolution,
+    off: f64,
+    fit_offset: bool,
+) -> ModelFile {
     let input = InputSpec {
         unit: req.input_unit.clone(),
         min: req
@@ -254,8 +413,8 @@ pub fn identify_hysteresis(
         None => new_model_file(rec.sample_rate_hz(), input, &req.output_unit),
     };
     file.hysteresis = Some(HysteresisSpec::PrandtlIshlinskii {
-        thresholds: fit.model.thresholds().to_vec(),
-        weights: fit.model.weights().to_vec(),
+        thresholds: sol.fit.model.thresholds().to_vec(),
+        weights: sol.fit.model.weights().to_vec(),
     });
     if fit_offset {
         file.extensions
@@ -263,58 +422,39 @@ pub fn identify_hysteresis(
         file.extensions
             .push(ExtensionSpec::OutputOffset { value: off });
     }
-    let warnings = poor_fit_warnings(fit.rmse_pct_of_range, validation_rmse_pct);
-    Ok(HysteresisOutcome {
-        file,
-        offset: off,
-        fit_rmse_pct: fit.rmse_pct_of_range,
-        fit_max_pct: fit.max_pct_of_range,
-        validation_rmse_pct,
-        offset_source,
-        warnings,
-    })
+    file
 }
 
 /// Whether the offset is fitted with the weights, the offset removed before the fit
-/// (0 when fitted), and how it was found, for `req` on the window's `u` and `y`.
-fn chosen_offset(
-    req: &HysteresisRequest,
-    u: &[f64],
-    y: &[f64],
-) -> Result<(bool, f64, &'static str), IdentifyError> {
-    let at_rest = starts_at_rest(u, y);
-    let (fit, source) = match req.output_offset {
-        OutputOffset::Fit => (true, "fitted with the weights (asked for)"),
-        OutputOffset::Value(_) => (false, "given"),
-        OutputOffset::Auto if at_rest => {
-            (false, "the mean of the window's first 50 samples, at rest")
-        }
-        OutputOffset::Auto => (
-            true,
-            "fitted with the weights: the window does not start at rest",
-        ),
-    };
-    if fit && req.nonneg {
-        return Err(IdentifyError::Option {
-            field: "output_offset",
-            value: if req.output_offset == OutputOffset::Auto {
-                "auto, on a window that does not start at rest".to_owned()
-            } else {
-                "fit".to_owned()
-            },
-            allowed: "a number when the weights are kept >= 0 (or a window that starts at rest)"
-                .to_owned(),
-        });
+/// (0 when fitted), and how it was found.
+fn chosen_offset(req: &HysteresisRequest) -> (bool, f64, &'static str) {
+    match req.output_offset {
+        OutputOffset::Fit => (true, 0.0, "fitted with the weights (asked for)"),
+        OutputOffset::Value(v) => (false, v, "given"),
+        OutputOffset::Auto => (true, 0.0, "fitted with the weights"),
     }
-    let off = match req.output_offset {
-        OutputOffset::Value(v) => v,
-        OutputOffset::Auto if !fit => {
-            let head = &y[..y.len().min(REST_SAMPLES)];
-            head.iter().sum::<f64>() / head.len() as f64
-        }
-        _ => 0.0,
-    };
-    Ok((fit, off, source))
+}
+
+/// The warnings about the weights themselves: oscillating weights that were kept, and
+/// an ill-conditioned problem.
+fn weight_warnings(sol: &PiSolution) -> Vec<String> {
+    let mut out = Vec::new();
+    let share = negative_weight_share(sol.fit.model.weights());
+    if sol.method != WeightsMethod::Monotone && share > OSCILLATION_SHARE {
+        out.push(format!(
+            "the {} weights alternate in sign (negative weights beyond the first carry {:.1} % of Σ|q|, over {:.0} %): the loading curve is not monotone and the model may not be invertible; `--weights monotone` keeps q_i >= 0",
+            sol.method.name(),
+            100.0 * share,
+            100.0 * OSCILLATION_SHARE
+        ));
+    }
+    if sol.cond > ILL_CONDITIONED {
+        out.push(format!(
+            "cond(Φ) = {:.3e} (over {ILL_CONDITIONED:.0e}): the operators are nearly collinear over this window and the weights are poorly determined (fewer operators or a richer input help)",
+            sol.cond
+        ));
+    }
+    out
 }
 
 /// The warnings of a P-I fit whose RMSE on the window or after it exceeds
@@ -388,8 +528,11 @@ pub struct DynamicsOutcome {
     pub max_phase_error_deg: f64,
     /// Unstable poles reflected into the unit circle.
     pub reflected_poles: usize,
-    /// Fit % (NRMSE, MATLAB's `compare`) with a zero and an estimated initial state.
+    /// Fit % (NRMSE, MATLAB's `compare`) about the operating point, with a zero and an
+    /// estimated initial state.
     pub fit_percent: (Option<f64>, Option<f64>),
+    /// The operating point removed before the fit %: the window's mean input and output.
+    pub operating_point: Option<(f64, f64)>,
 }
 
 /// The H1 segment length: a power of two giving at least 8 half-overlapping segments.
@@ -409,7 +552,8 @@ pub fn identify_dynamics(
     req: &DynamicsRequest,
 ) -> Result<DynamicsOutcome, IdentifyError> {
     use control::identify::{
-        DynamicsFitConfig, InitialState, compare, estimate_delay, fit_frequency_response,
+        DynamicsFitConfig, InitialState, compare_about_operating_point, estimate_delay,
+        fit_frequency_response,
     };
     let win = req.window.clone();
     if win.end > u.len().min(y.len()) || win.len() < 64 {
@@ -457,14 +601,17 @@ pub fn identify_dynamics(
         .map(|(_, &c)| c)
         .fold(f64::INFINITY, f64::min);
     let with_delay = fit.model_with_delay().map_err(|e| fit_err(&e))?;
-    let percent = |policy| {
-        compare(&with_delay, uw, yw, policy)
-            .ok()
-            .map(|c| c.fit_percent)
-    };
+    // The model describes deviations from the operating point: the window's means of u
+    // and y are removed (a DC input and the sensor offset would otherwise dominate).
+    let compared = |policy| compare_about_operating_point(&with_delay, uw, yw, policy).ok();
+    let (zero, estimated) = (
+        compared(InitialState::Zero),
+        compared(InitialState::Estimated),
+    );
+    let operating_point = estimated.as_ref().map(|(_, op)| (op.u, op.y));
     let fit_percent = (
-        percent(InitialState::Zero),
-        percent(InitialState::Estimated),
+        zero.map(|(c, _)| c.fit_percent),
+        estimated.map(|(c, _)| c.fit_percent),
     );
     let g = &fit.model;
     let n = g.order();
@@ -506,6 +653,7 @@ pub fn identify_dynamics(
         max_phase_error_deg: fit.max_phase_error_deg,
         reflected_poles: fit.reflected_poles,
         fit_percent,
+        operating_point,
         frf,
     })
 }

@@ -8,7 +8,8 @@ use control::identify::mpi_least_squares;
 use control::model::{HysteresisSpec, InputSpec};
 use indicatif::{ProgressBar, ProgressStyle};
 use server::identify::{
-    DynamicsRequest, HysteresisRequest, OutputOffset, identify_dynamics, identify_hysteresis,
+    DynamicsRequest, HysteresisOutcome, HysteresisRequest, OutputOffset, WeightsChoice,
+    identify_dynamics, identify_hysteresis,
 };
 use std::path::PathBuf;
 use std::time::Duration;
@@ -81,13 +82,13 @@ pub struct FitArgs {
     mapping: MappingArgs,
     #[command(flatten)]
     window: WindowArgs,
-    /// Number of play operators, thresholds by 000 eq 5 / 001 eq 18.
+    /// Number of play operators. Hysteresis: thresholds by 000 eq 5's spacing over the
+    /// window input's range (max − min); inverse: 001 eq 18 over max |y|.
     #[arg(long, default_value_t = 10)]
     operators: usize,
-    /// Sensor offset removed from the output before the fit: `auto` (the mean of the
-    /// window's first 50 samples when input and output are still there, else fitted as
-    /// with `fit`), a number, or `fit` (fitted with the weights and written as an
-    /// `output_offset` extension; hysteresis only).
+    /// Output offset. Hysteresis: `auto` or `fit` (fitted with the weights and written
+    /// as an `output_offset` extension) or a number removed before the fit. Inverse:
+    /// `auto` (the mean of the window's first 50 samples) or a number.
     #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     output_offset: String,
     /// Where to write the model file.
@@ -100,7 +101,13 @@ pub struct FitArgs {
 pub struct HysteresisArgs {
     #[command(flatten)]
     fit: FitArgs,
-    /// Keep q_i ≥ 0 for every operator beyond the first (a monotone, invertible model).
+    /// How the weights are found: `plain` least squares, `monotone` (q_i ≥ 0 beyond
+    /// the first), `regularised` (Tikhonov, λ by generalized cross-validation), or
+    /// `auto`: plain unless its weights oscillate (negative weights beyond the first
+    /// carry over 5 % of Σ|q|), then monotone.
+    #[arg(long, default_value = "auto")]
+    weights: String,
+    /// The same as `--weights monotone`.
     #[arg(long)]
     nonneg: bool,
     /// Start from this model file: keep its dynamics and extensions, fit y / G(1).
@@ -192,11 +199,12 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
         .output_offset
         .parse()
         .map_err(|e| anyhow::anyhow!("option `--output-offset`: {e}"))?;
+    let weights = weights_choice(&a.weights, a.nonneg)?;
     let req = HysteresisRequest {
         operators: f.operators,
         window: win.clone(),
         output_offset,
-        nonneg: a.nonneg,
+        weights,
         base: match &a.model_in {
             Some(p) => Some(read_model(p)?),
             None => None,
@@ -210,18 +218,47 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
     let outcome = identify_hysteresis(&rec, &u, &y_raw, &req);
     pb.finish_and_clear();
     let outcome = outcome.context("fitting the P-I weights")?;
+    report_hysteresis(&rec, &win, &f.mapping, &outcome);
+    write_model(outcome.file, &f.out_model)?;
+    say!("wrote {}", f.out_model.display());
+    Ok(())
+}
+
+/// `--weights`, with `--nonneg` as `monotone` (both given must agree).
+fn weights_choice(weights: &str, nonneg: bool) -> Result<WeightsChoice> {
+    let choice: WeightsChoice = weights
+        .parse()
+        .map_err(|e| anyhow::anyhow!("option `--weights`: {e}"))?;
+    let monotone = WeightsChoice::Forced(control::identify::WeightsMethod::Monotone);
+    match (nonneg, choice) {
+        (false, c) => Ok(c),
+        (true, WeightsChoice::Auto) => Ok(monotone),
+        (true, c) if c == monotone => Ok(c),
+        (true, _) => bail!(
+            "option `--nonneg`: with `--weights {weights}` is not allowed (allowed: `--nonneg` alone or with `--weights monotone`)"
+        ),
+    }
+}
+
+/// Prints a P-I fit's figures, and its warnings loudly on stderr.
+fn report_hysteresis(
+    rec: &server::recording::Recording,
+    win: &std::ops::Range<usize>,
+    mapping: &MappingArgs,
+    o: &HysteresisOutcome,
+) {
     say!(
         "fit on t = {:.4} .. {:.4} s ({} samples, offset {:.6} {} removed, {}): RMSE {:.3} %, max {:.3} % of the output range",
         rec.time_at_s(win.start),
         rec.time_at_s(win.end - 1),
         win.len(),
-        outcome.offset,
-        f.mapping.output_unit,
-        outcome.offset_source,
-        outcome.fit_rmse_pct,
-        outcome.fit_max_pct
+        o.offset,
+        mapping.output_unit,
+        o.offset_source,
+        o.fit_rmse_pct,
+        o.fit_max_pct
     );
-    if let Some(v) = outcome.validation_rmse_pct {
+    if let Some(v) = o.validation_rmse_pct {
         say!(
             "validation on t = {:.4} .. {:.4} s ({} samples): RMSE {v:.3} % of the output range",
             rec.time_at_s(win.end),
@@ -229,12 +266,28 @@ fn hysteresis(a: &HysteresisArgs) -> Result<()> {
             rec.len() - win.end,
         );
     }
-    for w in &outcome.warnings {
+    say!(
+        "thresholds: {} operators over the window input's range {:.4} {}; operators start from {}",
+        o.file.hysteresis.as_ref().map_or(0, |h| match h {
+            HysteresisSpec::PrandtlIshlinskii { thresholds, .. } => thresholds.len(),
+            HysteresisSpec::ModifiedPrandtlIshlinskii { thresholds, .. } => thresholds.len(),
+        }),
+        o.threshold_span,
+        mapping.input_unit,
+        o.start_source
+    );
+    let lambda = o
+        .lambda
+        .map(|l| format!(", lambda {l:.3e}"))
+        .unwrap_or_default();
+    say!(
+        "weights: {}; cond(Φ) {:.3e}{lambda}",
+        o.weights_reason,
+        o.cond
+    );
+    for w in &o.warnings {
         eprintln!("piezolab identify hysteresis: WARNING: {w}");
     }
-    write_model(outcome.file, &f.out_model)?;
-    say!("wrote {}", f.out_model.display());
-    Ok(())
 }
 
 fn inverse(a: &InverseArgs) -> Result<()> {
@@ -321,9 +374,18 @@ fn dynamics(a: &DynamicsArgs) -> Result<()> {
         o.max_phase_error_deg,
         o.reflected_poles
     );
-    for (policy, value) in [("Zero", o.fit_percent.0), ("Estimated", o.fit_percent.1)] {
+    if let Some((u0, y0)) = o.operating_point {
+        say!(
+            "operating point removed for the fit %: mean input {u0:.6} {}, mean output {y0:.6} {}",
+            a.mapping.input_unit,
+            a.mapping.output_unit
+        );
+    }
+    for (policy, value) in [("estimated", o.fit_percent.1), ("zero", o.fit_percent.0)] {
         if let Some(v) = value {
-            say!("fit % (NRMSE, MATLAB compare) on the window, initial state {policy}: {v:.2} %");
+            say!(
+                "fit % (NRMSE, MATLAB compare) on the window about the operating point, initial state {policy}: {v:.2} %"
+            );
         }
     }
     write_model(o.file, &a.out_model)?;

@@ -62,9 +62,9 @@ fn identify_hysteresis_writes_a_model_that_predicts_the_held_out_cycles() {
 }
 
 /// Issue 15: a window that starts mid-motion has no sample that reads the sensor
-/// offset. The default (`auto`) must see that and fit the offset, as `fit` does, instead
-/// of taking the first samples' mean (which gave 25 % RMSE); a fit that does not
-/// describe the recording is warned about loudly.
+/// offset. The default (`auto`) fits the offset, as `fit` does, instead of taking the
+/// first samples' mean (which gave 25 % RMSE); a fit that does not describe the
+/// recording is warned about loudly.
 #[test]
 fn identify_hysteresis_defaults_fit_the_offset_of_a_window_that_does_not_start_at_rest() {
     let fit_line = |stdout: &str| -> f64 {
@@ -102,7 +102,7 @@ fn identify_hysteresis_defaults_fit_the_offset_of_a_window_that_does_not_start_a
     let (default_out, default_err, default_model) = run(&[]);
     let (fit_out, _, fit_model) = run(&["--output-offset", "fit"]);
     assert!(
-        default_out.contains("the window does not start at rest"),
+        default_out.contains("fitted with the weights") && default_out.contains("in motion"),
         "{default_out}"
     );
     // The same fit as `fit`, to the printed digits, and a model that describes the data.
@@ -413,4 +413,284 @@ fn diagnose_writes_a_report_and_the_augmented_model() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("5000") && err.contains("20000"), "{err}");
+}
+
+/// A symmetric P-I written out here, not the crate's one-sided operators: backlash
+/// `z_i = max(u − r_i, min(u + r_i, z_i))` with 30 operators over `[0, r_max)` and an
+/// exponentially decaying density, plus a sensor offset. The stage the bipolar tests
+/// identify. At rest at 0 V before the input starts, each operator is where 000 eq 1
+/// puts it, `f(0, 0)` of a one-sided operator of width `2 r_i`: the top of its band,
+/// `z_i = r_i` (what a descent to 0 V leaves).
+fn symmetric_pi(u: &[f64], r_max: f64, offset: f64) -> Vec<f64> {
+    let n = 30;
+    let r: Vec<f64> = (0..n).map(|i| r_max * i as f64 / n as f64).collect();
+    let p: Vec<f64> = r
+        .iter()
+        .map(|&ri| {
+            if ri == 0.0 {
+                0.12
+            } else {
+                0.012 * (-ri / (0.4 * r_max)).exp()
+            }
+        })
+        .collect();
+    let mut z = r.clone();
+    u.iter()
+        .map(|&uk| {
+            let mut y = offset;
+            for i in 0..n {
+                z[i] = (uk - r[i]).max((uk + r[i]).min(z[i]));
+                y += p[i] * z[i];
+            }
+            y
+        })
+        .collect()
+}
+
+/// `n` samples of seeded white noise of RMS `sigma` (Box-Muller on a 64-bit LCG).
+fn white_noise(n: usize, sigma: f64, mut seed: u64) -> Vec<f64> {
+    let mut uniform = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    (0..n)
+        .map(|_| {
+            let (a, b) = (uniform(), uniform());
+            sigma * (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        })
+        .collect()
+}
+
+/// At 1 kHz: 0.5 s held at `hold` (reached from rest at 0 V before the recording), then
+/// eight 1 s cycles from `hold` growing to `hold + 2·amp`, then three full cycles.
+/// Returns the input with the 0.2 s ramp from 0 V that precedes the recording, and
+/// the number of samples of that pre-roll.
+fn held_growing_cycles(hold: f64, amp: f64) -> (Vec<f64>, usize) {
+    let pre = 200;
+    let mut u: Vec<f64> = (0..pre).map(|k| hold * k as f64 / pre as f64).collect();
+    u.extend(std::iter::repeat_n(hold, 500));
+    let cycle = |a: f64| {
+        (0..1000)
+            .map(move |k| hold + a * (1.0 - (2.0 * std::f64::consts::PI * k as f64 / 1000.0).cos()))
+    };
+    for i in 1..=8 {
+        u.extend(cycle(amp * i as f64 / 8.0));
+    }
+    for _ in 0..3 {
+        u.extend(cycle(amp));
+    }
+    (u, pre)
+}
+
+/// The RMSE figure of a `fit on` or `validation on` line of `identify hysteresis`.
+fn rmse_of(stdout: &str, prefix: &str) -> f64 {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("a `{prefix}` line in {stdout}"));
+    let rmse = line.split("RMSE ").nth(1).expect("an RMSE");
+    rmse.split(' ').next().unwrap().parse().expect("a number")
+}
+
+/// The defaults of `identify hysteresis` before thresholds and start state followed
+/// the recording, written out here: thresholds over `max|u|`, the mean of the first 50
+/// samples as the offset (the window starts at rest), plain least squares from the
+/// zero state. RMSE % of the window's output range.
+fn old_defaults_rmse_pct(u: &[f64], y: &[f64]) -> f64 {
+    let amplitude = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let r = control::hysteresis::uniform_thresholds(10, amplitude).unwrap();
+    let off = y[..50].iter().sum::<f64>() / 50.0;
+    let shifted: Vec<f64> = y.iter().map(|v| v - off).collect();
+    control::identify::pi_least_squares(u, &shifted, &r)
+        .unwrap()
+        .rmse_pct_of_range
+}
+
+/// The tracker's bipolar and offset-unipolar stages: a symmetric P-I (written above,
+/// 30 operators, not the fit's structure) held at −90 V then cycled up to ±90 V, and
+/// held at −20 V then cycled up to +120 V, with 0.02 µm of sensor noise and a sensor
+/// offset. With the defaults the fit reaches the noise: its RMSE is within 1.6× the
+/// noise's RMS (as % of the range; the rest is ten one-sided operators standing in for
+/// thirty symmetric ones), the held-out cycles too, and it beats the old defaults
+/// several times over; `simulate` on the model file reproduces the fit.
+#[test]
+fn identify_hysteresis_defaults_reach_the_noise_on_bipolar_and_offset_recordings() {
+    use server::recording::{Column, Recording, csv};
+    for (hold, amp, r_max) in [(-90.0, 90.0, 90.0), (-20.0, 70.0, 70.0)] {
+        let (u_all, pre) = held_growing_cycles(hold, amp);
+        let sigma = 0.02;
+        let clean = symmetric_pi(&u_all, r_max, 1.7);
+        let noise = white_noise(clean.len(), sigma, 42);
+        let y: Vec<f64> = clean[pre..]
+            .iter()
+            .zip(&noise)
+            .map(|(a, b)| a + b)
+            .collect();
+        let u = u_all[pre..].to_vec();
+        let rec = Recording::new(
+            1000.0,
+            0.0,
+            vec![
+                Column::new("u", "V", u.clone()),
+                Column::new("y", "um", y.clone()),
+            ],
+        )
+        .unwrap();
+        let path = tmp("bipolar.csv");
+        csv::write_file(&rec, &path, Some("t")).unwrap();
+        let out = tmp("bipolar-pi.json");
+        // The window: the hold and the eight growing cycles; the last three validate.
+        let o = piezolab(&[
+            "identify",
+            "hysteresis",
+            "--recording",
+            path.to_str().unwrap(),
+            "--fit-to-s",
+            "8.5",
+            "--out-model",
+            out.to_str().unwrap(),
+        ]);
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{stderr}");
+        let win = 8500;
+        let range = |v: &[f64]| {
+            v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - v.iter().copied().fold(f64::INFINITY, f64::min)
+        };
+        let noise_pct = 100.0 * sigma / range(&y[..win]);
+        let (fit, val) = (
+            rmse_of(&stdout, "fit on"),
+            rmse_of(&stdout, "validation on"),
+        );
+        let old = old_defaults_rmse_pct(&u[..win], &y[..win]);
+        println!(
+            "hold {hold} V, up to {} V: fit {fit} %, validation {val} %, noise {noise_pct:.3} %, old defaults {old:.3} %\n{stdout}{stderr}",
+            hold + 2.0 * amp
+        );
+        assert!(fit < 1.6 * noise_pct, "{stdout}");
+        assert!(val < 1.6 * 100.0 * sigma / range(&y[win..]), "{stdout}");
+        assert!(old > 3.0 * fit, "old defaults {old} %, now {fit} %");
+        assert!(!stderr.contains("WARNING"), "{stderr}");
+        assert!(
+            stdout.contains("cond(Φ)") && stdout.contains("weights: "),
+            "{stdout}"
+        );
+        assert!(
+            stdout.contains(&format!("every operator at {hold}")),
+            "{stdout}"
+        );
+        // `simulate` runs the model file from the recording's start: the same fit.
+        let sim = tmp("bipolar-sim.csv");
+        let o = piezolab(&[
+            "simulate",
+            "--model",
+            out.to_str().unwrap(),
+            "--input",
+            path.to_str().unwrap(),
+            "--out",
+            sim.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let simulated = server::recording::read_recording(
+            &sim,
+            &server::recording::Mapping::time_column("t", "u", "y"),
+        )
+        .unwrap();
+        let y_sim = simulated.values("y").unwrap();
+        let e: Vec<f64> = y_sim[..win]
+            .iter()
+            .zip(&y[..win])
+            .map(|(a, b)| a - b)
+            .collect();
+        let sim_pct = 100.0 * control::metrics::rmse(&e) / range(&y[..win]);
+        assert!(
+            (sim_pct - fit).abs() < 1e-3,
+            "simulate {sim_pct} %, fit {fit} %"
+        );
+    }
+}
+
+/// Issue: `identify dynamics` printed a fit % of −1907 % for a model within 0.03 dB of
+/// the true response, because the recording sat at an operating point (a DC input and
+/// a sensor offset). On such a recording of 000's repaired plant, the fit % about the
+/// operating point is above 90 %, while the figure the command printed before (the raw
+/// `compare`, here recomputed with the model it wrote) is negative.
+#[test]
+fn identify_dynamics_fit_percent_handles_the_operating_point() {
+    use control::identify::{InitialState, compare};
+    use control::reference::{Reference, Sweep, SweepLaw};
+    use server::recording::{Column, Recording, csv};
+    let g = control::plants::ming2018_repaired();
+    let ts = g.ts_s();
+    let s = Sweep::new(1.0, 500.0, 20.0, 0.2, 0.0, SweepLaw::Logarithmic).unwrap();
+    let (u0, y_off, run_in) = (30.0, 12.0, 20_000);
+    let dev = Reference::Sweep(s).samples(ts, (20.0 / ts) as usize + 16384);
+    let u_all: Vec<f64> = std::iter::repeat_n(u0, run_in)
+        .chain(dev.iter().map(|d| u0 + d))
+        .collect();
+    // The plant settles at the operating point before the recording starts.
+    let y: Vec<f64> = g.dlsim(&u_all)[run_in..]
+        .iter()
+        .map(|v| v + y_off)
+        .collect();
+    let u = u_all[run_in..].to_vec();
+    let rec = Recording::new(
+        1.0 / ts,
+        0.0,
+        vec![
+            Column::new("u", "V", u.clone()),
+            Column::new("y", "V", y.clone()),
+        ],
+    )
+    .unwrap();
+    let path = tmp("dc-sweep.csv");
+    csv::write_file(&rec, &path, Some("t")).unwrap();
+    let out = tmp("dc-dyn.json");
+    let o = piezolab(&[
+        "identify",
+        "dynamics",
+        "--recording",
+        path.to_str().unwrap(),
+        "--output-unit",
+        "V",
+        "--segment",
+        "16384",
+        "--fmin-hz",
+        "1",
+        "--fmax-hz",
+        "500",
+        "--min-coherence",
+        "0.5",
+        "--out-model",
+        out.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fit_line = stdout
+        .lines()
+        .find(|l| l.contains("about the operating point, initial state estimated"))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    let value: f64 = fit_line
+        .rsplit(": ")
+        .next()
+        .unwrap()
+        .trim_end_matches(" %")
+        .parse()
+        .unwrap();
+    assert!(value > 90.0, "{stdout}");
+    assert!(stdout.contains("mean input 30."), "{stdout}");
+    // What the command printed before: compare on the raw window with the model written.
+    let model = Model::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let mut ss = model.dynamics().clone();
+    if model.input_delay_samples() > 0 {
+        ss = control::identify::with_input_delay(&ss, model.input_delay_samples()).unwrap();
+    }
+    for policy in [InitialState::Zero, InitialState::Estimated] {
+        let old = compare(&ss, &u, &y, policy).unwrap().fit_percent;
+        println!("before: {old:.1} % ({policy:?}); now {value} %");
+        assert!(old < 0.0, "{policy:?}: {old}");
+    }
 }

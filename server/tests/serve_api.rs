@@ -727,6 +727,8 @@ async fn an_identification_job_fits_a_stored_recording_and_stores_the_model() {
         (json!({"recording_id": 999}), 422, "recording_id"),
         (json!({"input": "volts"}), 422, "input"),
         (json!({"output_offset": "sometimes"}), 422, "output_offset"),
+        (json!({"weights": "wiggly"}), 422, "weights"),
+        (json!({"weights": "plain", "nonneg": true}), 422, "nonneg"),
         (json!({"fit_from_s": 9.0, "fit_to_s": 1.0}), 422, "fit_to_s"),
         (json!({"colour": 1}), 400, ""),
     ] {
@@ -773,7 +775,7 @@ async fn an_identification_job_fits_a_stored_recording_and_stores_the_model() {
         operators: 10,
         window: k(3.2572)..k(6.2572),
         output_offset: server::identify::OutputOffset::Fit,
-        nonneg: false,
+        weights: server::identify::WeightsChoice::Auto,
         base: None,
         input_min: None,
         input_max: None,
@@ -782,6 +784,11 @@ async fn an_identification_job_fits_a_stored_recording_and_stores_the_model() {
     };
     let o = server::identify::identify_hysteresis(&local, u, y, &req).unwrap();
     assert_eq!(result["fit_rmse_pct"].as_f64().unwrap(), o.fit_rmse_pct);
+    // The job's figures carry the conditioning, the weights method and its reason.
+    assert_eq!(result["cond"].as_f64().unwrap(), o.cond);
+    assert_eq!(result["weights_method"], o.weights_method.name());
+    assert!(!result["weights_reason"].as_str().unwrap().is_empty());
+    assert!(result["warnings"].is_array() && result["start_source"].is_string());
     let v = result["validation_rmse_pct"].as_f64().unwrap();
     assert_eq!(Some(v), o.validation_rmse_pct);
     // The published figure of issue 3: 0.84 % of range on the held-out cycles (< 1 %).

@@ -43,8 +43,8 @@ pub use frequency_fit::{
 };
 pub use pi_constrained::{PiOffsetFit, pi_least_squares_nonneg, pi_least_squares_offset};
 pub use pi_fit::{
-    AutoWeights, OSCILLATION_SHARE, PiProblem, PiSolution, WeightsMethod, evaluate_from,
-    negative_weight_share,
+    AutoWeights, MONOTONE_MAX_COST, OSCILLATION_SHARE, PiProblem, PiSolution, WeightsMethod,
+    evaluate_from, negative_weight_share,
 };
 
 use nalgebra::{DMatrix, DVector};

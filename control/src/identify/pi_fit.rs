@@ -11,7 +11,8 @@
 //! - three ways to find the weights: plain least squares, monotone (`q_i ≥ 0` for
 //!   every operator beyond the first, the offset left free), or zero-order Tikhonov
 //!   on the column-scaled weights with `λ` chosen by generalized cross-validation
-//!   (Golub, Heath & Wahba 1979), the offset left unpenalised.
+//!   (Golub, Heath & Wahba 1979), the offset left unpenalised;
+//! - an automatic choice among them ([`PiProblem::solve_auto`]).
 //!
 //! All three are solved on the triangular factor of one Householder QR of `Φ S`
 //! ([`super::Reduced`]); the regressor is stored whole (`rows × (n + 1)`).
@@ -26,6 +27,12 @@ use crate::qp::{QpProblem, solve_clarabel};
 /// than this share of `Σ |q_i|` (see [`negative_weight_share`]). Table 1 of 000
 /// (`q_9 = −0.017` of `Σ|q_i| = 1.70`, 1 %) is below it.
 pub const OSCILLATION_SHARE: f64 = 0.05;
+
+/// The monotone fit replaces oscillating plain weights only while its RMSE stays
+/// within this factor of the plain fit's; past it the record itself asks for weights
+/// of both signs (e.g. a start state the operators cannot express), and the
+/// regularised fit is taken instead.
+pub const MONOTONE_MAX_COST: f64 = 1.25;
 
 /// Points of the generalized cross-validation grid over `λ`, log-spaced.
 const GCV_POINTS: usize = 400;
@@ -156,37 +163,48 @@ impl PiProblem<'_> {
         })
     }
 
-    /// Plain least squares, or the monotone fit when the plain weights oscillate
-    /// ([`negative_weight_share`] above [`OSCILLATION_SHARE`]).
+    /// Plain least squares unless its weights oscillate ([`negative_weight_share`]
+    /// above [`OSCILLATION_SHARE`]); then the monotone fit if its RMSE is at most
+    /// [`MONOTONE_MAX_COST`] times the plain one, else the regularised fit.
     pub fn solve_auto(&self) -> Result<AutoWeights, IdentifyError> {
         let plain = self.solve(WeightsMethod::Plain)?;
         let share = negative_weight_share(plain.fit.model.weights());
+        let why = format!(
+            "negative weights beyond the first carry {:.1} % of Σ|q| (oscillating above {:.0} %; cond {:.3e})",
+            100.0 * share,
+            100.0 * OSCILLATION_SHARE,
+            plain.cond
+        );
         if share <= OSCILLATION_SHARE {
-            let reason = format!(
-                "plain least squares: the weights do not oscillate (negative weights beyond the first carry {:.1} % of Σ|q|, at most {:.0} %; cond {:.3e})",
-                100.0 * share,
-                100.0 * OSCILLATION_SHARE,
-                plain.cond
-            );
             return Ok(AutoWeights {
+                reason: format!("plain least squares: the weights do not oscillate: {why}"),
                 solution: plain,
                 plain_negative_share: share,
-                reason,
             });
         }
         let monotone = self.solve(WeightsMethod::Monotone)?;
-        let reason = format!(
-            "monotone (q_i >= 0 beyond the first): the plain weights oscillate (negative weights beyond the first carry {:.1} % of Σ|q|, over {:.0} %; cond {:.3e}); plain RMSE {:.3} %, monotone {:.3} % of the output range",
-            100.0 * share,
-            100.0 * OSCILLATION_SHARE,
-            plain.cond,
-            plain.fit.rmse_pct_of_range,
-            monotone.fit.rmse_pct_of_range
+        let cost = monotone.fit.rmse / plain.fit.rmse;
+        let costs = format!(
+            "RMSE plain {:.3} %, monotone {:.3} % of the output range",
+            plain.fit.rmse_pct_of_range, monotone.fit.rmse_pct_of_range
         );
+        if cost <= MONOTONE_MAX_COST {
+            return Ok(AutoWeights {
+                reason: format!(
+                    "monotone (q_i >= 0 beyond the first): the plain weights oscillate: {why}; {costs}"
+                ),
+                solution: monotone,
+                plain_negative_share: share,
+            });
+        }
+        let regularised = self.solve(WeightsMethod::Regularised)?;
         Ok(AutoWeights {
-            solution: monotone,
+            reason: format!(
+                "regularised (Tikhonov, lambda by generalized cross-validation): the plain weights oscillate: {why}, and the monotone fit costs {cost:.2}x the plain RMSE (over {MONOTONE_MAX_COST}x); {costs}, regularised {:.3} %",
+                regularised.fit.rmse_pct_of_range
+            ),
+            solution: regularised,
             plain_negative_share: share,
-            reason,
         })
     }
 

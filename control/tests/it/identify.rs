@@ -553,11 +553,16 @@ fn regularised_fit_is_the_tikhonov_solution_at_the_gcv_minimum() {
 }
 
 /// The oscillation measure and the automatic choice: Table 1 (q_9 = −0.017) is plain;
-/// a truth with large alternating weights makes the plain fit oscillate, and `auto`
-/// takes the monotone fit and says why.
+/// a truth with large alternating weights makes the plain fit oscillate so much that
+/// the monotone fit would cost far more than 1.25× its RMSE, and `auto` takes the
+/// regularised fit; a mildly negative weight under heavy noise costs the monotone fit
+/// little, and `auto` takes it. Each branch is checked against the plain and monotone
+/// fits solved here.
 #[test]
-fn auto_weights_take_the_monotone_fit_when_the_plain_weights_oscillate() {
-    use control::identify::{OSCILLATION_SHARE, PiProblem, negative_weight_share};
+fn auto_weights_follow_the_oscillation_and_the_monotone_cost() {
+    use control::identify::{
+        MONOTONE_MAX_COST, OSCILLATION_SHARE, PiProblem, WeightsMethod, negative_weight_share,
+    };
     let table1 = PrandtlIshlinskii::ming2018_table1();
     let share = negative_weight_share(table1.weights());
     assert!((share - 0.017 / 1.7044).abs() < 1e-3 && share < OSCILLATION_SHARE);
@@ -581,22 +586,34 @@ fn auto_weights_take_the_monotone_fit_when_the_plain_weights_oscillate() {
         0.0,
     );
     let a = problem(&smooth).solve_auto().unwrap();
-    assert_eq!(a.solution.method.name(), "plain");
+    assert_eq!(a.solution.method, WeightsMethod::Plain);
     assert!(a.reason.contains("do not oscillate"), "{}", a.reason);
-    let wild = one_sided_pi(
-        &u,
-        &r,
-        &[0.2, 0.5, -0.4, 0.3, -0.2, 0.1, 0.05, 0.02],
-        -90.0,
-        0.0,
-    );
-    let b = problem(&wild).solve_auto().unwrap();
-    assert!(b.plain_negative_share > OSCILLATION_SHARE);
-    assert_eq!(b.solution.method.name(), "monotone");
-    assert!(
-        b.solution.fit.model.weights()[1..]
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut noisy = |q: &[f64], sigma: f64| -> Vec<f64> {
+        let noise = Normal::new(0.0, sigma).unwrap();
+        one_sided_pi(&u, &r, q, -90.0, 0.0)
             .iter()
-            .all(|&q| q >= 0.0)
-    );
-    assert!(b.reason.contains("oscillate"), "{}", b.reason);
+            .map(|v| v + noise.sample(&mut rng))
+            .collect()
+    };
+    let wild = noisy(&[0.2, 0.5, -0.4, 0.3, -0.2, 0.1, 0.05, 0.02], 0.05);
+    let mild = noisy(&[0.2, 0.1, 0.08, -0.06, 0.06, 0.04, 0.03, 0.02], 2.0);
+    for (y, expect) in [
+        (&wild, WeightsMethod::Regularised),
+        (&mild, WeightsMethod::Monotone),
+    ] {
+        let p = problem(y);
+        let plain = p.solve(WeightsMethod::Plain).unwrap();
+        let mono = p.solve(WeightsMethod::Monotone).unwrap();
+        let cost = mono.fit.rmse / plain.fit.rmse;
+        let auto = p.solve_auto().unwrap();
+        println!("{expect:?}: monotone cost {cost:.3}; {}", auto.reason);
+        assert!(auto.plain_negative_share > OSCILLATION_SHARE);
+        assert_eq!(auto.solution.method, expect, "{}", auto.reason);
+        assert_eq!(cost <= MONOTONE_MAX_COST, expect == WeightsMethod::Monotone);
+        assert!(auto.reason.contains("oscillate"), "{}", auto.reason);
+        if expect == WeightsMethod::Monotone {
+            assert_eq!(auto.solution.fit.model.weights(), mono.fit.model.weights());
+        }
+    }
 }

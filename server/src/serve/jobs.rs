@@ -15,8 +15,8 @@ use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
 use crate::identify::{
-    DynamicsRequest, HysteresisRequest, OutputOffset, check_operators, identify_dynamics,
-    identify_hysteresis,
+    DynamicsRequest, HysteresisRequest, OutputOffset, WeightsChoice, check_operators,
+    identify_dynamics, identify_hysteresis,
 };
 use crate::recording::Recording;
 use crate::serve::AppState;
@@ -126,6 +126,13 @@ impl Work {
                     "validation_rmse_pct": o.validation_rmse_pct,
                     "output_offset": o.offset,
                     "output_offset_source": o.offset_source,
+                    "cond": o.cond,
+                    "weights_method": o.weights_method.name(),
+                    "weights_reason": o.weights_reason,
+                    "lambda": o.lambda,
+                    "start_state": o.start_state,
+                    "start_source": o.start_source,
+                    "threshold_span": o.threshold_span,
                     "warnings": o.warnings,
                 });
                 Ok((
@@ -146,6 +153,7 @@ impl Work {
                     "max_phase_error_deg": o.max_phase_error_deg,
                     "fit_percent_zero_state": o.fit_percent.0,
                     "fit_percent_estimated_state": o.fit_percent.1,
+                    "fit_percent_operating_point": o.operating_point.map(|(u0, y0)| json!({"u": u0, "y": y0})),
                 });
                 Ok((
                     o.file,
@@ -199,6 +207,7 @@ pub async fn create_job(
         JobIn::IdentifyHysteresis {
             operators,
             output_offset,
+            weights,
             nonneg,
             ..
         } => {
@@ -209,6 +218,7 @@ pub async fn create_job(
                 .unwrap_or("auto")
                 .parse()
                 .map_err(option)?;
+            let weights = job_weights(weights.as_deref(), nonneg)?;
             Work::Hysteresis(
                 rec.clone(),
                 u,
@@ -217,7 +227,7 @@ pub async fn create_job(
                     operators,
                     window: start..end,
                     output_offset: offset,
-                    nonneg,
+                    weights,
                     base,
                     input_min: None,
                     input_max: None,
@@ -319,6 +329,31 @@ fn identification_of(input: &JobIn) -> Option<(&'static str, Common)> {
         ),
         JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } => return None,
     })
+}
+
+/// A hysteresis job's `weights` (default `auto`), with `nonneg: true` as `monotone`.
+fn job_weights(weights: Option<&str>, nonneg: bool) -> ApiResult<WeightsChoice> {
+    let choice: WeightsChoice = weights.unwrap_or("auto").parse().map_err(|e| {
+        unprocessable(
+            "weights",
+            format!("{e}"),
+            "auto, plain, monotone or regularised",
+        )
+    })?;
+    let monotone = WeightsChoice::Forced(control::identify::WeightsMethod::Monotone);
+    match (nonneg, choice) {
+        (false, c) => Ok(c),
+        (true, WeightsChoice::Auto) => Ok(monotone),
+        (true, c) if c == monotone => Ok(c),
+        (true, _) => Err(unprocessable(
+            "nonneg",
+            format!(
+                "field `nonneg`: true with `weights` = {} is not allowed",
+                weights.unwrap_or("auto")
+            ),
+            "nonneg alone, or with weights = monotone",
+        )),
+    }
 }
 
 /// The stored recording `recording_id` of a job; 422 naming the field when none.
