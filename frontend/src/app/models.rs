@@ -40,6 +40,40 @@ fn encode(s: &str) -> String {
         .unwrap_or_default()
 }
 
+/// The job result's figures as (name, value) rows, numbers as they are and strings
+/// without quotes; the warnings are shown on their own, above the table.
+fn figure_rows(result: &Value) -> Vec<(String, String)> {
+    result
+        .as_object()
+        .map(|o| {
+            o.iter()
+                .filter(|(k, _)| !matches!(k.as_str(), "model_id" | "warnings"))
+                .map(|(k, v)| {
+                    let text = match v {
+                        Value::String(s) => s.clone(),
+                        Value::Null => "–".to_owned(),
+                        other => other.to_string(),
+                    };
+                    (k.clone(), text)
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The job result's warnings (a fit that does not describe the recording, oscillating
+/// weights, an ill-conditioned problem).
+fn warning_lines(result: &Value) -> Vec<String> {
+    result["warnings"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|w| w.as_str().map(str::to_owned))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 #[component]
 pub fn ModelsPage() -> impl IntoView {
     let recordings = RwSignal::new(Vec::<Value>::new());
@@ -53,7 +87,8 @@ pub fn ModelsPage() -> impl IntoView {
     let output_unit = RwSignal::new("um".to_owned());
     let kind = RwSignal::new("identify_hysteresis".to_owned());
     let operators = RwSignal::new("10".to_owned());
-    let offset = RwSignal::new("fit".to_owned());
+    let offset = RwSignal::new("auto".to_owned());
+    let weights = RwSignal::new("auto".to_owned());
     let order = RwSignal::new("6".to_owned());
     let from_s = RwSignal::new(String::new());
     let to_s = RwSignal::new(String::new());
@@ -142,6 +177,7 @@ pub fn ModelsPage() -> impl IntoView {
             body["operators"] =
                 num(operators.get_untracked()).unwrap_or(json!(operators.get_untracked()));
             body["output_offset"] = json!(offset.get_untracked());
+            body["weights"] = json!(weights.get_untracked());
         } else {
             body["order"] = num(order.get_untracked()).unwrap_or(json!(order.get_untracked()));
         }
@@ -212,6 +248,13 @@ pub fn ModelsPage() -> impl IntoView {
             <Show when=move || kind.get() == "identify_hysteresis" fallback=move || text_field("order", "order", order)>
                 {text_field("operators", "operators", operators)}
                 {text_field("output_offset", "output offset (auto, fit, number)", offset)}
+                <label for="weights">"weights"</label>
+                <select id="weights" name="weights" on:change=move |ev| weights.set(event_target_value(&ev))>
+                    <option value="auto">"auto (plain unless the weights oscillate, then monotone)"</option>
+                    <option value="plain">"plain least squares"</option>
+                    <option value="monotone">"monotone (q_i ≥ 0 beyond the first)"</option>
+                    <option value="regularised">"regularised (Tikhonov, GCV)"</option>
+                </select>
             </Show>
             <div class="buttons"><button id="identify" on:click=identify>"Identify"</button>
                 {move || progress.get().map(|p| view! { <progress id="progress" max="1" value=p.to_string()></progress> })}
@@ -219,10 +262,15 @@ pub fn ModelsPage() -> impl IntoView {
             <p id="models-message">{move || message.get()}</p>
             {move || result.get().map(|(rid, r)| {
                 let mid = r["model_id"].as_i64().unwrap_or(0);
-                let figures: Vec<(String, String)> = r.as_object().map(|o| o.iter()
-                    .filter(|(k, _)| k.as_str() != "model_id")
-                    .map(|(k, v)| (k.clone(), v.to_string())).collect()).unwrap_or_default();
+                let figures = figure_rows(&r);
+                let warnings = warning_lines(&r);
                 view! {
+                    {(!warnings.is_empty()).then(|| view! {
+                        <div id="fit-warnings" class="warning" role="alert">
+                            <strong>"Warning: "</strong>
+                            <ul>{warnings.into_iter().map(|w| view! { <li>{w}</li> }).collect_view()}</ul>
+                        </div>
+                    })}
                     <table id="figures">{figures.into_iter().map(|(k, v)| view! { <tr><th>{k}</th><td>{v}</td></tr> }).collect_view()}</table>
                     <p><a href=format!("/api/models/{mid}")>{format!("model {mid} (stored, with its provenance)")}</a></p>
                     <img id="bode" class="plot" alt="Bode: measured and model" src=format!("/api/recordings/{rid}/bode?model_id={mid}")/>
