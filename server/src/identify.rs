@@ -249,12 +249,13 @@ pub fn window_thresholds(n: usize, u: &[f64]) -> Result<Vec<f64>, IdentifyError>
 
 /// The operator start states worth trying for a window, with how each was chosen.
 ///
-/// A window that starts at rest at `u₀` (input and output still, [`starts_at_rest`])
-/// starts with every operator at `u₀`, the state that coming down to `u₀` and resting
-/// there leaves; for `u₀ > 0` the zero state (a rise from rest at 0 to `u₀`, the
-/// other history) is tried too and the better fit kept. A window that starts in
-/// motion has no reading of its history: the zero state, the model file's default.
-/// For `u₀ ≤ 0` the two agree (`f_r(u₀, 0) = u₀`).
+/// A window that starts at rest at `u₀ ≤ 0` (input and output still,
+/// [`starts_at_rest`]) starts with every operator at `u₀`, the state that coming down
+/// to `u₀` and resting there leaves; the model file's zero state gives the same
+/// operators from its first sample on (`f_r(u₀, 0) = u₀`), so `simulate` reproduces
+/// the fit. At rest at `u₀ > 0` the zero state (a rise from rest at 0 to `u₀`) is
+/// used: a rest reached from above needs the model file to name its start state. A
+/// window that starts in motion has no reading of its history: the zero state.
 fn start_candidates(u: &[f64], y: &[f64]) -> Vec<(f64, String)> {
     let u0 = u[0];
     if !starts_at_rest(u, y) {
@@ -264,20 +265,12 @@ fn start_candidates(u: &[f64], y: &[f64]) -> Vec<(f64, String)> {
         )];
     }
     if u0 > 0.0 {
-        vec![
-            (
-                u0,
-                format!(
-                    "every operator at {u0} (the window starts at rest there, reached from above: it fits better than a rise from 0)"
-                ),
+        vec![(
+            0.0,
+            format!(
+                "the zero state (the window starts at rest at {u0}, taken as reached by a rise from 0)"
             ),
-            (
-                0.0,
-                format!(
-                    "the zero state (the window starts at rest at {u0}, reached by a rise from 0: it fits better than a rest reached from above)"
-                ),
-            ),
-        ]
+        )]
     } else {
         vec![(
             u0,
