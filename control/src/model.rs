@@ -132,7 +132,7 @@ pub enum DynamicsSpec {
 /// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis
 /// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → input_delay →
 /// dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset, sensor_drift,
-/// sensor_noise → y`.
+/// sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ExtensionSpec {
@@ -214,6 +214,16 @@ pub enum ExtensionSpec {
         /// Cubic coefficient, `w` unit per input unit³ (finite).
         cubic: f64,
     },
+    /// Before sample 0 the input had rested at `rest_v`: every play operator starts at
+    /// `rest_v` (what a long rest there leaves), the amplifier's last output is
+    /// `rest_v` (clipped to the `input_saturation` rails, if any), and every linear
+    /// state starts at its steady state for the hysteresis output at rest, so a
+    /// constant `u = rest_v` gives a constant output from sample 0. Absent: rest at 0
+    /// with every state zero.
+    InitialHysteresisState {
+        /// The rest input, input unit, `input.min <= rest_v <= input.max`.
+        rest_v: f64,
+    },
 }
 
 /// Why a model file was refused.
@@ -279,6 +289,14 @@ impl HysteresisModel {
         match self {
             Self::Classical(h) => h.new_state(),
             Self::Modified(h) => h.new_state(),
+        }
+    }
+
+    /// The state after a long rest at `rest` (input unit): every operator output `rest`.
+    pub fn state_at_rest(&self, rest: f64) -> PlayState {
+        match self {
+            Self::Classical(h) => h.state_at_rest(rest),
+            Self::Modified(h) => h.state_at_rest(rest),
         }
     }
 
@@ -381,6 +399,8 @@ pub struct Extensions {
     pub drift: Option<Drift>,
     /// Sensor noise.
     pub noise: Option<Noise>,
+    /// The input at rest before sample 0 (`initial_hysteresis_state`), input unit.
+    pub rest_v: Option<f64>,
 }
 
 impl Extensions {
@@ -397,15 +417,18 @@ impl Extensions {
             && self.output_offset == 0.0
             && self.drift.is_none()
             && self.noise.is_none()
+            && self.rest_v.is_none()
     }
 
     /// Validates `specs` (each with the path used in errors, e.g. `extensions[2]`) for a
-    /// model sampled at `sample_rate_hz` with the input range `input`.
+    /// model sampled at `sample_rate_hz` with the input range `input` and the discrete
+    /// `dynamics`.
     fn collect<'a>(
         specs: impl IntoIterator<Item = (String, &'a ExtensionSpec)>,
         sample_rate_hz: f64,
         input: (f64, f64),
         has_hysteresis: bool,
+        dynamics: &DiscreteSs,
     ) -> Result<Self, ModelError> {
         let mut x = Self {
             saturation: None,
@@ -419,11 +442,12 @@ impl Extensions {
             output_offset: 0.0,
             drift: None,
             noise: None,
+            rest_v: None,
         };
         let once = |at: &str, kind: &'static str| ModelError::Value {
             field: at.to_string(),
             value: format!("a second `{kind}`"),
-            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis",
+            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state",
         };
         for (at, e) in specs {
             match e {
@@ -603,6 +627,26 @@ impl Extensions {
                         cubic: *cubic,
                     });
                 }
+                ExtensionSpec::InitialHysteresisState { rest_v } => {
+                    if !(rest_v.is_finite() && *rest_v >= input.0 && *rest_v <= input.1) {
+                        return Err(value_error(
+                            format!("{at}.rest_v"),
+                            *rest_v,
+                            "input.min <= rest_v <= input.max",
+                        ));
+                    }
+                    if dynamics.dc_gain().is_err() {
+                        return Err(value_error(
+                            format!("{at}.rest_v"),
+                            *rest_v,
+                            "only with dynamics that have a steady state (I − A invertible, no pole at z = 1)",
+                        ));
+                    }
+                    if x.rest_v.is_some() {
+                        return Err(once(&at, "initial_hysteresis_state"));
+                    }
+                    x.rest_v = Some(*rest_v);
+                }
             }
         }
         Ok(x)
@@ -719,6 +763,7 @@ impl Model {
             fs,
             (lo, hi),
             hysteresis.is_some(),
+            &dynamics,
         )?;
         Ok(Self {
             file,
@@ -746,6 +791,7 @@ impl Model {
             self.sample_rate_hz(),
             self.input_range(),
             self.hysteresis.is_some(),
+            &self.dynamics,
         )?;
         let mut file = self.file.clone();
         file.extensions.extend_from_slice(extra);

@@ -11,6 +11,10 @@
 //! y = gain · y_lin + offset + drift(k) + noise(k)
 //! ```
 //!
+//! Every state starts at zero, or, with `initial_hysteresis_state`, at the steady state
+//! of a long rest at `rest_v` (play operators at `rest_v`, linear states at their
+//! steady state for the hysteresis output at rest); [`Plant::reset`] returns there.
+//!
 //! It has two views of one recursion. As a [`Plant`] it follows the closed loop's
 //! timing: [`Plant::measure`] reads `y(k)` with `C x(k) + D w_d(k−1)`, before the new
 //! command, and [`Plant::apply`] advances one sample; that part of the reading is
@@ -61,6 +65,8 @@ pub(crate) struct Mode {
     b: [f64; 2],
     c: [f64; 2],
     x: [f64; 2],
+    /// `x` at sample 0 (zero, or the steady state of a rest before it).
+    x0: [f64; 2],
 }
 
 /// The ZOH discretisation `(A, B, C)` of `gain·ω²/(s² + 2ζω s + ω²)` at `ts_s`, or
@@ -81,7 +87,26 @@ pub(crate) fn mode_zoh(r: &Resonance, ts_s: f64) -> Option<Mode> {
         b: [bd[0], bd[1]],
         c: [cd[0], cd[1]],
         x: [0.0; 2],
+        x0: [0.0; 2],
     })
+}
+
+/// The steady state `x = (I − A)⁻¹ B u` of a 2-state recursion, or `None` if `I − A`
+/// is singular.
+fn steady_state_2(a: &[[f64; 2]; 2], b: &[f64; 2], u: f64) -> Option<[f64; 2]> {
+    let m = nalgebra::Matrix2::new(1.0 - a[0][0], -a[0][1], -a[1][0], 1.0 - a[1][1]);
+    let x = m.lu().solve(&nalgebra::Vector2::new(b[0] * u, b[1] * u))?;
+    Some([x[0], x[1]])
+}
+
+/// The steady state `x = (I − A)⁻¹ B u` of `sys`, or `None` if `I − A` is singular.
+fn steady_state(sys: &DiscreteSs, u: f64) -> Option<Vec<f64>> {
+    let n = sys.order();
+    let m = nalgebra::DMatrix::identity(n, n) - sys.a();
+    let x = m.lu().solve(&(sys.b() * u))?;
+    x.iter()
+        .all(|v| v.is_finite())
+        .then(|| x.iter().copied().collect())
 }
 
 impl Mode {
@@ -107,6 +132,22 @@ struct Creep {
     one_minus_a: f64,
     gain: f64,
     s: f64,
+}
+
+/// What sample 0 starts from: rest at 0 with every state zero, or the steady state of
+/// a rest at `initial_hysteresis_state`'s `rest_v`. Kept for [`Plant::reset`].
+#[derive(Debug, Clone)]
+struct Start {
+    /// `v(−1)`: the amplifier's output at rest.
+    v: f64,
+    /// Every play operator's output at rest (`v`), if the rest is not at 0.
+    ops: Option<f64>,
+    /// The hysteresis output at rest, shapes included: every entry of the delay line.
+    w: f64,
+    /// The dynamics' state `x(0)`.
+    x: Vec<f64>,
+    /// `C x(0) + D w`: the loop's reading of the dynamics at sample 0.
+    y_dyn: f64,
 }
 
 /// The model's hysteresis as a [`PlayBank`] (fixed-size arrays and a tree sum), with
@@ -137,6 +178,15 @@ impl StageHysteresis {
         match self.cubic_linear {
             None => self.ops.step(v),
             Some((a1, a2)) => a1 * v * v * v + a2 * v + self.ops.step(v),
+        }
+    }
+
+    /// `w` with every operator at rest at `v` (after [`PlayBank::fill`]), with the
+    /// bits of [`Self::step`] at `v`.
+    fn output_at_rest(&self, v: f64) -> f64 {
+        match self.cubic_linear {
+            None => self.ops.output(),
+            Some((a1, a2)) => a1 * v * v * v + a2 * v + self.ops.output(),
         }
     }
 
@@ -201,6 +251,7 @@ pub struct SimulatedStage {
     noise: Option<NoiseGen>,
     /// The current sample index k.
     k: u64,
+    start: Start,
 }
 
 impl SimulatedStage {
@@ -233,7 +284,8 @@ impl SimulatedStage {
         if let Some(n) = &mut noise {
             n.draw();
         }
-        Self {
+        let order = dynamics.order();
+        let mut stage = Self {
             ts_s,
             saturation: x.saturation,
             slew_step: x.slew_v_per_s.map(|r| r * ts_s),
@@ -260,7 +312,82 @@ impl SimulatedStage {
             drift: x.drift.map(|d| (d.um_per_s, d.initial_um)),
             noise,
             k: 0,
+            start: Start {
+                v: 0.0,
+                ops: None,
+                w: 0.0,
+                x: vec![0.0; order],
+                y_dyn: 0.0,
+            },
+        };
+        if let Some(rest_v) = x.rest_v {
+            stage.start_at_rest(rest_v);
         }
+        stage.go_to_start();
+        stage
+    }
+
+    /// Sets `start` to the steady state of a long rest at `rest_v` (allocates).
+    fn start_at_rest(&mut self, rest_v: f64) {
+        let v = match self.saturation {
+            Some((lo, hi)) => rest_v.clamp(lo, hi),
+            None => rest_v,
+        };
+        let w = match &mut self.hysteresis {
+            Some(h) => {
+                h.ops.fill(v);
+                h.output_at_rest(v)
+            }
+            None => v,
+        };
+        let w = self.shape(v, w);
+        // Model::new checked that I − A is invertible; a zero state is the fallback.
+        let x = steady_state(&self.dynamics, w).unwrap_or_else(|| vec![0.0; self.dynamics.order()]);
+        let y_dyn = self
+            .dynamics
+            .c_flat()
+            .iter()
+            .zip(&x)
+            .map(|(c, x)| c * x)
+            .sum::<f64>()
+            + self.d * w;
+        for m in &mut self.modes {
+            m.x0 = steady_state_2(&m.a, &m.b, w).unwrap_or([0.0; 2]);
+        }
+        self.start = Start {
+            v,
+            ops: Some(v),
+            w,
+            x,
+            y_dyn,
+        };
+    }
+
+    /// Every state to `start`, sample 0 (no allocation).
+    fn go_to_start(&mut self) {
+        let st = &self.start;
+        self.v_last = st.v;
+        if let Some(h) = &mut self.hysteresis {
+            match st.ops {
+                Some(v) => h.ops.fill(v),
+                None => h.ops.reset(),
+            }
+        }
+        self.ring.fill(st.w);
+        self.pos = 0;
+        match &mut self.linear {
+            Linear::Padded(p) => p.set_state(&st.x),
+            Linear::General(x) => x.x.copy_from_slice(&st.x),
+        }
+        for m in &mut self.modes {
+            m.x = m.x0;
+        }
+        for c in &mut self.creep {
+            c.s = st.w;
+        }
+        self.w_last = st.w;
+        self.y_dyn = st.y_dyn;
+        self.k = 0;
     }
 
     /// The sample time, s.
@@ -307,16 +434,13 @@ impl SimulatedStage {
         }
         let dv = v - self.v_last;
         self.v_last = v;
-        let mut w = match (&mut self.hysteresis, self.widen_per_step) {
+        let w = match (&mut self.hysteresis, self.widen_per_step) {
             // The rate is 0 at the first sample (the stage starts from rest at v(0)).
             (Some(h), Some(f)) if self.k > 0 => h.step_widened(v, f * dv.abs()),
             (Some(h), _) => h.step(v),
             (None, _) => v,
         };
-        if let Some(a) = &self.asymmetry {
-            let x = v - a.centre_v;
-            w += x * x * (a.quadratic + a.cubic * x);
-        }
+        let w = self.shape(v, w);
         if self.ring.is_empty() {
             w
         } else {
@@ -327,6 +451,17 @@ impl SimulatedStage {
             }
             out
         }
+    }
+
+    /// The static shapes on the hysteresis output `w` for the amplifier output `v`:
+    /// the asymmetry polynomial in `v`.
+    #[inline]
+    fn shape(&self, v: f64, mut w: f64) -> f64 {
+        if let Some(a) = &self.asymmetry {
+            let x = v - a.centre_v;
+            w += x * x * (a.quadratic + a.cubic * x);
+        }
+        w
     }
 
     /// `C x(k) + D w + Σ modes + Σ creep` at the current state.
@@ -411,27 +546,10 @@ impl Plant for SimulatedStage {
         self.advance(w);
     }
 
-    /// Back to rest: every state zero, sample 0, the noise generator re-seeded.
+    /// Back to sample 0: every state as [`SimulatedStage::new`] left it (zero, or the
+    /// rest of `initial_hysteresis_state`), the noise generator re-seeded.
     fn reset(&mut self) {
-        self.v_last = 0.0;
-        if let Some(h) = &mut self.hysteresis {
-            h.ops.reset();
-        }
-        self.ring.fill(0.0);
-        self.pos = 0;
-        match &mut self.linear {
-            Linear::Padded(p) => p.reset(),
-            Linear::General(x) => x.x.fill(0.0),
-        }
-        for m in &mut self.modes {
-            m.x = [0.0; 2];
-        }
-        for c in &mut self.creep {
-            c.s = 0.0;
-        }
-        self.w_last = 0.0;
-        self.y_dyn = 0.0;
-        self.k = 0;
+        self.go_to_start();
         if let Some(n) = &mut self.noise {
             n.rng = ChaCha8Rng::seed_from_u64(n.seed);
             n.draw();

@@ -184,6 +184,12 @@ impl PlayBank {
     pub fn reset(&mut self) {
         each_size!(&mut self.ops, f => f.w.fill(0.0), _r, _q, w => w.fill(0.0))
     }
+
+    /// Sets every operator's output to `rest`: the state a long rest at `rest` leaves
+    /// (padding operators too, whose weight is 0). No allocation.
+    pub fn fill(&mut self, rest: f64) {
+        each_size!(&mut self.ops, f => f.w.fill(rest), _r, _q, w => w.fill(rest))
+    }
 }
 
 #[cfg(test)]

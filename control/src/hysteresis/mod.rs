@@ -194,6 +194,13 @@ impl PlayState {
         Self { w: vec![0.0; n] }
     }
 
+    /// The state a long rest at `rest` leaves in `n` operators: every output `rest`
+    /// (`f_r(rest, rest) = rest` for every threshold `r`, so it stays there while the
+    /// input does).
+    pub fn at_rest(n: usize, rest: f64) -> Self {
+        Self { w: vec![rest; n] }
+    }
+
     /// The operators' last outputs `F_{r_i}[u](k)`.
     pub fn outputs(&self) -> &[f64] {
         &self.w
@@ -321,6 +328,11 @@ impl PrandtlIshlinskii {
         PlayState::zeros(self.len())
     }
 
+    /// The state after a long rest at `rest`: every operator output `rest`.
+    pub fn state_at_rest(&self, rest: f64) -> PlayState {
+        PlayState::at_rest(self.len(), rest)
+    }
+
     /// Advances `state` by one input sample `u(k)` and returns `w(k)`.
     #[inline]
     pub fn step(&self, state: &mut PlayState, u: f64) -> f64 {
@@ -418,6 +430,11 @@ impl ModifiedPrandtlIshlinskii {
     /// A zero initial state.
     pub fn new_state(&self) -> PlayState {
         PlayState::zeros(self.len())
+    }
+
+    /// The state after a long rest at `rest`: every operator output `rest`.
+    pub fn state_at_rest(&self, rest: f64) -> PlayState {
+        PlayState::at_rest(self.len(), rest)
     }
 
     /// Advances `state` by one input sample `y(k)` and returns `v(k)`.

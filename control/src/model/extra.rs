@@ -25,7 +25,8 @@ use super::{ExtensionSpec, ModelError};
 
 /// Every kind of the inline form, as listed in errors.
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
-     slew_rate_limit, sensor_drift, sensor_noise, gain_error";
+     slew_rate_limit, sensor_drift, sensor_noise, gain_error, rate_dependent_hysteresis, \
+     asymmetric_hysteresis, initial_hysteresis_state";
 
 /// Why the inline form of extra physics was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -134,7 +135,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 11] = [
+const ALL: [Kind; 12] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -185,6 +186,12 @@ const ALL: [Kind; 11] = [
         &[("centre_v", true), ("quadratic", true), ("cubic", true)],
         "centre_v, quadratic, cubic",
         "centre_v, quadratic, cubic",
+    ),
+    kind(
+        "initial_hysteresis_state",
+        &[("rest_v", true)],
+        "rest_v",
+        "rest_v",
     ),
 ];
 
@@ -328,6 +335,9 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
             quadratic: f.num("quadratic")?,
             cubic: f.num("cubic")?,
         },
+        "initial_hysteresis_state" => ExtensionSpec::InitialHysteresisState {
+            rest_v: f.num("rest_v")?,
+        },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
             factor: f.num("factor")?,
@@ -412,6 +422,9 @@ impl fmt::Display for ExtensionSpec {
                 f,
                 "asymmetric_hysteresis:centre_v={centre_v},quadratic={quadratic},cubic={cubic}"
             ),
+            Self::InitialHysteresisState { rest_v } => {
+                write!(f, "initial_hysteresis_state:rest_v={rest_v}")
+            }
         }
     }
 }

@@ -73,6 +73,13 @@ fn every_kind_prints_and_parses_back() {
         ExtensionSpec::GainError {
             factor: 1.0 + 1e-15,
         },
+        ExtensionSpec::RateDependentHysteresis { rate_s: 1e-3 },
+        ExtensionSpec::AsymmetricHysteresis {
+            centre_v: 5.0,
+            quadratic: 0.01,
+            cubic: -2e-3,
+        },
+        ExtensionSpec::InitialHysteresisState { rest_v: 2.5 },
     ];
     let text = format_extra_physics(&all);
     assert_eq!(parse_extra_physics(&text).unwrap(), all);
@@ -195,13 +202,14 @@ fn any_extension() -> impl Strategy<Value = ExtensionSpec> {
             .prop_map(|factor| ExtensionSpec::GainError { factor }),
         num.clone()
             .prop_map(|rate_s| ExtensionSpec::RateDependentHysteresis { rate_s }),
-        (num.clone(), num.clone(), num).prop_map(|(centre_v, quadratic, cubic)| {
+        (num.clone(), num.clone(), num.clone()).prop_map(|(centre_v, quadratic, cubic)| {
             ExtensionSpec::AsymmetricHysteresis {
                 centre_v,
                 quadratic,
                 cubic,
             }
         }),
+        num.prop_map(|rest_v| ExtensionSpec::InitialHysteresisState { rest_v }),
     ]
 }
 

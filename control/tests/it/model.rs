@@ -340,7 +340,8 @@ fn every_kind() -> serde_json::Value {
         {"kind": "sensor_drift", "um_per_s": 0.01, "initial_um": 0.2},
         {"kind": "sensor_drift", "um_per_s": -0.002},
         {"kind": "sensor_noise", "rms": 0.01, "seed": 18446744073709551615u64},
-        {"kind": "gain_error", "factor": 1.02}
+        {"kind": "gain_error", "factor": 1.02},
+        {"kind": "initial_hysteresis_state", "rest_v": 2.5}
     ])
 }
 
@@ -357,6 +358,7 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
     assert_eq!(x.creep.len(), 1);
     assert_eq!(x.resonances.len(), 1);
     assert_eq!(x.noise.unwrap().seed, u64::MAX);
+    assert_eq!(x.rest_v, Some(2.5));
     let d = x.drift.unwrap();
     assert_eq!((d.um_per_s, d.initial_um), (0.01 - 0.002, 0.2));
     // Written and read back: the same file, and the same simulation to the bit.
@@ -380,6 +382,8 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         serde_json::json!({"kind": "sensor_drift", "initial_um": 1.0}),
         serde_json::json!({"kind": "input_saturation", "min": 1.0}),
         serde_json::json!({"kind": "gain_error", "factor": 1.0, "offset": 1.0}),
+        serde_json::json!({"kind": "initial_hysteresis_state"}),
+        serde_json::json!({"kind": "initial_hysteresis_state", "rest_v": "5"}),
     ];
     for e in bad {
         let text = with(&["extensions"], serde_json::json!([e]));
@@ -402,6 +406,10 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         (
             serde_json::json!({"kind": "input_saturation", "min": 5.0, "max": 4.0}),
             "extensions[0].max",
+        ),
+        (
+            serde_json::json!({"kind": "initial_hysteresis_state", "rest_v": -0.5}),
+            "extensions[0].rest_v",
         ),
     ] {
         let text = with(&["extensions"], serde_json::json!([e]));

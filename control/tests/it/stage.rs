@@ -616,3 +616,204 @@ fn the_asymmetry_polynomial_adds_to_the_hysteresis_output() {
     let e = m.with_extra(&extra[1..]).unwrap_err().to_string();
     assert!(e.contains("extra[0]") && e.contains("at most one"), "{e}");
 }
+
+/// 000's order-6 dynamics as a model-file object.
+fn ming_dynamics() -> serde_json::Value {
+    let dynamics = ming2018_repaired();
+    let rows: Vec<Vec<f64>> = dynamics
+        .a_flat()
+        .chunks(dynamics.order())
+        .map(<[f64]>::to_vec)
+        .collect();
+    json!({"kind": "discrete_state_space", "a": rows, "b": dynamics.b_flat(),
+           "c": dynamics.c_flat(), "d": dynamics.d()})
+}
+
+#[test]
+fn a_rest_at_rest_v_gives_a_constant_output_from_sample_0() {
+    // Table 1's P-I with the asymmetry, 000's dynamics, a mode, two creep terms, an
+    // input delay, a slew limit and the rate term: at rest every part of the output is
+    // its DC gain times the hysteresis output at rest,
+    // w_rest = Σ q_i·rest_v + quadratic·(rest_v − c)² + cubic·(rest_v − c)³.
+    let rest_v = 6.5;
+    let ext = json!([
+        {"kind": "asymmetric_hysteresis", "centre_v": 5.0, "quadratic": 0.01, "cubic": -0.002},
+        {"kind": "unmodeled_resonance", "freq_hz": 800.0, "zeta": 0.05, "gain": 0.02},
+        {"kind": "creep", "tau_s": 0.5, "gain": 0.05},
+        {"kind": "creep", "tau_s": 20.0, "gain": -0.01},
+        {"kind": "input_delay", "samples": 4},
+        {"kind": "slew_rate_limit", "v_per_s": 2000.0},
+        {"kind": "rate_dependent_hysteresis", "rate_s": 0.001},
+        {"kind": "gain_error", "factor": 1.03},
+        {"kind": "output_offset", "value": 0.2},
+        {"kind": "initial_hysteresis_state", "rest_v": rest_v}
+    ]);
+    let m = model(5000.0, table1(), ming_dynamics(), ext);
+    let q_sum: f64 = PrandtlIshlinskii::ming2018_table1().weights().iter().sum();
+    let x = rest_v - 5.0;
+    let w_rest = q_sum * rest_v + 0.01 * x * x - 0.002 * x * x * x;
+    let g1 = ming2018_repaired().dc_gain().unwrap();
+    let expect = 1.03 * (g1 + 0.02 + 0.05 - 0.01) * w_rest + 0.2;
+    let y = m.simulate(&vec![rest_v; 20_000]).unwrap();
+    for (k, yk) in y.iter().enumerate() {
+        assert!(
+            (yk - expect).abs() <= 1e-11 * expect.abs(),
+            "k = {k}: {yk} vs {expect}"
+        );
+    }
+    // The loop's view reads the same from the first sample, and a reset returns there.
+    let mut stage = SimulatedStage::new(&m);
+    let looped = run_plant(&mut stage, &[rest_v, rest_v, 3.0, 7.0, 2.0]);
+    assert!((looped[0] - expect).abs() <= 1e-11 * expect);
+    stage.reset();
+    assert_eq!(
+        run_plant(&mut stage, &[rest_v, rest_v, 3.0, 7.0, 2.0]),
+        looped
+    );
+    // The slew limit starts from rest_v: 6.5, 6.5, 6.1, 6.5, 6.1 (0.4 V per sample).
+    assert!((stage.amplifier_output_v() - 6.1).abs() <= 1e-12);
+}
+
+#[test]
+fn a_rest_at_rest_v_is_the_plain_model_after_coming_down_to_rest_v_and_waiting() {
+    // Without the extension, an input that rises to 10 V and comes down to rest_v
+    // leaves every play of Table 1 (r ≤ 4.5 V) at rest_v (10 − r ≥ rest_v), and 10 s
+    // of waiting lets every linear state settle (creep τ = 0.2 s: e^{−50}). From
+    // there both models see the same input and must give the same output.
+    let rest_v = 5.0;
+    let fs = 5000.0;
+    let ext = [
+        json!({"kind": "creep", "tau_s": 0.2, "gain": 0.04}),
+        json!({"kind": "unmodeled_resonance", "freq_hz": 600.0, "zeta": 0.1, "gain": 0.03}),
+        json!({"kind": "input_delay", "samples": 3}),
+        json!({"kind": "asymmetric_hysteresis", "centre_v": 4.0, "quadratic": 0.02, "cubic": 0.001}),
+    ];
+    let plain = model(fs, table1(), ming_dynamics(), json!(ext));
+    let mut with_rest = ext.to_vec();
+    with_rest.push(json!({"kind": "initial_hysteresis_state", "rest_v": rest_v}));
+    let rested = model(fs, table1(), ming_dynamics(), json!(with_rest));
+    let mut prefix: Vec<f64> = (0..=1000).map(|k| 10.0 * k as f64 / 1000.0).collect();
+    prefix.extend((0..=1000).map(|k| 10.0 - (10.0 - rest_v) * k as f64 / 1000.0));
+    prefix.extend(std::iter::repeat_n(rest_v, 50_000));
+    let tail: Vec<f64> = (0..5000)
+        .map(|k| rest_v + 3.0 * (2.0 * PI * 3.0 * k as f64 / fs).sin())
+        .collect();
+    let mut long = prefix.clone();
+    long.extend_from_slice(&tail);
+    let y_plain = plain.simulate(&long).unwrap();
+    let y_rest = rested.simulate(&tail).unwrap();
+    for k in 0..tail.len() {
+        let a = y_plain[prefix.len() + k];
+        assert!(
+            (a - y_rest[k]).abs() <= 1e-9,
+            "k = {k}: {a} vs {}",
+            y_rest[k]
+        );
+    }
+    // And the hysteresis alone is the P-I stepped from `state_at_rest`.
+    let h = PrandtlIshlinskii::ming2018_table1();
+    let mut s = h.state_at_rest(rest_v);
+    assert!(s.outputs().iter().all(|&w| w == rest_v));
+    let alone = model(
+        fs,
+        table1(),
+        unit_gain(),
+        json!([{"kind": "initial_hysteresis_state", "rest_v": rest_v}]),
+    );
+    let y = alone.simulate(&tail).unwrap();
+    for (k, &u) in tail.iter().enumerate() {
+        let e = h.step(&mut s, u);
+        assert!((y[k] - e).abs() <= 1e-12, "k = {k}: {} vs {e}", y[k]);
+    }
+}
+
+#[test]
+fn a_rest_state_works_for_the_modified_pi_without_hysteresis_and_at_high_order() {
+    // Modified P-I: w_rest = a1 v³ + a2 v + Σ p_i v.
+    let h = json!({"kind": "modified_prandtl_ishlinskii", "cubic": 0.001, "linear": 0.3,
+                   "thresholds": [0.0, 1.0, 2.0], "weights": [0.5, 0.2, 0.1]});
+    let v: f64 = 4.0;
+    let w_rest = 0.001 * v.powi(3) + 0.3 * v + 0.8 * v;
+    let m = model(
+        1000.0,
+        h,
+        lag(),
+        json!([{"kind": "initial_hysteresis_state", "rest_v": v}]),
+    );
+    for yk in m.simulate(&[v; 300]).unwrap() {
+        assert!((yk - w_rest).abs() <= 1e-13, "{yk} vs {w_rest}");
+    }
+    // Without hysteresis w = v, and a 10-state model (the general, unpadded path)
+    // starts at its steady state too: diagonal A, y = Σ c_i b_i/(1 − a_i) v.
+    let n = 10;
+    let a: Vec<Vec<f64>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| if i == j { 0.5 + 0.04 * i as f64 } else { 0.0 })
+                .collect()
+        })
+        .collect();
+    let b: Vec<f64> = (0..n).map(|i| 0.1 + 0.01 * i as f64).collect();
+    let c = vec![1.0; n];
+    let dc: f64 = (0..n).map(|i| b[i] / (1.0 - a[i][i])).sum();
+    let big = model(
+        1000.0,
+        json!(null),
+        json!({"kind": "discrete_state_space", "a": a, "b": b, "c": c, "d": 0.25}),
+        json!([{"kind": "initial_hysteresis_state", "rest_v": 2.0}]),
+    );
+    let mut stage = SimulatedStage::new(&big);
+    for _ in 0..3 {
+        for yk in run_respond(&mut stage, &[2.0; 200]) {
+            assert!((yk - (dc + 0.25) * 2.0).abs() <= 1e-13, "{yk}");
+        }
+        stage.reset();
+    }
+    // With saturation the rest is at the rail.
+    let railed = model(
+        1000.0,
+        json!(null),
+        unit_gain(),
+        json!([{"kind": "input_saturation", "min": 1.0, "max": 3.0},
+               {"kind": "initial_hysteresis_state", "rest_v": 5.0},
+               {"kind": "slew_rate_limit", "v_per_s": 1000.0}]),
+    );
+    let y = railed.simulate(&[5.0, 5.0, 0.0]).unwrap();
+    assert_eq!(y, vec![3.0, 3.0, 2.0]);
+}
+
+#[test]
+fn a_rest_state_is_refused_outside_the_input_range_twice_or_with_an_integrator() {
+    let base = model(1000.0, table1(), lag(), json!([]));
+    assert!(
+        extra_error(&base, "initial_hysteresis_state:rest_v=11").contains(
+            "field `extra[0].rest_v`: 11 is not allowed (allowed: input.min <= rest_v <= input.max)"
+        )
+    );
+    assert!(
+        extra_error(
+            &base,
+            "initial_hysteresis_state:rest_v=1;initial_hysteresis_state:rest_v=2"
+        )
+        .contains("field `extra[1]`: a second `initial_hysteresis_state`")
+    );
+    let integrator = model(
+        1000.0,
+        json!(null),
+        json!({"kind": "discrete_state_space", "a": [[1.0]], "b": [0.001], "c": [1.0], "d": 0.0}),
+        json!([]),
+    );
+    let e = extra_error(&integrator, "initial_hysteresis_state:rest_v=1");
+    assert!(
+        e.contains("field `extra[0].rest_v`") && e.contains("steady state"),
+        "{e}"
+    );
+    // Absent, or at 0: the zero state of today.
+    let zero = base
+        .with_extra(&parse_extra_physics("initial_hysteresis_state:rest_v=0").unwrap())
+        .unwrap();
+    let u: Vec<f64> = (0..500)
+        .map(|k| 5.0 + 4.0 * (k as f64 * 0.02).sin())
+        .collect();
+    assert_eq!(zero.simulate(&u).unwrap(), base.simulate(&u).unwrap());
+}
