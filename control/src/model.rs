@@ -150,7 +150,7 @@ pub enum ExtensionSpec {
     /// One first-order creep term in parallel with the dynamics: `gain/(tau_s·s + 1)`
     /// from the delayed hysteresis output to the output, ZOH-discretised.
     Creep {
-        /// Time constant `τ`, s, `0.1..=100`.
+        /// Time constant `τ`, s, `0.005..=1000`.
         tau_s: f64,
         /// Gain `g`, output unit per unit of `w` (finite, either sign).
         gain: f64,
@@ -473,8 +473,8 @@ impl Extensions {
                     x.output_offset += value;
                 }
                 ExtensionSpec::Creep { tau_s, gain } => {
-                    if !(0.1..=100.0).contains(tau_s) {
-                        return Err(value_error(format!("{at}.tau_s"), *tau_s, "0.1..=100"));
+                    if !(0.005..=1000.0).contains(tau_s) {
+                        return Err(value_error(format!("{at}.tau_s"), *tau_s, "0.005..=1000"));
                     }
                     finite(&at, "gain", *gain)?;
                     if x.creep.len() == MAX_CREEP_TERMS {

@@ -362,8 +362,8 @@ fn bad_options_are_refused_with_the_option_named() {
             "key `gain` is missing",
         ),
         (
-            &["--extra-physics", "creep:tau_s=1000,gain=1"][..],
-            "field `extra[0].tau_s`: 1000 is not allowed (allowed: 0.1..=100)",
+            &["--extra-physics", "creep:tau_s=1001,gain=1"][..],
+            "field `extra[0].tau_s`: 1001 is not allowed (allowed: 0.005..=1000)",
         ),
         (
             &["--extra-physics", "missing.json"][..],

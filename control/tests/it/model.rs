@@ -368,8 +368,8 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
     assert_eq!(back.simulate(&u).unwrap(), m.simulate(&u).unwrap());
     // Out of the ranges the schema can state: both refuse.
     let bad = [
-        serde_json::json!({"kind": "creep", "tau_s": 0.05, "gain": 0.1}),
-        serde_json::json!({"kind": "creep", "tau_s": 150.0, "gain": 0.1}),
+        serde_json::json!({"kind": "creep", "tau_s": 0.004, "gain": 0.1}),
+        serde_json::json!({"kind": "creep", "tau_s": 1001.0, "gain": 0.1}),
         serde_json::json!({"kind": "creep", "tau_s": 1.0}),
         serde_json::json!({"kind": "unmodeled_resonance", "freq_hz": 0.0, "zeta": 0.1, "gain": 1.0}),
         serde_json::json!({"kind": "unmodeled_resonance", "freq_hz": 100.0, "zeta": 1.0, "gain": 1.0}),

@@ -469,12 +469,12 @@ fn out_of_range_extra_physics_names_the_field_and_the_range() {
     );
     let cases = [
         (
-            "creep:tau_s=0.01,gain=1",
-            "field `extra[0].tau_s`: 0.01 is not allowed (allowed: 0.1..=100)",
+            "creep:tau_s=0.004,gain=1",
+            "field `extra[0].tau_s`: 0.004 is not allowed (allowed: 0.005..=1000)",
         ),
         (
-            "creep:tau_s=1,gain=1;creep:tau_s=101,gain=1",
-            "field `extra[1].tau_s`: 101",
+            "creep:tau_s=1,gain=1;creep:tau_s=1001,gain=1",
+            "field `extra[1].tau_s`: 1001",
         ),
         (
             "unmodeled_resonance:freq_hz=2500,zeta=0.1,gain=1",
