@@ -131,7 +131,7 @@ pub enum DynamicsSpec {
 /// Each acts at a fixed place in the signal chain, whatever the order of the entries
 /// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis
 /// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → input_delay →
-/// dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset, sensor_drift,
+/// structural_mode (in series) → dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset, sensor_drift,
 /// sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -223,6 +223,21 @@ pub enum ExtensionSpec {
     InitialHysteresisState {
         /// The rest input, input unit, `input.min <= rest_v <= input.max`.
         rest_v: f64,
+    },
+    /// A structural mode with its own zero pair, in series ahead of the linear part
+    /// (acting on `w_d`, so on the dynamics and every parallel branch), unit DC gain:
+    /// `M(s) = (ωp²/ωz²)(s² + 2ζz ωz s + ωz²)/(s² + 2ζp ωp s + ωp²)`,
+    /// `ωp = 2π·freq_hz`, `ωz = 2π·zero_freq_hz`, ZOH-discretised. Several cascade.
+    StructuralMode {
+        /// Pole frequency, Hz, `0 < freq_hz < sample_rate_hz/2`.
+        freq_hz: f64,
+        /// Pole damping `ζp`, `0 < zeta < 1`.
+        zeta: f64,
+        /// Zero frequency, Hz, `0 < zero_freq_hz < sample_rate_hz/2`.
+        zero_freq_hz: f64,
+        /// Zero damping `ζz`, `−1 < zero_zeta < 1` (negative: a non-minimum-phase
+        /// zero pair, as a non-collocated sensor gives).
+        zero_zeta: f64,
     },
 }
 
@@ -345,6 +360,72 @@ pub struct Resonance {
     pub gain: f64,
 }
 
+/// Largest number of `structural_mode` entries a model may carry in all.
+pub const MAX_STRUCTURAL_MODES: usize = 4;
+
+/// One validated structural mode: `M(s) = (ωp²/ωz²)(s² + 2ζz ωz s + ωz²)/(s² + 2ζp ωp s
+/// + ωp²)` in series ahead of the linear part.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StructuralMode {
+    /// Pole frequency `ωp/2π`, Hz.
+    pub freq_hz: f64,
+    /// Pole damping `ζp`.
+    pub zeta: f64,
+    /// Zero frequency `ωz/2π`, Hz.
+    pub zero_freq_hz: f64,
+    /// Zero damping `ζz`.
+    pub zero_zeta: f64,
+}
+
+impl StructuralMode {
+    /// `(c1, c2)` of `M(s) = 1 + (c2 s² + c1 s)/(s² + 2ζp ωp s + ωp²)`
+    /// (see [`structural_mode_coefficients`]).
+    pub fn coefficients(&self) -> (f64, f64) {
+        structural_mode_coefficients(self.freq_hz, self.zeta, self.zero_freq_hz, self.zero_zeta)
+    }
+}
+
+/// The coefficients `(c1, c2)` of a structural mode written as
+/// `M(s) = 1 + c2·s²/D(s) + c1·s/D(s)`, `D(s) = s² + 2ζp ωp s + ωp²`:
+/// `c2 = ωp²/ωz² − 1` (dimensionless) and `c1 = 2ζz ωp²/ωz − 2ζp ωp` (rad/s), with
+/// `ωp = 2π·freq_hz`, `ωz = 2π·zero_freq_hz`. Linear in `(c1, c2)`, so a fit of a
+/// residual to the regressors `s²/D·w` and `s/D·w` is linear least squares; the
+/// inverse is [`structural_mode_zero`].
+pub fn structural_mode_coefficients(
+    freq_hz: f64,
+    zeta: f64,
+    zero_freq_hz: f64,
+    zero_zeta: f64,
+) -> (f64, f64) {
+    let wp = 2.0 * std::f64::consts::PI * freq_hz;
+    let wz = 2.0 * std::f64::consts::PI * zero_freq_hz;
+    let c2 = (wp / wz) * (wp / wz) - 1.0;
+    let c1 = 2.0 * zero_zeta * wp * (wp / wz) - 2.0 * zeta * wp;
+    (c1, c2)
+}
+
+/// The zero pair `(zero_freq_hz, zero_zeta)` of the structural mode of pole
+/// `freq_hz`, `zeta` whose coefficients are `(c1, c2)` ([`structural_mode_coefficients`]):
+/// `ωz = ωp/√(1 + c2)`, `ζz = (c1 + 2ζp ωp) ωz/(2ωp²)`.
+///
+/// `None` if an argument is not finite, `freq_hz <= 0`, `1 + c2 <= 0` (no zero pair
+/// at a real frequency: `c2 s²` cancels the whole `s²` of the numerator or more) or
+/// `|ζz| >= 1` (real zeros, which the extension does not describe). The bound
+/// `zero_freq_hz < sample_rate_hz/2` is the model's to check.
+pub fn structural_mode_zero(freq_hz: f64, zeta: f64, c1: f64, c2: f64) -> Option<(f64, f64)> {
+    if !(freq_hz.is_finite() && freq_hz > 0.0 && zeta.is_finite() && c1.is_finite()) {
+        return None;
+    }
+    if !(c2.is_finite() && 1.0 + c2 > 0.0) {
+        return None;
+    }
+    let wp = 2.0 * std::f64::consts::PI * freq_hz;
+    let wz = wp / (1.0 + c2).sqrt();
+    let zz = (c1 + 2.0 * zeta * wp) * wz / (2.0 * wp * wp);
+    (wz.is_finite() && zz.is_finite() && zz.abs() < 1.0)
+        .then_some((wz / (2.0 * std::f64::consts::PI), zz))
+}
+
 /// A validated linear sensor drift: `initial_um + um_per_s · t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Drift {
@@ -387,6 +468,8 @@ pub struct Extensions {
     pub asymmetry: Option<Asymmetry>,
     /// Delay between hysteresis and dynamics, samples (the sum of the entries).
     pub input_delay: usize,
+    /// Structural modes in series ahead of the linear part, in the order of the entries.
+    pub structural_modes: Vec<StructuralMode>,
     /// Extra modes in parallel with the dynamics.
     pub resonances: Vec<Resonance>,
     /// Creep terms in parallel with the dynamics.
@@ -411,6 +494,7 @@ impl Extensions {
             && self.rate_s.is_none()
             && self.asymmetry.is_none()
             && self.input_delay == 0
+            && self.structural_modes.is_empty()
             && self.resonances.is_empty()
             && self.creep.is_empty()
             && self.gain == 1.0
@@ -436,6 +520,7 @@ impl Extensions {
             rate_s: None,
             asymmetry: None,
             input_delay: 0,
+            structural_modes: Vec::new(),
             resonances: Vec::new(),
             creep: Vec::new(),
             gain: 1.0,
@@ -646,6 +731,60 @@ impl Extensions {
                         return Err(once(&at, "initial_hysteresis_state"));
                     }
                     x.rest_v = Some(*rest_v);
+                }
+                ExtensionSpec::StructuralMode {
+                    freq_hz,
+                    zeta,
+                    zero_freq_hz,
+                    zero_zeta,
+                } => {
+                    let nyquist = sample_rate_hz / 2.0;
+                    if !(freq_hz.is_finite() && *freq_hz > 0.0 && *freq_hz < nyquist) {
+                        return Err(value_error(
+                            format!("{at}.freq_hz"),
+                            *freq_hz,
+                            "0 < freq_hz < sample_rate_hz / 2",
+                        ));
+                    }
+                    if !(*zeta > 0.0 && *zeta < 1.0) {
+                        return Err(value_error(format!("{at}.zeta"), *zeta, "0 < zeta < 1"));
+                    }
+                    if !(zero_freq_hz.is_finite() && *zero_freq_hz > 0.0 && *zero_freq_hz < nyquist)
+                    {
+                        return Err(value_error(
+                            format!("{at}.zero_freq_hz"),
+                            *zero_freq_hz,
+                            "0 < zero_freq_hz < sample_rate_hz / 2",
+                        ));
+                    }
+                    if !(*zero_zeta > -1.0 && *zero_zeta < 1.0) {
+                        return Err(value_error(
+                            format!("{at}.zero_zeta"),
+                            *zero_zeta,
+                            "-1 < zero_zeta < 1",
+                        ));
+                    }
+                    let m = StructuralMode {
+                        freq_hz: *freq_hz,
+                        zeta: *zeta,
+                        zero_freq_hz: *zero_freq_hz,
+                        zero_zeta: *zero_zeta,
+                    };
+                    if crate::stage::structural_zoh(&m, 1.0 / sample_rate_hz).is_none() {
+                        return Err(value_error(
+                            format!("{at}.zero_freq_hz"),
+                            *zero_freq_hz,
+                            "a mode with a finite ZOH discretisation (freq_hz / zero_freq_hz not so large that it overflows)",
+                        ));
+                    }
+                    if x.structural_modes.len() == MAX_STRUCTURAL_MODES {
+                        return Err(ModelError::Value {
+                            field: at,
+                            value: "a 5th structural mode".into(),
+                            allowed: "at most 4 structural_mode entries in all",
+                        });
+                    }
+                    x.structural_modes.push(m);
                 }
             }
         }

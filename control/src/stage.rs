@@ -45,7 +45,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::hysteresis::PlayBank;
 use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
-use crate::model::{Asymmetry, HysteresisModel, Model, Resonance};
+use crate::model::{Asymmetry, HysteresisModel, Model, Resonance, StructuralMode};
 use crate::scenario::Plant;
 
 /// The linear part's state: fixed-size and unrolled up to order 8, general above.
@@ -89,6 +89,56 @@ pub(crate) fn mode_zoh(r: &Resonance, ts_s: f64) -> Option<Mode> {
         x: [0.0; 2],
         x0: [0.0; 2],
     })
+}
+
+/// One structural mode in series, ZOH-discretised: `x(k+1) = A x(k) + B m(k)`, output
+/// `C x(k) + D m(k)`.
+#[derive(Debug, Clone)]
+pub(crate) struct Series {
+    a: [[f64; 2]; 2],
+    b: [f64; 2],
+    c: [f64; 2],
+    d: f64,
+    x: [f64; 2],
+    /// `x` at sample 0.
+    x0: [f64; 2],
+}
+
+/// The ZOH discretisation of a structural mode at `ts_s`, or `None` if it is not finite.
+///
+/// `M(s) = 1 + (c2 s² + c1 s)/D(s) = (1 + c2) + ((c1 − 2ζω c2) s − c2 ω²)/D(s)`, realised
+/// on the states of [`mode_zoh`] (`x1' = ω x2`, `x2' = −ω x1 − 2ζω x2 + ω m`, so
+/// `X1 = ω²/D·M`, `X2 = ω s/D·M`): `y = −c2 x1 + (c1/ω − 2ζ c2) x2 + (1 + c2) m`.
+pub(crate) fn structural_zoh(m: &StructuralMode, ts_s: f64) -> Option<Series> {
+    let w = 2.0 * std::f64::consts::PI * m.freq_hz;
+    let (c1, c2) = m.coefficients();
+    let a = nalgebra::DMatrix::from_row_slice(2, 2, &[0.0, w, -w, -2.0 * m.zeta * w]);
+    let b = nalgebra::DVector::from_column_slice(&[0.0, w]);
+    let c = nalgebra::DVector::from_column_slice(&[-c2, c1 / w - 2.0 * m.zeta * c2]);
+    let cont = ContinuousSs::new(a, b, c, 1.0 + c2).ok()?;
+    let d = c2d_zoh(&cont, ts_s).ok()?;
+    let (ad, bd, cd) = (d.a_flat(), d.b_flat(), d.c_flat());
+    Some(Series {
+        a: [[ad[0], ad[1]], [ad[2], ad[3]]],
+        b: [bd[0], bd[1]],
+        c: [cd[0], cd[1]],
+        d: d.d(),
+        x: [0.0; 2],
+        x0: [0.0; 2],
+    })
+}
+
+impl Series {
+    /// `y(k) = C x(k) + D m(k)`, and the state to `x(k+1)`.
+    #[inline]
+    fn step(&mut self, m: f64) -> f64 {
+        let x = self.x;
+        self.x = [
+            self.a[0][0] * x[0] + self.a[0][1] * x[1] + self.b[0] * m,
+            self.a[1][0] * x[0] + self.a[1][1] * x[1] + self.b[1] * m,
+        ];
+        self.c[0] * x[0] + self.c[1] * x[1] + self.d * m
+    }
 }
 
 /// The steady state `x = (I − A)⁻¹ B u` of a 2-state recursion, or `None` if `I − A`
@@ -144,6 +194,8 @@ struct Start {
     ops: Option<f64>,
     /// The hysteresis output at rest, shapes included: every entry of the delay line.
     w: f64,
+    /// The linear part's input at rest (`w` through the structural modes).
+    w_lin: f64,
     /// The dynamics' state `x(0)`.
     x: Vec<f64>,
     /// `C x(0) + D w`: the loop's reading of the dynamics at sample 0.
@@ -233,6 +285,8 @@ pub struct SimulatedStage {
     /// The last `d` hysteresis outputs, oldest at `pos`.
     ring: Vec<f64>,
     pos: usize,
+    /// Structural modes in series between the delay line and the linear part.
+    series: Vec<Series>,
     dynamics: DiscreteSs,
     linear: Linear,
     d: f64,
@@ -295,6 +349,12 @@ impl SimulatedStage {
             asymmetry: x.asymmetry,
             ring: vec![0.0; x.input_delay],
             pos: 0,
+            // Model::new checked that every structural mode discretises.
+            series: x
+                .structural_modes
+                .iter()
+                .filter_map(|m| structural_zoh(m, ts_s))
+                .collect(),
             d: dynamics.d(),
             dynamics,
             linear,
@@ -316,6 +376,7 @@ impl SimulatedStage {
                 v: 0.0,
                 ops: None,
                 w: 0.0,
+                w_lin: 0.0,
                 x: vec![0.0; order],
                 y_dyn: 0.0,
             },
@@ -340,7 +401,14 @@ impl SimulatedStage {
             }
             None => v,
         };
-        let w = self.shape(v, w);
+        let w_hyst = self.shape(v, w);
+        // Each structural mode at its steady state passes its rest input on (unit DC
+        // gain, to rounding: the next one gets what this one actually gives).
+        let mut w = w_hyst;
+        for s in &mut self.series {
+            s.x0 = steady_state_2(&s.a, &s.b, w).unwrap_or([0.0; 2]);
+            w = s.c[0] * s.x0[0] + s.c[1] * s.x0[1] + s.d * w;
+        }
         // Model::new checked that I − A is invertible; a zero state is the fallback.
         let x = steady_state(&self.dynamics, w).unwrap_or_else(|| vec![0.0; self.dynamics.order()]);
         let y_dyn = self
@@ -357,7 +425,8 @@ impl SimulatedStage {
         self.start = Start {
             v,
             ops: Some(v),
-            w,
+            w: w_hyst,
+            w_lin: w,
             x,
             y_dyn,
         };
@@ -375,6 +444,9 @@ impl SimulatedStage {
         }
         self.ring.fill(st.w);
         self.pos = 0;
+        for s in &mut self.series {
+            s.x = s.x0;
+        }
         match &mut self.linear {
             Linear::Padded(p) => p.set_state(&st.x),
             Linear::General(x) => x.x.copy_from_slice(&st.x),
@@ -383,9 +455,9 @@ impl SimulatedStage {
             m.x = m.x0;
         }
         for c in &mut self.creep {
-            c.s = st.w;
+            c.s = st.w_lin;
         }
-        self.w_last = st.w;
+        self.w_last = st.w_lin;
         self.y_dyn = st.y_dyn;
         self.k = 0;
     }
@@ -417,7 +489,8 @@ impl SimulatedStage {
         y
     }
 
-    /// Amplifier, hysteresis and input delay: `u(k) → w_d(k)`.
+    /// Amplifier, hysteresis, input delay and structural modes: `u(k) → w_m(k)`, the
+    /// linear part's input (`w_d(k)` without structural modes).
     #[inline]
     fn front(&mut self, u: f64) -> f64 {
         let mut v = if u.is_finite() { u } else { self.v_last };
@@ -441,7 +514,7 @@ impl SimulatedStage {
             (None, _) => v,
         };
         let w = self.shape(v, w);
-        if self.ring.is_empty() {
+        let mut w_d = if self.ring.is_empty() {
             w
         } else {
             let out = std::mem::replace(&mut self.ring[self.pos], w);
@@ -450,7 +523,11 @@ impl SimulatedStage {
                 self.pos = 0;
             }
             out
+        };
+        for s in &mut self.series {
+            w_d = s.step(w_d);
         }
+        w_d
     }
 
     /// The static shapes on the hysteresis output `w` for the amplifier output `v`:

@@ -26,7 +26,7 @@ use super::{ExtensionSpec, ModelError};
 /// Every kind of the inline form, as listed in errors.
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
      slew_rate_limit, sensor_drift, sensor_noise, gain_error, rate_dependent_hysteresis, \
-     asymmetric_hysteresis, initial_hysteresis_state";
+     asymmetric_hysteresis, initial_hysteresis_state, structural_mode";
 
 /// Why the inline form of extra physics was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -135,7 +135,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 12] = [
+const ALL: [Kind; 13] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -192,6 +192,17 @@ const ALL: [Kind; 12] = [
         &[("rest_v", true)],
         "rest_v",
         "rest_v",
+    ),
+    kind(
+        "structural_mode",
+        &[
+            ("freq_hz", true),
+            ("zeta", true),
+            ("zero_freq_hz", true),
+            ("zero_zeta", true),
+        ],
+        "freq_hz, zeta, zero_freq_hz, zero_zeta",
+        "freq_hz, zeta, zero_freq_hz, zero_zeta",
     ),
 ];
 
@@ -338,6 +349,12 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
         "initial_hysteresis_state" => ExtensionSpec::InitialHysteresisState {
             rest_v: f.num("rest_v")?,
         },
+        "structural_mode" => ExtensionSpec::StructuralMode {
+            freq_hz: f.num("freq_hz")?,
+            zeta: f.num("zeta")?,
+            zero_freq_hz: f.num("zero_freq_hz")?,
+            zero_zeta: f.num("zero_zeta")?,
+        },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
             factor: f.num("factor")?,
@@ -425,6 +442,15 @@ impl fmt::Display for ExtensionSpec {
             Self::InitialHysteresisState { rest_v } => {
                 write!(f, "initial_hysteresis_state:rest_v={rest_v}")
             }
+            Self::StructuralMode {
+                freq_hz,
+                zeta,
+                zero_freq_hz,
+                zero_zeta,
+            } => write!(
+                f,
+                "structural_mode:freq_hz={freq_hz},zeta={zeta},zero_freq_hz={zero_freq_hz},zero_zeta={zero_zeta}"
+            ),
         }
     }
 }

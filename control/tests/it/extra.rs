@@ -80,6 +80,12 @@ fn every_kind_prints_and_parses_back() {
             cubic: -2e-3,
         },
         ExtensionSpec::InitialHysteresisState { rest_v: 2.5 },
+        ExtensionSpec::StructuralMode {
+            freq_hz: 900.0,
+            zeta: 0.05,
+            zero_freq_hz: 700.0,
+            zero_zeta: -0.125,
+        },
     ];
     let text = format_extra_physics(&all);
     assert_eq!(parse_extra_physics(&text).unwrap(), all);
@@ -209,7 +215,16 @@ fn any_extension() -> impl Strategy<Value = ExtensionSpec> {
                 cubic,
             }
         }),
-        num.prop_map(|rest_v| ExtensionSpec::InitialHysteresisState { rest_v }),
+        num.clone()
+            .prop_map(|rest_v| ExtensionSpec::InitialHysteresisState { rest_v }),
+        (num.clone(), num.clone(), num.clone(), num.clone()).prop_map(
+            |(freq_hz, zeta, zero_freq_hz, zero_zeta)| ExtensionSpec::StructuralMode {
+                freq_hz,
+                zeta,
+                zero_freq_hz,
+                zero_zeta,
+            }
+        ),
     ]
 }
 

@@ -5,6 +5,7 @@ mod controllers;
 mod diagnose;
 mod dynamics;
 mod examples;
+mod extensions;
 mod extra;
 mod hysteresis;
 mod identify;

@@ -341,7 +341,8 @@ fn every_kind() -> serde_json::Value {
         {"kind": "sensor_drift", "um_per_s": -0.002},
         {"kind": "sensor_noise", "rms": 0.01, "seed": 18446744073709551615u64},
         {"kind": "gain_error", "factor": 1.02},
-        {"kind": "initial_hysteresis_state", "rest_v": 2.5}
+        {"kind": "initial_hysteresis_state", "rest_v": 2.5},
+        {"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0, "zero_zeta": -0.1}
     ])
 }
 
@@ -359,6 +360,7 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
     assert_eq!(x.resonances.len(), 1);
     assert_eq!(x.noise.unwrap().seed, u64::MAX);
     assert_eq!(x.rest_v, Some(2.5));
+    assert_eq!(x.structural_modes.len(), 1);
     let d = x.drift.unwrap();
     assert_eq!((d.um_per_s, d.initial_um), (0.01 - 0.002, 0.2));
     // Written and read back: the same file, and the same simulation to the bit.
@@ -384,6 +386,10 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         serde_json::json!({"kind": "gain_error", "factor": 1.0, "offset": 1.0}),
         serde_json::json!({"kind": "initial_hysteresis_state"}),
         serde_json::json!({"kind": "initial_hysteresis_state", "rest_v": "5"}),
+        serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0, "zero_zeta": -1.0}),
+        serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 1.0, "zero_freq_hz": 700.0, "zero_zeta": 0.1}),
+        serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 0.0, "zero_zeta": 0.1}),
+        serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0}),
     ];
     for e in bad {
         let text = with(&["extensions"], serde_json::json!([e]));
@@ -410,6 +416,10 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         (
             serde_json::json!({"kind": "initial_hysteresis_state", "rest_v": -0.5}),
             "extensions[0].rest_v",
+        ),
+        (
+            serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 2600.0, "zero_zeta": 0.1}),
+            "extensions[0].zero_freq_hz",
         ),
     ] {
         let text = with(&["extensions"], serde_json::json!([e]));

@@ -632,8 +632,8 @@ fn ming_dynamics() -> serde_json::Value {
 #[test]
 fn a_rest_at_rest_v_gives_a_constant_output_from_sample_0() {
     // Table 1's P-I with the asymmetry, 000's dynamics, a mode, two creep terms, an
-    // input delay, a slew limit and the rate term: at rest every part of the output is
-    // its DC gain times the hysteresis output at rest,
+    // input delay, a slew limit, the rate term and a structural mode (DC gain 1): at
+    // rest every part of the output is its DC gain times the hysteresis output at rest,
     // w_rest = Σ q_i·rest_v + quadratic·(rest_v − c)² + cubic·(rest_v − c)³.
     let rest_v = 6.5;
     let ext = json!([
@@ -646,6 +646,7 @@ fn a_rest_at_rest_v_gives_a_constant_output_from_sample_0() {
         {"kind": "rate_dependent_hysteresis", "rate_s": 0.001},
         {"kind": "gain_error", "factor": 1.03},
         {"kind": "output_offset", "value": 0.2},
+        {"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.04, "zero_freq_hz": 700.0, "zero_zeta": -0.02},
         {"kind": "initial_hysteresis_state", "rest_v": rest_v}
     ]);
     let m = model(5000.0, table1(), ming_dynamics(), ext);

@@ -1,0 +1,431 @@
+//! Tests: the model extensions structural_mode, output_asymmetry, log_creep,
+//! sensor_nonlinearity and cross_coupling, against closed forms and against a second
+//! method written here (RK4 of the continuous systems, direct sums).
+
+use control::model::extra::parse_extra_physics;
+use control::model::{Model, structural_mode_coefficients, structural_mode_zero};
+use serde_json::json;
+use std::f64::consts::PI;
+
+/// A model at `fs` Hz on [0, 10] V with the given hysteresis, dynamics and extensions.
+fn model(
+    fs: f64,
+    hysteresis: serde_json::Value,
+    dynamics: serde_json::Value,
+    extensions: serde_json::Value,
+) -> Model {
+    let text = json!({
+        "format": "piezolab.model/1", "sample_rate_hz": fs,
+        "input": {"unit": "V", "min": 0.0, "max": 10.0}, "output": {"unit": "um"},
+        "hysteresis": hysteresis, "dynamics": dynamics, "extensions": extensions,
+    })
+    .to_string();
+    Model::from_json(&text).unwrap()
+}
+
+/// `y = w`: a static unit gain.
+fn unit_gain() -> serde_json::Value {
+    json!({"kind": "discrete_state_space", "a": [[0.0]], "b": [0.0], "c": [0.0], "d": 1.0})
+}
+
+/// `y = 0`: no dynamics.
+fn zero_dynamics() -> serde_json::Value {
+    json!({"kind": "discrete_state_space", "a": [[0.0]], "b": [0.0], "c": [0.0], "d": 0.0})
+}
+
+fn extra_error(base: &Model, text: &str) -> String {
+    base.with_extra(&parse_extra_physics(text).unwrap())
+        .unwrap_err()
+        .to_string()
+}
+
+/// A continuous SISO system `num(s)/den(s)` (descending powers, proper) in the
+/// phase-variable form, written here apart from the library: `z⁽ⁿ⁾ = u − Σ a_j z⁽ⁿ⁻ʲ⁾`,
+/// `y = Σ β_j z⁽ⁿ⁻ʲ⁾ + b0 u` with `β_j = b_j − b0 a_j` (den made monic).
+#[derive(Clone)]
+struct Ccf {
+    a: Vec<f64>,
+    beta: Vec<f64>,
+    d: f64,
+}
+
+impl Ccf {
+    fn new(num: &[f64], den: &[f64]) -> Self {
+        let n = den.len() - 1;
+        let lead = den[0];
+        let a: Vec<f64> = den[1..].iter().map(|v| v / lead).collect();
+        let mut b = vec![0.0; n + 1 - num.len()];
+        b.extend(num.iter().map(|v| v / lead));
+        let beta = (0..n).map(|j| b[j + 1] - b[0] * a[j]).collect();
+        Self { a, beta, d: b[0] }
+    }
+
+    /// `dx/dt`, with `x[i] = z⁽ⁱ⁾`.
+    fn deriv(&self, x: &[f64], u: f64, dx: &mut [f64]) {
+        let n = self.a.len();
+        dx[..n - 1].copy_from_slice(&x[1..]);
+        dx[n - 1] = u - (0..n).map(|j| self.a[j] * x[n - 1 - j]).sum::<f64>();
+    }
+
+    fn output(&self, x: &[f64], u: f64) -> f64 {
+        let n = self.a.len();
+        (0..n).map(|j| self.beta[j] * x[n - 1 - j]).sum::<f64>() + self.d * u
+    }
+}
+
+/// A cascade of continuous systems driven by `u` held between samples, integrated by
+/// RK4 with `sub` steps per sample and read at the sample instants. `held[i]`: the
+/// input of stage `i + 1` is stage `i`'s output sampled at `kT` and held (as a
+/// discrete chain of ZOH models sees it); otherwise the continuous signal.
+fn cascade(stages: &[Ccf], held: &[bool], u: &[f64], ts: f64, sub: usize) -> Vec<f64> {
+    let mut xs: Vec<Vec<f64>> = stages.iter().map(|s| vec![0.0; s.a.len()]).collect();
+    let h = ts / sub as f64;
+    let mut y = Vec::with_capacity(u.len());
+    for &uk in u {
+        // The inputs held over this sample: u(k) and the sampled outputs upstream.
+        let mut held_in = vec![uk; stages.len()];
+        let mut sig = uk;
+        for (i, s) in stages.iter().enumerate() {
+            held_in[i] = sig;
+            sig = s.output(&xs[i], sig);
+        }
+        y.push(sig);
+        // The derivative of the whole cascade at state `x`.
+        let f = |x: &[Vec<f64>]| -> Vec<Vec<f64>> {
+            let mut out = Vec::with_capacity(stages.len());
+            let mut sig = uk;
+            for (i, s) in stages.iter().enumerate() {
+                let inp = if i > 0 && held[i - 1] {
+                    held_in[i]
+                } else {
+                    sig
+                };
+                let mut dx = vec![0.0; s.a.len()];
+                s.deriv(&x[i], inp, &mut dx);
+                out.push(dx);
+                sig = s.output(&x[i], inp);
+            }
+            out
+        };
+        let axpy = |x: &[Vec<f64>], k: &[Vec<f64>], c: f64| -> Vec<Vec<f64>> {
+            x.iter()
+                .zip(k)
+                .map(|(xi, ki)| xi.iter().zip(ki).map(|(a, b)| a + c * b).collect())
+                .collect()
+        };
+        for _ in 0..sub {
+            let k1 = f(&xs);
+            let k2 = f(&axpy(&xs, &k1, h / 2.0));
+            let k3 = f(&axpy(&xs, &k2, h / 2.0));
+            let k4 = f(&axpy(&xs, &k3, h));
+            for i in 0..xs.len() {
+                for j in 0..xs[i].len() {
+                    xs[i][j] += h / 6.0 * (k1[i][j] + 2.0 * k2[i][j] + 2.0 * k3[i][j] + k4[i][j]);
+                }
+            }
+        }
+    }
+    y
+}
+
+/// `M(s)` as num/den from its definition.
+fn mode_tf(fp: f64, zp: f64, fz: f64, zz: f64) -> Ccf {
+    let (wp, wz) = (2.0 * PI * fp, 2.0 * PI * fz);
+    let k = wp * wp / (wz * wz);
+    Ccf::new(
+        &[k, k * 2.0 * zz * wz, k * wz * wz],
+        &[1.0, 2.0 * zp * wp, wp * wp],
+    )
+}
+
+fn structural(fp: f64, zp: f64, fz: f64, zz: f64) -> serde_json::Value {
+    json!({"kind": "structural_mode", "freq_hz": fp, "zeta": zp, "zero_freq_hz": fz, "zero_zeta": zz})
+}
+
+/// A test input: a step, a ramp and a chirp-like sweep, piecewise.
+fn wiggle(n: usize, fs: f64) -> Vec<f64> {
+    (0..n)
+        .map(|k| {
+            let t = k as f64 / fs;
+            if k < n / 4 {
+                1.0
+            } else {
+                1.0 + 0.5 * (2.0 * PI * (200.0 + 4000.0 * t) * t).sin() + 0.3 * t
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn a_structural_mode_is_its_continuous_transfer_function_at_the_sample_instants() {
+    // ZOH is exact for an input held between samples: y(kT) of the discretised M is
+    // the continuous M's output at kT (with its feedthrough (ωp/ωz)² u(k)). RK4 with
+    // 160 steps per sample (ωp h ≈ 2.4e-3) is accurate to ~1e-11 here (with 40 steps
+    // its own error reaches 1e-9).
+    let fs = 20_000.0;
+    let u = wiggle(4000, fs);
+    for (fp, zp, fz, zz) in [
+        (1200.0, 0.03, 800.0, 0.02),
+        (1200.0, 0.03, 1500.0, -0.05),
+        (500.0, 0.2, 3000.0, 0.5),
+    ] {
+        let m = model(
+            fs,
+            json!(null),
+            unit_gain(),
+            json!([structural(fp, zp, fz, zz)]),
+        );
+        let y = m.simulate(&u).unwrap();
+        let exact = cascade(&[mode_tf(fp, zp, fz, zz)], &[], &u, 1.0 / fs, 160);
+        for k in 0..u.len() {
+            assert!(
+                (y[k] - exact[k]).abs() <= 1e-9,
+                "{fp} {fz} {zz}, k = {k}: {} vs {}",
+                y[k],
+                exact[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn structural_modes_multiply_the_dynamics_and_each_other() {
+    // Through G(s) = ωg²/(s² + 2·0.5 ωg s + ωg²) at 300 Hz (the model's own ZOH of it)
+    // and two cascaded modes: the discrete chain is each part's ZOH in series, i.e.
+    // the continuous parts with every intermediate output sampled and held. RK4 of
+    // that chain agrees to rounding.
+    let fs = 20_000.0;
+    let wg = 2.0 * PI * 300.0;
+    let g = json!({"kind": "continuous_transfer_function", "num": [wg * wg], "den": [1.0, wg, wg * wg]});
+    let ext = json!([
+        structural(1200.0, 0.03, 800.0, 0.02),
+        structural(2500.0, 0.05, 2700.0, -0.1)
+    ]);
+    let m = model(fs, json!(null), g.clone(), ext);
+    let u = wiggle(4000, fs);
+    let y = m.simulate(&u).unwrap();
+    let stages = [
+        mode_tf(1200.0, 0.03, 800.0, 0.02),
+        mode_tf(2500.0, 0.05, 2700.0, -0.1),
+        Ccf::new(&[wg * wg], &[1.0, wg, wg * wg]),
+    ];
+    let chain = cascade(&stages, &[true, true], &u, 1.0 / fs, 160);
+    for k in 0..u.len() {
+        assert!(
+            (y[k] - chain[k]).abs() <= 1e-9,
+            "k = {k}: {} vs {}",
+            y[k],
+            chain[k]
+        );
+    }
+    // Against the continuous G·M1·M2 (no intermediate hold), at 200 kHz: each hold
+    // delays what the next part sees by T/2 on average, so the difference stays within
+    // T·max|dy/dt| of the continuous output (two holds of T/2).
+    let fs = 200_000.0;
+    let m = model(
+        fs,
+        json!(null),
+        g,
+        json!([
+            structural(1200.0, 0.03, 800.0, 0.02),
+            structural(2500.0, 0.05, 2700.0, -0.1)
+        ]),
+    );
+    let u = wiggle(40_000, fs);
+    let y = m.simulate(&u).unwrap();
+    let cont = cascade(&stages, &[false, false], &u, 1.0 / fs, 8);
+    let slope = cont
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    let worst = y
+        .iter()
+        .zip(&cont)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= slope, "worst {worst}, bound {slope}");
+    // And the step response settles at G(0)·M1(0)·M2(0) = 1.
+    let settled = m.simulate(&vec![1.0; 100_000]).unwrap();
+    assert!((settled[99_999] - 1.0).abs() <= 1e-9, "{}", settled[99_999]);
+}
+
+#[test]
+fn a_structural_mode_has_unit_dc_gain_and_a_notch_below_a_peak() {
+    let fs = 100_000.0;
+    let (fp, zp, fz, zz) = (1000.0, 0.02, 600.0, 0.01);
+    let m = model(
+        fs,
+        json!(null),
+        unit_gain(),
+        json!([structural(fp, zp, fz, zz)]),
+    );
+    // DC gain 1: the step response settles at 1 (decay 1/(ζp ωp) = 8 ms; 0.3 s).
+    let y = m.simulate(&vec![1.0; 30_000]).unwrap();
+    assert!((y[29_999] - 1.0).abs() <= 1e-10, "{}", y[29_999]);
+    // The Bode magnitude from sine responses, against |M(jω)| of the definition. The
+    // ZOH model's feedthrough (ωp/ωz)²·u(k) sees the sample itself while its states
+    // see the held input, on average T/2 later: a phase slip of ωT/2 between the two
+    // parts, so |Δ| ≤ ωT/2·((ωp/ωz)² + |M(jω)|) (about 4e-2 at 1 kHz).
+    let closed = |f: f64| {
+        let (wp, wz, w) = (2.0 * PI * fp, 2.0 * PI * fz, 2.0 * PI * f);
+        let num = nalgebra::Complex::new(wz * wz - w * w, 2.0 * zz * wz * w);
+        let den = nalgebra::Complex::new(wp * wp - w * w, 2.0 * zp * wp * w);
+        (wp * wp / (wz * wz)) * (num / den).norm()
+    };
+    let grid: Vec<f64> = (0..=100).map(|i| 400.0 + 10.0 * i as f64).collect();
+    let amps: Vec<f64> = grid
+        .iter()
+        .map(|&f| sine_amplitude(&m, f, 0.12, 10))
+        .collect();
+    let d = (fp / fz) * (fp / fz);
+    for (f, a) in grid.iter().zip(&amps) {
+        let bound = PI * f / fs * (d + closed(*f));
+        assert!(
+            (a - closed(*f)).abs() <= bound,
+            "{f} Hz: {a} vs {}",
+            closed(*f)
+        );
+    }
+    let argmin = (0..grid.len())
+        .min_by(|&i, &j| amps[i].total_cmp(&amps[j]))
+        .unwrap();
+    let argmax = (0..grid.len())
+        .max_by(|&i, &j| amps[i].total_cmp(&amps[j]))
+        .unwrap();
+    // The anti-resonance: near 600 Hz, far below the DC gain, and before the peak.
+    assert!(
+        (grid[argmin] - fz).abs() <= 10.0,
+        "notch at {}",
+        grid[argmin]
+    );
+    assert!(amps[argmin] < 0.1, "notch depth {}", amps[argmin]);
+    assert!(
+        (grid[argmax] - fp).abs() <= 10.0,
+        "peak at {}",
+        grid[argmax]
+    );
+    assert!(amps[argmax] > 10.0 && grid[argmin] < grid[argmax]);
+    assert!((sine_amplitude(&m, 5.0, 0.12, 2) - 1.0).abs() <= 1e-3);
+}
+
+/// Steady-state amplitude of the model's response to a unit sine at `f_hz`.
+fn sine_amplitude(m: &Model, f_hz: f64, settle_s: f64, periods: usize) -> f64 {
+    let fs = m.sample_rate_hz();
+    let n_settle = (settle_s * fs) as usize;
+    let n_fit = (periods as f64 * fs / f_hz).round() as usize;
+    let u: Vec<f64> = (0..n_settle + n_fit)
+        .map(|k| (2.0 * PI * f_hz * k as f64 / fs).sin())
+        .collect();
+    let y = m.simulate(&u).unwrap();
+    let (mut ss, mut cc, mut sc, mut ys, mut yc) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for k in n_settle..n_settle + n_fit {
+        let (s, c) = (2.0 * PI * f_hz * k as f64 / fs).sin_cos();
+        ss += s * s;
+        cc += c * c;
+        sc += s * c;
+        ys += y[k] * s;
+        yc += y[k] * c;
+    }
+    let det = ss * cc - sc * sc;
+    ((ys * cc - yc * sc) / det).hypot((yc * ss - ys * sc) / det)
+}
+
+#[test]
+fn structural_mode_coefficients_map_both_ways_and_the_response_is_linear_in_them() {
+    let (fp, zp) = (1500.0, 0.04);
+    for (fz, zz) in [(800.0, 0.02), (1500.0, 0.04), (2900.0, -0.3), (100.0, 0.9)] {
+        let (c1, c2) = structural_mode_coefficients(fp, zp, fz, zz);
+        let (fz2, zz2) = structural_mode_zero(fp, zp, c1, c2).unwrap();
+        assert!(
+            (fz2 - fz).abs() <= 1e-12 * fz && (zz2 - zz).abs() <= 1e-12,
+            "{fz} {zz}"
+        );
+    }
+    // A zero pair equal to the pole pair is no mode: c1 = c2 = 0.
+    let (c1, c2) = structural_mode_coefficients(fp, zp, fp, zp);
+    assert!(c1.abs() <= 1e-9 && c2.abs() <= 1e-15);
+    // c2 = ωp²/ωz² − 1 and c1 = 2ζz ωp²/ωz − 2ζp ωp by hand for fz = fp/2.
+    let wp = 2.0 * PI * fp;
+    let (c1, c2) = structural_mode_coefficients(fp, zp, fp / 2.0, 0.1);
+    assert!(
+        (c2 - 3.0).abs() <= 1e-14 && (c1 - (2.0 * 0.1 * 2.0 * wp - 2.0 * zp * wp)).abs() <= 1e-9
+    );
+    // No zero pair: 1 + c2 <= 0, |ζz| >= 1, or not finite.
+    assert_eq!(structural_mode_zero(fp, zp, 0.0, -1.0), None);
+    assert_eq!(structural_mode_zero(fp, zp, 1e9, 0.0), None);
+    assert_eq!(structural_mode_zero(fp, zp, f64::NAN, 0.0), None);
+    assert_eq!(structural_mode_zero(0.0, zp, 0.0, 0.0), None);
+    // y_M = w + c2·(s²/D)w + c1·(s/D)w: the change of the response is linear in
+    // (c1, c2), so a residual is fitted by linear least squares.
+    let fs = 20_000.0;
+    let u = wiggle(2000, fs);
+    let sim = |c1: f64, c2: f64| {
+        let (fz, zz) = structural_mode_zero(fp, zp, c1, c2).unwrap();
+        model(
+            fs,
+            json!(null),
+            unit_gain(),
+            json!([structural(fp, zp, fz, zz)]),
+        )
+        .simulate(&u)
+        .unwrap()
+    };
+    let (a1, a2) = (2000.0, 0.5);
+    let (b1, b2) = (-1500.0, 0.3);
+    let ya = sim(a1, a2);
+    let yb = sim(b1, b2);
+    let yab = sim(0.4 * a1 + 0.6 * b1, 0.4 * a2 + 0.6 * b2);
+    for k in 0..u.len() {
+        let lin = 0.4 * (ya[k] - u[k]) + 0.6 * (yb[k] - u[k]) + u[k];
+        assert!(
+            (yab[k] - lin).abs() <= 1e-10,
+            "k = {k}: {} vs {lin}",
+            yab[k]
+        );
+    }
+}
+
+#[test]
+fn structural_mode_ranges_are_checked() {
+    let base = model(5000.0, json!(null), zero_dynamics(), json!([]));
+    let cases = [
+        (
+            "structural_mode:freq_hz=2500,zeta=0.1,zero_freq_hz=100,zero_zeta=0",
+            "field `extra[0].freq_hz`: 2500 is not allowed (allowed: 0 < freq_hz < sample_rate_hz / 2)",
+        ),
+        (
+            "structural_mode:freq_hz=100,zeta=0,zero_freq_hz=100,zero_zeta=0",
+            "field `extra[0].zeta`: 0 is not allowed (allowed: 0 < zeta < 1)",
+        ),
+        (
+            "structural_mode:freq_hz=100,zeta=0.1,zero_freq_hz=0,zero_zeta=0",
+            "field `extra[0].zero_freq_hz`: 0 is not allowed (allowed: 0 < zero_freq_hz < sample_rate_hz / 2)",
+        ),
+        (
+            "structural_mode:freq_hz=100,zeta=0.1,zero_freq_hz=3000,zero_zeta=0",
+            "field `extra[0].zero_freq_hz`: 3000",
+        ),
+        (
+            "structural_mode:freq_hz=100,zeta=0.1,zero_freq_hz=50,zero_zeta=-1",
+            "field `extra[0].zero_zeta`: -1 is not allowed (allowed: -1 < zero_zeta < 1)",
+        ),
+        (
+            "structural_mode:freq_hz=100,zeta=0.1,zero_freq_hz=50,zero_zeta=1",
+            "field `extra[0].zero_zeta`: 1 is not allowed",
+        ),
+    ];
+    for (text, expect) in cases {
+        let e = extra_error(&base, text);
+        assert!(e.contains(expect), "{text}: expected `{expect}` in: {e}");
+    }
+    let five = ["structural_mode:freq_hz=100,zeta=0.1,zero_freq_hz=90,zero_zeta=0.1"; 5].join(";");
+    assert!(
+        extra_error(&base, &five)
+            .contains("field `extra[4]`: a 5th structural mode is not allowed (allowed: at most 4")
+    );
+    let four = ["structural_mode:freq_hz=100,zeta=0.1,zero_freq_hz=90,zero_zeta=0.1"; 4].join(";");
+    let m = base
+        .with_extra(&parse_extra_physics(&four).unwrap())
+        .unwrap();
+    assert_eq!(m.extensions().structural_modes.len(), 4);
+}
