@@ -130,7 +130,8 @@ pub enum DynamicsSpec {
 ///
 /// Each acts at a fixed place in the signal chain, whatever the order of the entries
 /// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis
-/// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → input_delay →
+/// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → output_asymmetry →
+/// input_delay →
 /// structural_mode (in series) → dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset, sensor_drift,
 /// sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -223,6 +224,17 @@ pub enum ExtensionSpec {
     InitialHysteresisState {
         /// The rest input, input unit, `input.min <= rest_v <= input.max`.
         rest_v: f64,
+    },
+    /// A shape on the hysteresis output (the envelope of a generalized P-I):
+    /// `w' = w + quadratic·(w − centre)² + cubic·(w − centre)³`, after
+    /// `asymmetric_hysteresis` and before `input_delay`. Only with a hysteresis.
+    OutputAsymmetry {
+        /// Centre of the polynomial, `w` unit (finite).
+        centre: f64,
+        /// Quadratic coefficient, per `w` unit (finite).
+        quadratic: f64,
+        /// Cubic coefficient, per `w` unit² (finite).
+        cubic: f64,
     },
     /// A structural mode with its own zero pair, in series ahead of the linear part
     /// (acting on `w_d`, so on the dynamics and every parallel branch), unit DC gain:
@@ -455,6 +467,27 @@ pub struct Asymmetry {
     pub cubic: f64,
 }
 
+/// A validated static polynomial `x + quadratic·(x − centre)² + cubic·(x − centre)³`
+/// (`output_asymmetry` on `w`, `sensor_nonlinearity` on the sensor's reading).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shape {
+    /// Centre, in the unit of `x`.
+    pub centre: f64,
+    /// Quadratic coefficient, per unit of `x`.
+    pub quadratic: f64,
+    /// Cubic coefficient, per unit of `x` squared.
+    pub cubic: f64,
+}
+
+impl Shape {
+    /// `x + quadratic·(x − centre)² + cubic·(x − centre)³`.
+    #[inline]
+    pub fn apply(&self, x: f64) -> f64 {
+        let d = x - self.centre;
+        x + d * d * (self.quadratic + self.cubic * d)
+    }
+}
+
 /// A model's extensions, validated and grouped by where they act (in signal order).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Extensions {
@@ -466,6 +499,8 @@ pub struct Extensions {
     pub rate_s: Option<f64>,
     /// Polynomial added to the hysteresis output.
     pub asymmetry: Option<Asymmetry>,
+    /// Shape of the hysteresis output (`output_asymmetry`), after `asymmetry`.
+    pub output_asymmetry: Option<Shape>,
     /// Delay between hysteresis and dynamics, samples (the sum of the entries).
     pub input_delay: usize,
     /// Structural modes in series ahead of the linear part, in the order of the entries.
@@ -493,6 +528,7 @@ impl Extensions {
             && self.slew_v_per_s.is_none()
             && self.rate_s.is_none()
             && self.asymmetry.is_none()
+            && self.output_asymmetry.is_none()
             && self.input_delay == 0
             && self.structural_modes.is_empty()
             && self.resonances.is_empty()
@@ -519,6 +555,7 @@ impl Extensions {
             slew_v_per_s: None,
             rate_s: None,
             asymmetry: None,
+            output_asymmetry: None,
             input_delay: 0,
             structural_modes: Vec::new(),
             resonances: Vec::new(),
@@ -532,7 +569,7 @@ impl Extensions {
         let once = |at: &str, kind: &'static str| ModelError::Value {
             field: at.to_string(),
             value: format!("a second `{kind}`"),
-            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state",
+            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state, output_asymmetry",
         };
         for (at, e) in specs {
             match e {
@@ -731,6 +768,30 @@ impl Extensions {
                         return Err(once(&at, "initial_hysteresis_state"));
                     }
                     x.rest_v = Some(*rest_v);
+                }
+                ExtensionSpec::OutputAsymmetry {
+                    centre,
+                    quadratic,
+                    cubic,
+                } => {
+                    finite(&at, "centre", *centre)?;
+                    finite(&at, "quadratic", *quadratic)?;
+                    finite(&at, "cubic", *cubic)?;
+                    if !has_hysteresis {
+                        return Err(ModelError::Value {
+                            field: at,
+                            value: "output_asymmetry without a hysteresis model".into(),
+                            allowed: "only in a model whose `hysteresis` is not null",
+                        });
+                    }
+                    if x.output_asymmetry.is_some() {
+                        return Err(once(&at, "output_asymmetry"));
+                    }
+                    x.output_asymmetry = Some(Shape {
+                        centre: *centre,
+                        quadratic: *quadratic,
+                        cubic: *cubic,
+                    });
                 }
                 ExtensionSpec::StructuralMode {
                     freq_hz,

@@ -45,7 +45,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::hysteresis::PlayBank;
 use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
-use crate::model::{Asymmetry, HysteresisModel, Model, Resonance, StructuralMode};
+use crate::model::{Asymmetry, HysteresisModel, Model, Resonance, Shape, StructuralMode};
 use crate::scenario::Plant;
 
 /// The linear part's state: fixed-size and unrolled up to order 8, general above.
@@ -282,6 +282,7 @@ pub struct SimulatedStage {
     /// Threshold widening per unit of `|v(k) − v(k−1)|`: `rate_s / T_s`.
     widen_per_step: Option<f64>,
     asymmetry: Option<Asymmetry>,
+    output_asymmetry: Option<Shape>,
     /// The last `d` hysteresis outputs, oldest at `pos`.
     ring: Vec<f64>,
     pos: usize,
@@ -347,6 +348,7 @@ impl SimulatedStage {
             hysteresis,
             widen_per_step: x.rate_s.map(|r| r / ts_s),
             asymmetry: x.asymmetry,
+            output_asymmetry: x.output_asymmetry,
             ring: vec![0.0; x.input_delay],
             pos: 0,
             // Model::new checked that every structural mode discretises.
@@ -531,12 +533,15 @@ impl SimulatedStage {
     }
 
     /// The static shapes on the hysteresis output `w` for the amplifier output `v`:
-    /// the asymmetry polynomial in `v`.
+    /// the asymmetry polynomial in `v`, then the output asymmetry of `w`.
     #[inline]
     fn shape(&self, v: f64, mut w: f64) -> f64 {
         if let Some(a) = &self.asymmetry {
             let x = v - a.centre_v;
             w += x * x * (a.quadratic + a.cubic * x);
+        }
+        if let Some(s) = &self.output_asymmetry {
+            w = s.apply(w);
         }
         w
     }

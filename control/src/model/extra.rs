@@ -26,7 +26,7 @@ use super::{ExtensionSpec, ModelError};
 /// Every kind of the inline form, as listed in errors.
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
      slew_rate_limit, sensor_drift, sensor_noise, gain_error, rate_dependent_hysteresis, \
-     asymmetric_hysteresis, initial_hysteresis_state, structural_mode";
+     asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry";
 
 /// Why the inline form of extra physics was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -135,7 +135,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 13] = [
+const ALL: [Kind; 14] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -203,6 +203,12 @@ const ALL: [Kind; 13] = [
         ],
         "freq_hz, zeta, zero_freq_hz, zero_zeta",
         "freq_hz, zeta, zero_freq_hz, zero_zeta",
+    ),
+    kind(
+        "output_asymmetry",
+        &[("centre", true), ("quadratic", true), ("cubic", true)],
+        "centre, quadratic, cubic",
+        "centre, quadratic, cubic",
     ),
 ];
 
@@ -355,6 +361,11 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
             zero_freq_hz: f.num("zero_freq_hz")?,
             zero_zeta: f.num("zero_zeta")?,
         },
+        "output_asymmetry" => ExtensionSpec::OutputAsymmetry {
+            centre: f.num("centre")?,
+            quadratic: f.num("quadratic")?,
+            cubic: f.num("cubic")?,
+        },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
             factor: f.num("factor")?,
@@ -450,6 +461,14 @@ impl fmt::Display for ExtensionSpec {
             } => write!(
                 f,
                 "structural_mode:freq_hz={freq_hz},zeta={zeta},zero_freq_hz={zero_freq_hz},zero_zeta={zero_zeta}"
+            ),
+            Self::OutputAsymmetry {
+                centre,
+                quadratic,
+                cubic,
+            } => write!(
+                f,
+                "output_asymmetry:centre={centre},quadratic={quadratic},cubic={cubic}"
             ),
         }
     }

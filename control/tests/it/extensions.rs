@@ -2,6 +2,7 @@
 //! sensor_nonlinearity and cross_coupling, against closed forms and against a second
 //! method written here (RK4 of the continuous systems, direct sums).
 
+use control::hysteresis::PrandtlIshlinskii;
 use control::model::extra::parse_extra_physics;
 use control::model::{Model, structural_mode_coefficients, structural_mode_zero};
 use serde_json::json;
@@ -31,6 +32,11 @@ fn unit_gain() -> serde_json::Value {
 /// `y = 0`: no dynamics.
 fn zero_dynamics() -> serde_json::Value {
     json!({"kind": "discrete_state_space", "a": [[0.0]], "b": [0.0], "c": [0.0], "d": 0.0})
+}
+
+fn table1() -> serde_json::Value {
+    let h = PrandtlIshlinskii::ming2018_table1();
+    json!({"kind": "prandtl_ishlinskii", "thresholds": h.thresholds(), "weights": h.weights()})
 }
 
 fn extra_error(base: &Model, text: &str) -> String {
@@ -428,4 +434,56 @@ fn structural_mode_ranges_are_checked() {
         .with_extra(&parse_extra_physics(&four).unwrap())
         .unwrap();
     assert_eq!(m.extensions().structural_modes.len(), 4);
+}
+
+#[test]
+fn the_output_asymmetry_shapes_the_hysteresis_output_before_the_delay() {
+    // Table 1's P-I plus the input asymmetry, then w' = w + q (w − c)² + k (w − c)³,
+    // delayed by 2 samples into a static unit gain: y(k) = w'(k − 2), 0 before.
+    let ext = json!([
+        {"kind": "input_delay", "samples": 2},
+        {"kind": "output_asymmetry", "centre": 3.0, "quadratic": 0.02, "cubic": -0.004},
+        {"kind": "asymmetric_hysteresis", "centre_v": 5.0, "quadratic": 0.01, "cubic": 0.001}
+    ]);
+    let m = model(5000.0, table1(), unit_gain(), ext);
+    let u: Vec<f64> = (0..5000)
+        .map(|k| 5.0 + 4.5 * (2.0 * PI * k as f64 / 2500.0).sin())
+        .collect();
+    let h = PrandtlIshlinskii::ming2018_table1().evaluate(&u);
+    let y = m.simulate(&u).unwrap();
+    assert_eq!(&y[..2], &[0.0, 0.0]);
+    for k in 2..u.len() {
+        let x = u[k - 2] - 5.0;
+        let w = h[k - 2] + 0.01 * x * x + 0.001 * x * x * x;
+        let d = w - 3.0;
+        let expect = w + 0.02 * d * d - 0.004 * d * d * d;
+        assert!((y[k] - expect).abs() <= 1e-12, "{k}: {} vs {expect}", y[k]);
+    }
+    // Only with a hysteresis, and at most one.
+    let text = json!({
+        "format": "piezolab.model/1", "sample_rate_hz": 1000.0,
+        "input": {"unit": "V", "min": 0.0, "max": 10.0}, "output": {"unit": "um"},
+        "hysteresis": null, "dynamics": unit_gain(),
+        "extensions": [{"kind": "output_asymmetry", "centre": 0.0, "quadratic": 0.1, "cubic": 0.0}],
+    })
+    .to_string();
+    let e = Model::from_json(&text).unwrap_err().to_string();
+    assert!(
+        e.contains("field `extensions[0]`")
+            && e.contains("only in a model whose `hysteresis` is not null"),
+        "{e}"
+    );
+    let e = extra_error(&m, "output_asymmetry:centre=0,quadratic=0,cubic=0");
+    assert!(
+        e.contains("field `extra[0]`: a second `output_asymmetry`"),
+        "{e}"
+    );
+    let e = extra_error(
+        &model(1000.0, table1(), unit_gain(), json!([])),
+        "output_asymmetry:centre=0,quadratic=inf,cubic=0",
+    );
+    assert!(
+        e.contains("field `extra[0].quadratic`: inf is not allowed (allowed: finite)"),
+        "{e}"
+    );
 }

@@ -86,6 +86,11 @@ fn every_kind_prints_and_parses_back() {
             zero_freq_hz: 700.0,
             zero_zeta: -0.125,
         },
+        ExtensionSpec::OutputAsymmetry {
+            centre: 2.0,
+            quadratic: 0.01,
+            cubic: -1e-3,
+        },
     ];
     let text = format_extra_physics(&all);
     assert_eq!(parse_extra_physics(&text).unwrap(), all);
@@ -225,6 +230,13 @@ fn any_extension() -> impl Strategy<Value = ExtensionSpec> {
                 zero_zeta,
             }
         ),
+        (num.clone(), num.clone(), num.clone()).prop_map(|(centre, quadratic, cubic)| {
+            ExtensionSpec::OutputAsymmetry {
+                centre,
+                quadratic,
+                cubic,
+            }
+        }),
     ]
 }
 

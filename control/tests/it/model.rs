@@ -342,7 +342,8 @@ fn every_kind() -> serde_json::Value {
         {"kind": "sensor_noise", "rms": 0.01, "seed": 18446744073709551615u64},
         {"kind": "gain_error", "factor": 1.02},
         {"kind": "initial_hysteresis_state", "rest_v": 2.5},
-        {"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0, "zero_zeta": -0.1}
+        {"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0, "zero_zeta": -0.1},
+        {"kind": "output_asymmetry", "centre": 1.0, "quadratic": 0.01, "cubic": -0.001}
     ])
 }
 
@@ -361,6 +362,7 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
     assert_eq!(x.noise.unwrap().seed, u64::MAX);
     assert_eq!(x.rest_v, Some(2.5));
     assert_eq!(x.structural_modes.len(), 1);
+    assert_eq!(x.output_asymmetry.unwrap().centre, 1.0);
     let d = x.drift.unwrap();
     assert_eq!((d.um_per_s, d.initial_um), (0.01 - 0.002, 0.2));
     // Written and read back: the same file, and the same simulation to the bit.
@@ -390,6 +392,7 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 1.0, "zero_freq_hz": 700.0, "zero_zeta": 0.1}),
         serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 0.0, "zero_zeta": 0.1}),
         serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0}),
+        serde_json::json!({"kind": "output_asymmetry", "centre": 1.0, "quadratic": 0.01}),
     ];
     for e in bad {
         let text = with(&["extensions"], serde_json::json!([e]));

@@ -634,7 +634,8 @@ fn a_rest_at_rest_v_gives_a_constant_output_from_sample_0() {
     // Table 1's P-I with the asymmetry, 000's dynamics, a mode, two creep terms, an
     // input delay, a slew limit, the rate term and a structural mode (DC gain 1): at
     // rest every part of the output is its DC gain times the hysteresis output at rest,
-    // w_rest = Σ q_i·rest_v + quadratic·(rest_v − c)² + cubic·(rest_v − c)³.
+    // w_rest = S(Σ q_i·rest_v + quadratic·(rest_v − c)² + cubic·(rest_v − c)³) with S
+    // the output asymmetry.
     let rest_v = 6.5;
     let ext = json!([
         {"kind": "asymmetric_hysteresis", "centre_v": 5.0, "quadratic": 0.01, "cubic": -0.002},
@@ -647,12 +648,15 @@ fn a_rest_at_rest_v_gives_a_constant_output_from_sample_0() {
         {"kind": "gain_error", "factor": 1.03},
         {"kind": "output_offset", "value": 0.2},
         {"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.04, "zero_freq_hz": 700.0, "zero_zeta": -0.02},
+        {"kind": "output_asymmetry", "centre": 4.0, "quadratic": 0.01, "cubic": 0.002},
         {"kind": "initial_hysteresis_state", "rest_v": rest_v}
     ]);
     let m = model(5000.0, table1(), ming_dynamics(), ext);
     let q_sum: f64 = PrandtlIshlinskii::ming2018_table1().weights().iter().sum();
     let x = rest_v - 5.0;
-    let w_rest = q_sum * rest_v + 0.01 * x * x - 0.002 * x * x * x;
+    let w_asym = q_sum * rest_v + 0.01 * x * x - 0.002 * x * x * x;
+    // Then the output asymmetry: w + 0.01 (w − 4)² + 0.002 (w − 4)³.
+    let w_rest = w_asym + 0.01 * (w_asym - 4.0).powi(2) + 0.002 * (w_asym - 4.0).powi(3);
     let g1 = ming2018_repaired().dc_gain().unwrap();
     let expect = 1.03 * (g1 + 0.02 + 0.05 - 0.01) * w_rest + 0.2;
     let y = m.simulate(&vec![rest_v; 20_000]).unwrap();
