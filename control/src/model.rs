@@ -132,7 +132,8 @@ pub enum DynamicsSpec {
 /// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis
 /// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → output_asymmetry →
 /// input_delay →
-/// structural_mode (in series) → dynamics ∥ unmodeled_resonance ∥ creep → gain_error → output_offset, sensor_drift,
+/// structural_mode (in series) → dynamics ∥ unmodeled_resonance ∥ creep ∥ log_creep →
+/// gain_error → output_offset, sensor_drift,
 /// sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -235,6 +236,21 @@ pub enum ExtensionSpec {
         quadratic: f64,
         /// Cubic coefficient, per `w` unit² (finite).
         cubic: f64,
+    },
+    /// Creep close to logarithmic in time: a bank of first-order lags `g_i/(τ_i s + 1)`
+    /// (ZOH as `creep`) in parallel with the dynamics, with `τ_i` log-spaced from
+    /// `tau_min_s` to `tau_max_s`: `τ_i = tau_min_s·(tau_max_s/tau_min_s)^(i/(n−1))`,
+    /// `n = gains.len()` (one lag at `tau_min_s` for `n = 1`). Equal gains `g`, `m` per
+    /// decade, give a step response of about `g·m·log10(t)` + const over the decades
+    /// the lags cover.
+    LogCreep {
+        /// Shortest time constant, s, `0.005 <= tau_min_s <= tau_max_s`.
+        tau_min_s: f64,
+        /// Longest time constant, s, `tau_min_s <= tau_max_s <= 1000` (equal to
+        /// `tau_min_s` for one gain).
+        tau_max_s: f64,
+        /// `g_i`, output unit per unit of `w`, each finite and `>= 0`; 1..=24 of them.
+        gains: Vec<f64>,
     },
     /// A structural mode with its own zero pair, in series ahead of the linear part
     /// (acting on `w_d`, so on the dynamics and every parallel branch), unit DC gain:
@@ -370,6 +386,44 @@ pub struct Resonance {
     pub zeta: f64,
     /// DC gain, output unit per unit of `w`.
     pub gain: f64,
+}
+
+/// Largest number of lags in a `log_creep` bank.
+pub const MAX_LOG_CREEP_LAGS: usize = 24;
+
+/// A validated `log_creep` bank.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogCreep {
+    /// Shortest time constant, s.
+    pub tau_min_s: f64,
+    /// Longest time constant, s.
+    pub tau_max_s: f64,
+    /// Gains, output unit per unit of `w`.
+    pub gains: Vec<f64>,
+}
+
+impl LogCreep {
+    /// The `i`-th of `n` log-spaced time constants from `tau_min_s` to `tau_max_s`.
+    pub fn tau_s(&self, i: usize) -> f64 {
+        let n = self.gains.len();
+        if n <= 1 {
+            return self.tau_min_s;
+        }
+        let ratio = self.tau_max_s / self.tau_min_s;
+        self.tau_min_s * ratio.powf(i as f64 / (n - 1) as f64)
+    }
+
+    /// The bank as first-order lags, shortest first.
+    pub fn terms(&self) -> Vec<CreepTerm> {
+        self.gains
+            .iter()
+            .enumerate()
+            .map(|(i, &gain)| CreepTerm {
+                tau_s: self.tau_s(i),
+                gain,
+            })
+            .collect()
+    }
 }
 
 /// Largest number of `structural_mode` entries a model may carry in all.
@@ -509,6 +563,8 @@ pub struct Extensions {
     pub resonances: Vec<Resonance>,
     /// Creep terms in parallel with the dynamics.
     pub creep: Vec<CreepTerm>,
+    /// A bank of log-spaced creep lags in parallel with the dynamics.
+    pub log_creep: Option<LogCreep>,
     /// Output gain factor (the product of the entries; 1 without).
     pub gain: f64,
     /// Constant added to the output (the sum of the `output_offset` entries).
@@ -533,6 +589,7 @@ impl Extensions {
             && self.structural_modes.is_empty()
             && self.resonances.is_empty()
             && self.creep.is_empty()
+            && self.log_creep.is_none()
             && self.gain == 1.0
             && self.output_offset == 0.0
             && self.drift.is_none()
@@ -560,6 +617,7 @@ impl Extensions {
             structural_modes: Vec::new(),
             resonances: Vec::new(),
             creep: Vec::new(),
+            log_creep: None,
             gain: 1.0,
             output_offset: 0.0,
             drift: None,
@@ -569,7 +627,7 @@ impl Extensions {
         let once = |at: &str, kind: &'static str| ModelError::Value {
             field: at.to_string(),
             value: format!("a second `{kind}`"),
-            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state, output_asymmetry",
+            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state, output_asymmetry, log_creep",
         };
         for (at, e) in specs {
             match e {
@@ -768,6 +826,56 @@ impl Extensions {
                         return Err(once(&at, "initial_hysteresis_state"));
                     }
                     x.rest_v = Some(*rest_v);
+                }
+                ExtensionSpec::LogCreep {
+                    tau_min_s,
+                    tau_max_s,
+                    gains,
+                } => {
+                    if !(0.005..=1000.0).contains(tau_min_s) {
+                        return Err(value_error(
+                            format!("{at}.tau_min_s"),
+                            *tau_min_s,
+                            "0.005 <= tau_min_s <= tau_max_s <= 1000",
+                        ));
+                    }
+                    if !(*tau_min_s..=1000.0).contains(tau_max_s) {
+                        return Err(value_error(
+                            format!("{at}.tau_max_s"),
+                            *tau_max_s,
+                            "0.005 <= tau_min_s <= tau_max_s <= 1000",
+                        ));
+                    }
+                    if gains.is_empty() || gains.len() > MAX_LOG_CREEP_LAGS {
+                        return Err(ModelError::Value {
+                            field: format!("{at}.gains"),
+                            value: format!("{} gains", gains.len()),
+                            allowed: "1..=24 gains",
+                        });
+                    }
+                    if gains.len() == 1 && tau_max_s != tau_min_s {
+                        return Err(value_error(
+                            format!("{at}.tau_max_s"),
+                            *tau_max_s,
+                            "equal to tau_min_s when `gains` has one entry",
+                        ));
+                    }
+                    for (i, g) in gains.iter().enumerate() {
+                        if !g.is_finite() {
+                            return Err(value_error(format!("{at}.gains[{i}]"), *g, "finite"));
+                        }
+                        if *g < 0.0 {
+                            return Err(value_error(format!("{at}.gains[{i}]"), *g, ">= 0"));
+                        }
+                    }
+                    if x.log_creep.is_some() {
+                        return Err(once(&at, "log_creep"));
+                    }
+                    x.log_creep = Some(LogCreep {
+                        tau_min_s: *tau_min_s,
+                        tau_max_s: *tau_max_s,
+                        gains: gains.clone(),
+                    });
                 }
                 ExtensionSpec::OutputAsymmetry {
                     centre,

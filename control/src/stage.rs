@@ -292,6 +292,7 @@ pub struct SimulatedStage {
     linear: Linear,
     d: f64,
     modes: Vec<Mode>,
+    /// The `creep` terms, then the `log_creep` bank's lags.
     creep: Vec<Creep>,
     /// `w_d(k−1)`, the last input of the linear part (0 before the first sample).
     w_last: f64,
@@ -320,9 +321,11 @@ impl SimulatedStage {
             None => Linear::General(dynamics.zero_state()),
         };
         let hysteresis = model.hysteresis().map(StageHysteresis::new);
+        let log_terms = x.log_creep.as_ref().map(|l| l.terms()).unwrap_or_default();
         let creep = x
             .creep
             .iter()
+            .chain(&log_terms)
             .map(|c| Creep {
                 a: (-ts_s / c.tau_s).exp(),
                 one_minus_a: -(-ts_s / c.tau_s).exp_m1(),

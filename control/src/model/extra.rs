@@ -3,7 +3,9 @@
 //! the inline form `kind:key=value,key=value;kind:...`, e.g.
 //! `creep:tau_s=2,gain=0.05;sensor_noise:rms=0.01,seed=1;input_delay:samples=3`.
 //!
-//! The keys are the JSON field names. Parsing checks the syntax, the keys and the
+//! The keys are the JSON field names; a list (`log_creep`'s `gains`) is written as
+//! numbers separated by spaces, e.g. `log_creep:tau_min_s=0.01,tau_max_s=100,gains=0.01
+//! 0.01 0.01`. Parsing checks the syntax, the keys and the
 //! number formats, naming the item, the key and what is allowed; the ranges are
 //! checked when the list is added to a model ([`super::Model::with_extra`]), where
 //! the sample rate and the input range are known. Printing gives text that parses
@@ -26,7 +28,7 @@ use super::{ExtensionSpec, ModelError};
 /// Every kind of the inline form, as listed in errors.
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
      slew_rate_limit, sensor_drift, sensor_noise, gain_error, rate_dependent_hysteresis, \
-     asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry";
+     asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry, log_creep";
 
 /// Why the inline form of extra physics was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -135,7 +137,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 14] = [
+const ALL: [Kind; 15] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -209,6 +211,12 @@ const ALL: [Kind; 14] = [
         &[("centre", true), ("quadratic", true), ("cubic", true)],
         "centre, quadratic, cubic",
         "centre, quadratic, cubic",
+    ),
+    kind(
+        "log_creep",
+        &[("tau_min_s", true), ("tau_max_s", true), ("gains", true)],
+        "tau_min_s, tau_max_s, gains",
+        "tau_min_s, tau_max_s, gains",
     ),
 ];
 
@@ -293,6 +301,23 @@ impl<'a> Fields<'a> {
     fn num(&self, key: &'static str) -> Result<f64, ParseExtraPhysicsError> {
         self.parsed(key, 0.0, "a decimal number")
     }
+
+    /// A list of decimal numbers separated by spaces (`gains=0.01 0.02 0.01`).
+    fn nums(&self, key: &'static str) -> Result<Vec<f64>, ParseExtraPhysicsError> {
+        let raw = self.raw(key).unwrap_or("");
+        raw.split_whitespace()
+            .map(|v| {
+                v.parse::<f64>()
+                    .map_err(|_| ParseExtraPhysicsError::BadValue {
+                        item: self.item,
+                        kind: self.kind.name,
+                        key,
+                        value: raw.to_string(),
+                        allowed: "decimal numbers separated by spaces",
+                    })
+            })
+            .collect()
+    }
 }
 
 /// Parses one item `kind:key=value,...`; `item` is its index, for errors.
@@ -366,6 +391,11 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
             quadratic: f.num("quadratic")?,
             cubic: f.num("cubic")?,
         },
+        "log_creep" => ExtensionSpec::LogCreep {
+            tau_min_s: f.num("tau_min_s")?,
+            tau_max_s: f.num("tau_max_s")?,
+            gains: f.nums("gains")?,
+        },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
             factor: f.num("factor")?,
@@ -400,6 +430,21 @@ pub fn extra_physics_from_json(text: &str) -> Result<Vec<ExtensionSpec>, ModelEr
 pub fn extra_physics_to_json(extra: &[ExtensionSpec]) -> String {
     // Enums of numbers always serialise.
     serde_json::to_string_pretty(extra).expect("extensions serialise")
+}
+
+/// A list of numbers written separated by single spaces.
+struct Spaced<'a>(&'a [f64]);
+
+impl fmt::Display for Spaced<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, v) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(" ")?;
+            }
+            write!(f, "{v}")?;
+        }
+        Ok(())
+    }
 }
 
 /// One item of the inline form; parses back to the same extension.
@@ -469,6 +514,15 @@ impl fmt::Display for ExtensionSpec {
             } => write!(
                 f,
                 "output_asymmetry:centre={centre},quadratic={quadratic},cubic={cubic}"
+            ),
+            Self::LogCreep {
+                tau_min_s,
+                tau_max_s,
+                gains,
+            } => write!(
+                f,
+                "log_creep:tau_min_s={tau_min_s},tau_max_s={tau_max_s},gains={}",
+                Spaced(gains)
             ),
         }
     }

@@ -487,3 +487,152 @@ fn the_output_asymmetry_shapes_the_hysteresis_output_before_the_delay() {
         "{e}"
     );
 }
+
+#[test]
+fn log_creep_is_the_sum_of_its_log_spaced_exponentials() {
+    // τ_i = τ_min (τ_max/τ_min)^(i/(n−1)), computed here as 10^(log10 τ_min + i Δ):
+    // the step response is Σ g_i (1 − e^{−kT/τ_i}) at the sample instants, exactly.
+    let fs = 1000.0;
+    let gains = [0.02, 0.0, 0.01, 0.03, 0.005];
+    let (lo, hi): (f64, f64) = (0.005, 40.0);
+    let m = model(
+        fs,
+        json!(null),
+        unit_gain(),
+        json!([{"kind": "log_creep", "tau_min_s": lo, "tau_max_s": hi, "gains": gains}]),
+    );
+    let step = (hi.log10() - lo.log10()) / (gains.len() - 1) as f64;
+    let taus: Vec<f64> = (0..gains.len())
+        .map(|i| 10f64.powf(lo.log10() + i as f64 * step))
+        .collect();
+    let y = m.simulate(&vec![1.0; 60_000]).unwrap();
+    for (k, yk) in y.iter().enumerate() {
+        let t = k as f64 / fs;
+        let exact = 1.0
+            + gains
+                .iter()
+                .zip(&taus)
+                .map(|(g, tau)| g * (1.0 - (-t / tau).exp()))
+                .sum::<f64>();
+        assert!((yk - exact).abs() <= 1e-12, "k = {k}: {yk} vs {exact}");
+    }
+    // One lag: τ = tau_min_s = tau_max_s, the same as a `creep` term.
+    let one = model(
+        fs,
+        json!(null),
+        unit_gain(),
+        json!([{"kind": "log_creep", "tau_min_s": 0.3, "tau_max_s": 0.3, "gains": [0.05]}]),
+    );
+    let creep = model(
+        fs,
+        json!(null),
+        unit_gain(),
+        json!([{"kind": "creep", "tau_s": 0.3, "gain": 0.05}]),
+    );
+    let u: Vec<f64> = (0..3000).map(|k| (k as f64 * 0.003).sin()).collect();
+    assert_eq!(one.simulate(&u).unwrap(), creep.simulate(&u).unwrap());
+}
+
+#[test]
+fn equal_log_creep_gains_per_decade_give_a_logarithmic_step_response() {
+    // 16 lags from 0.01 s to 1000 s, 3 per decade, each g = 0.01: over 0.1..10 s (a
+    // decade inside either end) the step response is a·log10(t) + b with a = 3g,
+    // since d/d(ln t) Σ g (1 − e^{−t/τ_i}) = Σ g (t/τ_i) e^{−t/τ_i} ≈ g/Δ for lags Δ
+    // apart in ln τ, i.e. g·m per decade. The lags beyond the ends bend it by at most
+    // about 1 % of a (the ripple of 3 per decade is ~1e-5 of a).
+    let fs = 1000.0;
+    let g = 0.01;
+    let m = model(
+        fs,
+        json!(null),
+        zero_dynamics(),
+        json!([{"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 1000.0, "gains": vec![g; 16]}]),
+    );
+    let y = m.simulate(&vec![1.0; 10_001]).unwrap();
+    // Log-spaced samples over 0.1..10 s, and a least-squares line in log10 t.
+    let ks: Vec<usize> = (0..=40)
+        .map(|i| (100.0 * 10f64.powf(i as f64 / 20.0)).round() as usize)
+        .collect();
+    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    for &k in &ks {
+        let x = (k as f64 / fs).log10();
+        sx += x;
+        sy += y[k];
+        sxx += x * x;
+        sxy += x * y[k];
+    }
+    let n = ks.len() as f64;
+    let a = (n * sxy - sx * sy) / (n * sxx - sx * sx);
+    let b = (sy - a * sx) / n;
+    assert!(
+        (a - 3.0 * g).abs() <= 0.01 * 3.0 * g,
+        "slope {a}, expected {}",
+        3.0 * g
+    );
+    for &k in &ks {
+        let fit = a * (k as f64 / fs).log10() + b;
+        assert!(
+            (y[k] - fit).abs() <= 0.01 * a,
+            "t = {}: {} vs {fit}",
+            k as f64 / fs,
+            y[k]
+        );
+    }
+}
+
+#[test]
+fn log_creep_ranges_are_checked() {
+    let base = model(1000.0, json!(null), zero_dynamics(), json!([]));
+    let cases = [
+        (
+            "log_creep:tau_min_s=0.001,tau_max_s=1,gains=0.1 0.1",
+            "field `extra[0].tau_min_s`: 0.001 is not allowed (allowed: 0.005 <= tau_min_s <= tau_max_s <= 1000)",
+        ),
+        (
+            "log_creep:tau_min_s=1,tau_max_s=0.5,gains=0.1 0.1",
+            "field `extra[0].tau_max_s`: 0.5 is not allowed (allowed: 0.005 <= tau_min_s <= tau_max_s <= 1000)",
+        ),
+        (
+            "log_creep:tau_min_s=1,tau_max_s=2000,gains=0.1 0.1",
+            "field `extra[0].tau_max_s`: 2000",
+        ),
+        (
+            "log_creep:tau_min_s=1,tau_max_s=10,gains=",
+            "field `extra[0].gains`: 0 gains is not allowed (allowed: 1..=24 gains)",
+        ),
+        (
+            "log_creep:tau_min_s=1,tau_max_s=10,gains=0.1",
+            "field `extra[0].tau_max_s`: 10 is not allowed (allowed: equal to tau_min_s when `gains` has one entry)",
+        ),
+        (
+            "log_creep:tau_min_s=1,tau_max_s=10,gains=0.1 -0.01",
+            "field `extra[0].gains[1]`: -0.01 is not allowed (allowed: >= 0)",
+        ),
+        (
+            "log_creep:tau_min_s=1,tau_max_s=10,gains=0.1 NaN",
+            "field `extra[0].gains[1]`: NaN is not allowed (allowed: finite)",
+        ),
+        (
+            "log_creep:tau_min_s=1,tau_max_s=10,gains=0 0;log_creep:tau_min_s=1,tau_max_s=10,gains=0 0",
+            "field `extra[1]`: a second `log_creep`",
+        ),
+    ];
+    for (text, expect) in cases {
+        let e = extra_error(&base, text);
+        assert!(e.contains(expect), "{text}: expected `{expect}` in: {e}");
+    }
+    let many = format!(
+        "log_creep:tau_min_s=1,tau_max_s=10,gains={}",
+        vec!["0.1"; 25].join(" ")
+    );
+    assert!(extra_error(&base, &many).contains("25 gains is not allowed (allowed: 1..=24 gains)"));
+    let e = parse_extra_physics("log_creep:tau_min_s=1,tau_max_s=10,gains=0.1 x")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(
+            "key `gains`: `0.1 x` is not allowed (allowed: decimal numbers separated by spaces)"
+        ),
+        "{e}"
+    );
+}

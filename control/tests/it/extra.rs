@@ -91,6 +91,11 @@ fn every_kind_prints_and_parses_back() {
             quadratic: 0.01,
             cubic: -1e-3,
         },
+        ExtensionSpec::LogCreep {
+            tau_min_s: 0.01,
+            tau_max_s: 100.0,
+            gains: vec![0.01, 1.0 / 3.0, 0.0],
+        },
     ];
     let text = format_extra_physics(&all);
     assert_eq!(parse_extra_physics(&text).unwrap(), all);
@@ -230,6 +235,16 @@ fn any_extension() -> impl Strategy<Value = ExtensionSpec> {
                 zero_zeta,
             }
         ),
+        (
+            num.clone(),
+            num.clone(),
+            proptest::collection::vec(num.clone(), 0..5)
+        )
+            .prop_map(|(tau_min_s, tau_max_s, gains)| ExtensionSpec::LogCreep {
+                tau_min_s,
+                tau_max_s,
+                gains
+            }),
         (num.clone(), num.clone(), num.clone()).prop_map(|(centre, quadratic, cubic)| {
             ExtensionSpec::OutputAsymmetry {
                 centre,

@@ -343,7 +343,8 @@ fn every_kind() -> serde_json::Value {
         {"kind": "gain_error", "factor": 1.02},
         {"kind": "initial_hysteresis_state", "rest_v": 2.5},
         {"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0, "zero_zeta": -0.1},
-        {"kind": "output_asymmetry", "centre": 1.0, "quadratic": 0.01, "cubic": -0.001}
+        {"kind": "output_asymmetry", "centre": 1.0, "quadratic": 0.01, "cubic": -0.001},
+        {"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 100.0, "gains": [0.01, 0.02, 0.0, 0.01, 0.005]}
     ])
 }
 
@@ -363,6 +364,7 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
     assert_eq!(x.rest_v, Some(2.5));
     assert_eq!(x.structural_modes.len(), 1);
     assert_eq!(x.output_asymmetry.unwrap().centre, 1.0);
+    assert_eq!(x.log_creep.as_ref().unwrap().terms()[4].tau_s, 100.0);
     let d = x.drift.unwrap();
     assert_eq!((d.um_per_s, d.initial_um), (0.01 - 0.002, 0.2));
     // Written and read back: the same file, and the same simulation to the bit.
@@ -393,6 +395,11 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 0.0, "zero_zeta": 0.1}),
         serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0}),
         serde_json::json!({"kind": "output_asymmetry", "centre": 1.0, "quadratic": 0.01}),
+        serde_json::json!({"kind": "log_creep", "tau_min_s": 0.001, "tau_max_s": 1.0, "gains": [0.1, 0.1]}),
+        serde_json::json!({"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 1001.0, "gains": [0.1, 0.1]}),
+        serde_json::json!({"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 1.0, "gains": []}),
+        serde_json::json!({"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 1.0, "gains": [0.1, -0.1]}),
+        serde_json::json!({"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 1.0, "gains": vec![0.1; 25]}),
     ];
     for e in bad {
         let text = with(&["extensions"], serde_json::json!([e]));
@@ -423,6 +430,10 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         (
             serde_json::json!({"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 2600.0, "zero_zeta": 0.1}),
             "extensions[0].zero_freq_hz",
+        ),
+        (
+            serde_json::json!({"kind": "log_creep", "tau_min_s": 1.0, "tau_max_s": 0.5, "gains": [0.1, 0.1]}),
+            "extensions[0].tau_max_s",
         ),
     ] {
         let text = with(&["extensions"], serde_json::json!([e]));
