@@ -133,8 +133,7 @@ pub enum DynamicsSpec {
 /// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → output_asymmetry →
 /// input_delay →
 /// structural_mode (in series) → dynamics ∥ unmodeled_resonance ∥ creep ∥ log_creep →
-/// gain_error → output_offset, sensor_drift,
-/// sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
+/// gain_error → sensor_nonlinearity → output_offset, sensor_drift, sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ExtensionSpec {
@@ -251,6 +250,17 @@ pub enum ExtensionSpec {
         tau_max_s: f64,
         /// `g_i`, output unit per unit of `w`, each finite and `>= 0`; 1..=24 of them.
         gains: Vec<f64>,
+    },
+    /// A static polynomial on the sensor: `y = y' + quadratic·(y' − centre)² +
+    /// cubic·(y' − centre)³` with `y'` the linear part's output after `gain_error`,
+    /// before the offset, drift and noise.
+    SensorNonlinearity {
+        /// Centre, output unit (finite).
+        centre: f64,
+        /// Quadratic coefficient, per output unit (finite).
+        quadratic: f64,
+        /// Cubic coefficient, per output unit² (finite).
+        cubic: f64,
     },
     /// A structural mode with its own zero pair, in series ahead of the linear part
     /// (acting on `w_d`, so on the dynamics and every parallel branch), unit DC gain:
@@ -567,6 +577,8 @@ pub struct Extensions {
     pub log_creep: Option<LogCreep>,
     /// Output gain factor (the product of the entries; 1 without).
     pub gain: f64,
+    /// The sensor's static polynomial (`sensor_nonlinearity`), after `gain`.
+    pub sensor_nonlinearity: Option<Shape>,
     /// Constant added to the output (the sum of the `output_offset` entries).
     pub output_offset: f64,
     /// Linear drift of the sensor's offset (the entries summed).
@@ -591,6 +603,7 @@ impl Extensions {
             && self.creep.is_empty()
             && self.log_creep.is_none()
             && self.gain == 1.0
+            && self.sensor_nonlinearity.is_none()
             && self.output_offset == 0.0
             && self.drift.is_none()
             && self.noise.is_none()
@@ -619,6 +632,7 @@ impl Extensions {
             creep: Vec::new(),
             log_creep: None,
             gain: 1.0,
+            sensor_nonlinearity: None,
             output_offset: 0.0,
             drift: None,
             noise: None,
@@ -627,7 +641,7 @@ impl Extensions {
         let once = |at: &str, kind: &'static str| ModelError::Value {
             field: at.to_string(),
             value: format!("a second `{kind}`"),
-            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state, output_asymmetry, log_creep",
+            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state, output_asymmetry, log_creep, sensor_nonlinearity",
         };
         for (at, e) in specs {
             match e {
@@ -875,6 +889,23 @@ impl Extensions {
                         tau_min_s: *tau_min_s,
                         tau_max_s: *tau_max_s,
                         gains: gains.clone(),
+                    });
+                }
+                ExtensionSpec::SensorNonlinearity {
+                    centre,
+                    quadratic,
+                    cubic,
+                } => {
+                    finite(&at, "centre", *centre)?;
+                    finite(&at, "quadratic", *quadratic)?;
+                    finite(&at, "cubic", *cubic)?;
+                    if x.sensor_nonlinearity.is_some() {
+                        return Err(once(&at, "sensor_nonlinearity"));
+                    }
+                    x.sensor_nonlinearity = Some(Shape {
+                        centre: *centre,
+                        quadratic: *quadratic,
+                        cubic: *cubic,
                     });
                 }
                 ExtensionSpec::OutputAsymmetry {

@@ -301,6 +301,7 @@ pub struct SimulatedStage {
     /// product with `w_d` rather than on the whole state update.
     y_dyn: f64,
     gain: f64,
+    sensor_shape: Option<Shape>,
     offset: f64,
     /// `(um_per_s, initial_um)`.
     drift: Option<(f64, f64)>,
@@ -373,6 +374,7 @@ impl SimulatedStage {
             w_last: 0.0,
             y_dyn: 0.0,
             gain: x.gain,
+            sensor_shape: x.sensor_nonlinearity,
             offset: x.output_offset,
             drift: x.drift.map(|d| (d.um_per_s, d.initial_um)),
             noise,
@@ -580,10 +582,15 @@ impl SimulatedStage {
         y
     }
 
-    /// Gain error, offset, drift and noise of the reading at the current sample.
+    /// Gain error, sensor nonlinearity, offset, drift and noise of the reading at the
+    /// current sample.
     #[inline]
     fn sensor(&self, y_lin: f64) -> f64 {
-        let mut y = self.gain * y_lin + self.offset;
+        let mut y = self.gain * y_lin;
+        if let Some(s) = &self.sensor_shape {
+            y = s.apply(y);
+        }
+        y += self.offset;
         if let Some((rate, initial)) = self.drift {
             y += initial + rate * (self.k as f64 * self.ts_s);
         }

@@ -28,7 +28,7 @@ use super::{ExtensionSpec, ModelError};
 /// Every kind of the inline form, as listed in errors.
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
      slew_rate_limit, sensor_drift, sensor_noise, gain_error, rate_dependent_hysteresis, \
-     asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry, log_creep";
+     asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry, log_creep, sensor_nonlinearity";
 
 /// Why the inline form of extra physics was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -137,7 +137,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 15] = [
+const ALL: [Kind; 16] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -217,6 +217,12 @@ const ALL: [Kind; 15] = [
         &[("tau_min_s", true), ("tau_max_s", true), ("gains", true)],
         "tau_min_s, tau_max_s, gains",
         "tau_min_s, tau_max_s, gains",
+    ),
+    kind(
+        "sensor_nonlinearity",
+        &[("centre", true), ("quadratic", true), ("cubic", true)],
+        "centre, quadratic, cubic",
+        "centre, quadratic, cubic",
     ),
 ];
 
@@ -396,6 +402,11 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
             tau_max_s: f.num("tau_max_s")?,
             gains: f.nums("gains")?,
         },
+        "sensor_nonlinearity" => ExtensionSpec::SensorNonlinearity {
+            centre: f.num("centre")?,
+            quadratic: f.num("quadratic")?,
+            cubic: f.num("cubic")?,
+        },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
             factor: f.num("factor")?,
@@ -523,6 +534,14 @@ impl fmt::Display for ExtensionSpec {
                 f,
                 "log_creep:tau_min_s={tau_min_s},tau_max_s={tau_max_s},gains={}",
                 Spaced(gains)
+            ),
+            Self::SensorNonlinearity {
+                centre,
+                quadratic,
+                cubic,
+            } => write!(
+                f,
+                "sensor_nonlinearity:centre={centre},quadratic={quadratic},cubic={cubic}"
             ),
         }
     }

@@ -636,3 +636,48 @@ fn log_creep_ranges_are_checked() {
         "{e}"
     );
 }
+
+#[test]
+fn the_sensor_nonlinearity_acts_after_the_gain_error_and_before_the_offset_and_drift() {
+    // A first-order lag y_lin, then y' = 1.05 y_lin, y = y' + q (y' − c)² + k (y' − c)³
+    // + offset + drift·t, against the lag written out here.
+    let fs = 1000.0;
+    let lag =
+        json!({"kind": "discrete_state_space", "a": [[0.9]], "b": [0.1], "c": [1.0], "d": 0.0});
+    let m = model(
+        fs,
+        json!(null),
+        lag,
+        json!([
+            {"kind": "output_offset", "value": 0.3},
+            {"kind": "sensor_nonlinearity", "centre": 2.0, "quadratic": 0.03, "cubic": -0.005},
+            {"kind": "sensor_drift", "um_per_s": 0.1},
+            {"kind": "gain_error", "factor": 1.05}
+        ]),
+    );
+    let u: Vec<f64> = (0..2000)
+        .map(|k| 5.0 + 4.0 * (k as f64 * 0.01).sin())
+        .collect();
+    let y = m.simulate(&u).unwrap();
+    let mut x = 0.0;
+    for k in 0..u.len() {
+        let yp = 1.05 * x;
+        let d = yp - 2.0;
+        let expect = yp + 0.03 * d * d - 0.005 * d * d * d + 0.3 + 0.1 * k as f64 / fs;
+        assert!((y[k] - expect).abs() <= 1e-12, "{k}: {} vs {expect}", y[k]);
+        x = 0.9 * x + 0.1 * u[k];
+    }
+    let e = extra_error(&m, "sensor_nonlinearity:centre=0,quadratic=0,cubic=0");
+    assert!(
+        e.contains("field `extra[0]`: a second `sensor_nonlinearity`"),
+        "{e}"
+    );
+    let e = extra_error(
+        &model(fs, json!(null), unit_gain(), json!([])),
+        "sensor_nonlinearity:centre=NaN,quadratic=0,cubic=0",
+    );
+    assert!(
+        e.contains("field `extra[0].centre`: NaN is not allowed (allowed: finite)"),
+        "{e}"
+    );
+}

@@ -96,6 +96,11 @@ fn every_kind_prints_and_parses_back() {
             tau_max_s: 100.0,
             gains: vec![0.01, 1.0 / 3.0, 0.0],
         },
+        ExtensionSpec::SensorNonlinearity {
+            centre: 40.0,
+            quadratic: -1e-4,
+            cubic: 2e-6,
+        },
     ];
     let text = format_extra_physics(&all);
     assert_eq!(parse_extra_physics(&text).unwrap(), all);
@@ -245,6 +250,13 @@ fn any_extension() -> impl Strategy<Value = ExtensionSpec> {
                 tau_max_s,
                 gains
             }),
+        (num.clone(), num.clone(), num.clone()).prop_map(|(centre, quadratic, cubic)| {
+            ExtensionSpec::SensorNonlinearity {
+                centre,
+                quadratic,
+                cubic,
+            }
+        }),
         (num.clone(), num.clone(), num.clone()).prop_map(|(centre, quadratic, cubic)| {
             ExtensionSpec::OutputAsymmetry {
                 centre,
