@@ -10,8 +10,10 @@
 //!
 //! Extensions ([`ExtensionSpec`]) add the physics the Hammerstein structure lacks, each
 //! at a fixed place in the chain: amplifier saturation and slew rate before the
-//! hysteresis, an input delay, creep and extra modes in parallel with the dynamics, a
-//! gain error, and the sensor's offset, drift and noise last. [`Model::with_extra`]
+//! hysteresis, shapes of its output, an input delay, structural modes in series, creep
+//! and extra modes in parallel with the dynamics, paths from other actuators, a gain
+//! error, and the sensor's nonlinearity, offset, drift and noise last; a rest state
+//! before sample 0 ([`ExtensionSpec::InitialHysteresisState`]). [`Model::with_extra`]
 //! forms a "true stage" (a model plus physics it lacks); [`crate::stage::SimulatedStage`]
 //! runs any model sample by sample, and [`Model::simulate`] is that stage in batch.
 //! [`extra`] holds the one-line text form of extensions for command lines.
@@ -132,8 +134,8 @@ pub enum DynamicsSpec {
 /// (`docs/model-format.md`): `u → input_saturation → slew_rate_limit → hysteresis
 /// (widened by rate_dependent_hysteresis) + asymmetric_hysteresis → output_asymmetry →
 /// input_delay →
-/// structural_mode (in series) → dynamics ∥ unmodeled_resonance ∥ creep ∥ log_creep →
-/// gain_error → sensor_nonlinearity → output_offset, sensor_drift, sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
+/// structural_mode (in series) → dynamics ∥ unmodeled_resonance ∥ creep ∥ log_creep,
+/// + cross_coupling from the other inputs → gain_error → sensor_nonlinearity → output_offset, sensor_drift, sensor_noise → y`. `initial_hysteresis_state` sets where every state starts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ExtensionSpec {
@@ -262,6 +264,21 @@ pub enum ExtensionSpec {
         /// Cubic coefficient, per output unit² (finite).
         cubic: f64,
     },
+    /// A linear path from another actuator's command to the output: the continuous
+    /// transfer function `num(s)/den(s)` (descending powers of s, proper, checked as
+    /// the dynamics' `continuous_transfer_function`), ZOH-discretised at
+    /// `sample_rate_hz`, driven by the other input `channel` and added to the linear
+    /// part's output before `gain_error`. [`Model::simulate_with_inputs`] feeds it;
+    /// [`Model::simulate`] and the realtime loop (one actuator) run it at 0.
+    CrossCoupling {
+        /// Which other input drives it: 1 for the recording's first input column other
+        /// than `u`, 2 for the second, …; an integer >= 1.
+        channel: usize,
+        /// Numerator, descending powers of s (output unit per other input's unit).
+        num: Vec<f64>,
+        /// Denominator, descending powers of s.
+        den: Vec<f64>,
+    },
     /// A structural mode with its own zero pair, in series ahead of the linear part
     /// (acting on `w_d`, so on the dynamics and every parallel branch), unit DC gain:
     /// `M(s) = (ωp²/ωz²)(s² + 2ζz ωz s + ωz²)/(s² + 2ζp ωp s + ωp²)`,
@@ -319,6 +336,22 @@ pub enum ModelError {
     /// The transfer function could not be discretised at `sample_rate_hz`.
     #[error("in `dynamics` at `sample_rate_hz`: {0}")]
     Discretise(#[from] C2dError),
+    /// A `cross_coupling` transfer function is invalid (`at` names the entry).
+    #[error("in `{at}`: {source}")]
+    CrossCoupling {
+        /// Path of the entry, e.g. `extensions[3]`.
+        at: String,
+        /// What is wrong with `num` or `den`.
+        source: TfError,
+    },
+    /// A `cross_coupling` transfer function could not be discretised.
+    #[error("in `{at}` at `sample_rate_hz`: {source}")]
+    CrossCouplingDiscretise {
+        /// Path of the entry.
+        at: String,
+        /// Why the discretisation failed.
+        source: C2dError,
+    },
     /// A simulation input sample is NaN or infinite.
     #[error("field `u`: sample {index} is not finite (allowed: any finite number)")]
     InputNotFinite {
@@ -434,6 +467,22 @@ impl LogCreep {
             })
             .collect()
     }
+}
+
+/// Largest number of `cross_coupling` paths a model may carry in all.
+pub const MAX_CROSS_COUPLINGS: usize = 8;
+
+/// A validated `cross_coupling` path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CrossCoupling {
+    /// The other input that drives it, 1-based.
+    pub channel: usize,
+    /// Numerator as given.
+    pub num: Vec<f64>,
+    /// Denominator as given.
+    pub den: Vec<f64>,
+    /// Its ZOH discretisation at the model's sample rate.
+    pub discrete: DiscreteSs,
 }
 
 /// Largest number of `structural_mode` entries a model may carry in all.
@@ -575,6 +624,8 @@ pub struct Extensions {
     pub creep: Vec<CreepTerm>,
     /// A bank of log-spaced creep lags in parallel with the dynamics.
     pub log_creep: Option<LogCreep>,
+    /// Paths from the other inputs, added to the linear part's output.
+    pub cross_couplings: Vec<CrossCoupling>,
     /// Output gain factor (the product of the entries; 1 without).
     pub gain: f64,
     /// The sensor's static polynomial (`sensor_nonlinearity`), after `gain`.
@@ -602,6 +653,7 @@ impl Extensions {
             && self.resonances.is_empty()
             && self.creep.is_empty()
             && self.log_creep.is_none()
+            && self.cross_couplings.is_empty()
             && self.gain == 1.0
             && self.sensor_nonlinearity.is_none()
             && self.output_offset == 0.0
@@ -631,6 +683,7 @@ impl Extensions {
             resonances: Vec::new(),
             creep: Vec::new(),
             log_creep: None,
+            cross_couplings: Vec::new(),
             gain: 1.0,
             sensor_nonlinearity: None,
             output_offset: 0.0,
@@ -889,6 +942,47 @@ impl Extensions {
                         tau_min_s: *tau_min_s,
                         tau_max_s: *tau_max_s,
                         gains: gains.clone(),
+                    });
+                }
+                ExtensionSpec::CrossCoupling { channel, num, den } => {
+                    if *channel == 0 {
+                        return Err(ModelError::Value {
+                            field: format!("{at}.channel"),
+                            value: "0".into(),
+                            allowed: "an integer >= 1 (1 = the first other input)",
+                        });
+                    }
+                    let tf = TransferFunction::new(num.clone(), den.clone()).map_err(|source| {
+                        ModelError::CrossCoupling {
+                            at: at.clone(),
+                            source,
+                        }
+                    })?;
+                    let cont = tf
+                        .to_state_space()
+                        .map_err(|source| ModelError::CrossCoupling {
+                            at: at.clone(),
+                            source,
+                        })?;
+                    let discrete =
+                        c2d_zoh(&cont.balanced(), 1.0 / sample_rate_hz).map_err(|source| {
+                            ModelError::CrossCouplingDiscretise {
+                                at: at.clone(),
+                                source,
+                            }
+                        })?;
+                    if x.cross_couplings.len() == MAX_CROSS_COUPLINGS {
+                        return Err(ModelError::Value {
+                            field: at,
+                            value: "a 9th cross_coupling path".into(),
+                            allowed: "at most 8 cross_coupling paths in all",
+                        });
+                    }
+                    x.cross_couplings.push(CrossCoupling {
+                        channel: *channel,
+                        num: num.clone(),
+                        den: den.clone(),
+                        discrete,
                     });
                 }
                 ExtensionSpec::SensorNonlinearity {
@@ -1203,5 +1297,63 @@ impl Model {
         }
         let mut stage = SimulatedStage::new(self);
         Ok(u.iter().map(|&uk| stage.respond(uk)).collect())
+    }
+
+    /// As [`Model::simulate`], with the other actuators' commands: `others[c − 1]`
+    /// drives every `cross_coupling` path of `channel` c (each as long as `u`).
+    /// Channels beyond the paths' are not read. [`Model::simulate`] is this with
+    /// every other input 0.
+    pub fn simulate_with_inputs(
+        &self,
+        u: &[f64],
+        others: &[&[f64]],
+    ) -> Result<Vec<f64>, ModelError> {
+        if let Some(index) = u.iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::InputNotFinite { index });
+        }
+        for (j, o) in others.iter().enumerate() {
+            if o.len() != u.len() {
+                return Err(ModelError::Value {
+                    field: format!("others[{j}]"),
+                    value: format!("{} samples for {} of `u`", o.len(), u.len()),
+                    allowed: "as many samples as `u`",
+                });
+            }
+            if let Some(i) = o.iter().position(|v| !v.is_finite()) {
+                return Err(ModelError::Value {
+                    field: format!("others[{j}]"),
+                    value: format!("sample {i} = {}", o[i]),
+                    allowed: "any finite number",
+                });
+            }
+        }
+        let needed = self
+            .extensions
+            .cross_couplings
+            .iter()
+            .map(|c| c.channel)
+            .max()
+            .unwrap_or(0);
+        if needed > others.len() {
+            return Err(ModelError::Value {
+                field: "others".into(),
+                value: format!(
+                    "{} other input(s) for a cross_coupling of channel {needed}",
+                    others.len()
+                ),
+                allowed: "one other input for each channel up to the highest cross_coupling channel",
+            });
+        }
+        let mut stage = SimulatedStage::new(self);
+        let mut row = vec![0.0; others.len()];
+        Ok(u.iter()
+            .enumerate()
+            .map(|(k, &uk)| {
+                for (r, o) in row.iter_mut().zip(others) {
+                    *r = o[k];
+                }
+                stage.respond_with_inputs(uk, &row)
+            })
+            .collect())
     }
 }

@@ -8,7 +8,8 @@
 //! u → saturation → slew limit → v → hysteresis (widened by the rate, plus the
 //!     asymmetry polynomial) → w → input delay → w_d
 //! w_d → [dynamics + Σ modes + Σ creep terms] → y_lin     (parallel branches, one sum)
-//! y = gain · y_lin + offset + drift(k) + noise(k)
+//! y_lin += Σ cross-coupling paths from the other inputs (0 unless given)
+//! y = S_sensor(gain · y_lin) + offset + drift(k) + noise(k)
 //! ```
 //!
 //! Every state starts at zero, or, with `initial_hysteresis_state`, at the steady state
@@ -184,6 +185,26 @@ struct Creep {
     s: f64,
 }
 
+/// One cross-coupling path: `x(k+1) = A x(k) + B u_c(k)`, output `C x(k) + D u_c(k)`
+/// with `u_c` the other input of its channel.
+#[derive(Debug, Clone)]
+struct Coupling {
+    /// 0-based index into the other inputs.
+    index: usize,
+    sys: DiscreteSs,
+    state: SsState,
+    d: f64,
+    /// `u_c(k−1)` (0 before the first sample).
+    u_last: f64,
+}
+
+impl Coupling {
+    #[inline]
+    fn input(&self, others: &[f64]) -> f64 {
+        others.get(self.index).copied().unwrap_or(0.0)
+    }
+}
+
 /// What sample 0 starts from: rest at 0 with every state zero, or the steady state of
 /// a rest at `initial_hysteresis_state`'s `rest_v`. Kept for [`Plant::reset`].
 #[derive(Debug, Clone)]
@@ -300,6 +321,7 @@ pub struct SimulatedStage {
     /// the state advanced (as `HammersteinPlant` does), so the reading waits on one
     /// product with `w_d` rather than on the whole state update.
     y_dyn: f64,
+    couplings: Vec<Coupling>,
     gain: f64,
     sensor_shape: Option<Shape>,
     offset: f64,
@@ -373,6 +395,17 @@ impl SimulatedStage {
             creep,
             w_last: 0.0,
             y_dyn: 0.0,
+            couplings: x
+                .cross_couplings
+                .iter()
+                .map(|c| Coupling {
+                    index: c.channel - 1,
+                    state: c.discrete.zero_state(),
+                    d: c.discrete.d(),
+                    sys: c.discrete.clone(),
+                    u_last: 0.0,
+                })
+                .collect(),
             gain: x.gain,
             sensor_shape: x.sensor_nonlinearity,
             offset: x.output_offset,
@@ -466,6 +499,11 @@ impl SimulatedStage {
         }
         self.w_last = st.w_lin;
         self.y_dyn = st.y_dyn;
+        // The other inputs rest at 0.
+        for c in &mut self.couplings {
+            c.state.x.fill(0.0);
+            c.u_last = 0.0;
+        }
         self.k = 0;
     }
 
@@ -490,10 +528,60 @@ impl SimulatedStage {
     /// A non-finite `u` holds the amplifier's last output.
     #[inline]
     pub fn respond(&mut self, u: f64) -> f64 {
+        self.respond_with_inputs(u, &[])
+    }
+
+    /// [`SimulatedStage::respond`] with the other actuators' commands at this sample:
+    /// `others[c − 1]` drives the `cross_coupling` paths of channel c (a channel past
+    /// the end of `others` reads 0). No allocation.
+    #[inline]
+    pub fn respond_with_inputs(&mut self, u: f64, others: &[f64]) -> f64 {
         let w = self.front(u);
-        let y = self.sensor(self.linear_output(w));
+        let mut y_lin = self.linear_output(w);
+        // Skipped without paths, so that the output keeps its bits (−0 + 0 is +0).
+        if !self.couplings.is_empty() {
+            y_lin += self.coupling_output(others);
+        }
+        let y = self.sensor(y_lin);
         self.advance(w);
+        self.advance_couplings(others);
         y
+    }
+
+    /// Applies `u(k)` and the other inputs `others` and advances (the loop's view of
+    /// [`SimulatedStage::respond_with_inputs`]; [`Plant::apply`] runs them at 0).
+    #[inline]
+    pub fn apply_with_inputs(&mut self, u: f64, others: &[f64]) {
+        let w = self.front(u);
+        self.advance(w);
+        self.advance_couplings(others);
+    }
+
+    /// `Σ C_c x_c(k) + D_c u_c(k)` of the cross-coupling paths.
+    #[inline]
+    fn coupling_output(&self, others: &[f64]) -> f64 {
+        self.couplings
+            .iter()
+            .map(|c| c.sys.output_strict(&c.state) + c.d * c.input(others))
+            .sum()
+    }
+
+    /// The loop's reading of the paths: `Σ C_c x_c(k) + D_c u_c(k−1)`.
+    #[inline]
+    fn coupling_output_loop(&self) -> f64 {
+        self.couplings
+            .iter()
+            .map(|c| c.sys.output_strict(&c.state) + c.d * c.u_last)
+            .sum()
+    }
+
+    #[inline]
+    fn advance_couplings(&mut self, others: &[f64]) {
+        for c in &mut self.couplings {
+            let u = c.input(others);
+            c.sys.advance(&mut c.state, u);
+            c.u_last = u;
+        }
     }
 
     /// Amplifier, hysteresis, input delay and structural modes: `u(k) → w_m(k)`, the
@@ -628,14 +716,17 @@ impl Plant for SimulatedStage {
     /// `y(k)` with `C x(k) + D w_d(k−1)`: the reading before the new command.
     #[inline]
     fn measure(&self) -> f64 {
-        self.sensor(self.linear_output_loop())
+        let mut y_lin = self.linear_output_loop();
+        if !self.couplings.is_empty() {
+            y_lin += self.coupling_output_loop();
+        }
+        self.sensor(y_lin)
     }
 
     /// Applies `u(k)` (a non-finite `u` holds the amplifier's last output) and advances.
     #[inline]
     fn apply(&mut self, u: f64) {
-        let w = self.front(u);
-        self.advance(w);
+        self.apply_with_inputs(u, &[]);
     }
 
     /// Back to sample 0: every state as [`SimulatedStage::new`] left it (zero, or the

@@ -3,7 +3,8 @@
 //! the inline form `kind:key=value,key=value;kind:...`, e.g.
 //! `creep:tau_s=2,gain=0.05;sensor_noise:rms=0.01,seed=1;input_delay:samples=3`.
 //!
-//! The keys are the JSON field names; a list (`log_creep`'s `gains`) is written as
+//! The keys are the JSON field names; a list (`log_creep`'s `gains`, `cross_coupling`'s
+//! `num` and `den`) is written as
 //! numbers separated by spaces, e.g. `log_creep:tau_min_s=0.01,tau_max_s=100,gains=0.01
 //! 0.01 0.01`. Parsing checks the syntax, the keys and the
 //! number formats, naming the item, the key and what is allowed; the ranges are
@@ -28,7 +29,8 @@ use super::{ExtensionSpec, ModelError};
 /// Every kind of the inline form, as listed in errors.
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
      slew_rate_limit, sensor_drift, sensor_noise, gain_error, rate_dependent_hysteresis, \
-     asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry, log_creep, sensor_nonlinearity";
+     asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry, log_creep, sensor_nonlinearity, \
+     cross_coupling";
 
 /// Why the inline form of extra physics was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -137,7 +139,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 16] = [
+const ALL: [Kind; 17] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -223,6 +225,12 @@ const ALL: [Kind; 16] = [
         &[("centre", true), ("quadratic", true), ("cubic", true)],
         "centre, quadratic, cubic",
         "centre, quadratic, cubic",
+    ),
+    kind(
+        "cross_coupling",
+        &[("channel", true), ("num", true), ("den", true)],
+        "channel, num, den",
+        "channel, num, den",
     ),
 ];
 
@@ -407,6 +415,11 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
             quadratic: f.num("quadratic")?,
             cubic: f.num("cubic")?,
         },
+        "cross_coupling" => ExtensionSpec::CrossCoupling {
+            channel: f.parsed("channel", 1, "an integer >= 1")?,
+            num: f.nums("num")?,
+            den: f.nums("den")?,
+        },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
             factor: f.num("factor")?,
@@ -542,6 +555,12 @@ impl fmt::Display for ExtensionSpec {
             } => write!(
                 f,
                 "sensor_nonlinearity:centre={centre},quadratic={quadratic},cubic={cubic}"
+            ),
+            Self::CrossCoupling { channel, num, den } => write!(
+                f,
+                "cross_coupling:channel={channel},num={},den={}",
+                Spaced(num),
+                Spaced(den)
             ),
         }
     }

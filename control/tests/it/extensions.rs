@@ -681,3 +681,145 @@ fn the_sensor_nonlinearity_acts_after_the_gain_error_and_before_the_offset_and_d
         "{e}"
     );
 }
+
+#[test]
+fn cross_coupling_adds_each_other_input_through_its_transfer_function() {
+    // A lag on u; channel 1 through 20/(s + 40) (strictly proper), channel 2 through
+    // (0.5 s + 30)/(s + 100) (biproper); gain_error 1.1 on their sum. ZOH is exact for
+    // held inputs, so each path is its continuous response at the sample instants
+    // (RK4 here, 50 steps per sample).
+    let fs = 1000.0;
+    let lag =
+        json!({"kind": "discrete_state_space", "a": [[0.9]], "b": [0.1], "c": [1.0], "d": 0.0});
+    let ext = json!([
+        {"kind": "cross_coupling", "channel": 1, "num": [20.0], "den": [1.0, 40.0]},
+        {"kind": "cross_coupling", "channel": 2, "num": [0.5, 30.0], "den": [1.0, 100.0]},
+        {"kind": "gain_error", "factor": 1.1}
+    ]);
+    let m = model(fs, json!(null), lag.clone(), ext);
+    let plain = model(
+        fs,
+        json!(null),
+        lag,
+        json!([{"kind": "gain_error", "factor": 1.1}]),
+    );
+    let n = 3000;
+    let u: Vec<f64> = (0..n).map(|k| 2.0 + (k as f64 * 0.01).sin()).collect();
+    let o1: Vec<f64> = (0..n)
+        .map(|k| if k % 700 < 350 { 1.0 } else { -0.5 })
+        .collect();
+    let o2: Vec<f64> = (0..n).map(|k| (k as f64 * 0.037).cos()).collect();
+    let y = m.simulate_with_inputs(&u, &[&o1, &o2]).unwrap();
+    let base = plain.simulate(&u).unwrap();
+    let p1 = cascade(&[Ccf::new(&[20.0], &[1.0, 40.0])], &[], &o1, 1.0 / fs, 50);
+    let p2 = cascade(
+        &[Ccf::new(&[0.5, 30.0], &[1.0, 100.0])],
+        &[],
+        &o2,
+        1.0 / fs,
+        50,
+    );
+    for k in 0..n {
+        let expect = base[k] + 1.1 * (p1[k] + p2[k]);
+        assert!(
+            (y[k] - expect).abs() <= 1e-10,
+            "k = {k}: {} vs {expect}",
+            y[k]
+        );
+    }
+    // simulate runs the other inputs at 0: the plain model's output.
+    let at_zero = m.simulate(&u).unwrap();
+    for k in 0..n {
+        assert!((at_zero[k] - base[k]).abs() <= 1e-15, "{k}");
+    }
+    // The stage per sample gives the batch's bits; the loop's view reads the
+    // biproper path's feedthrough one sample late, as it does the dynamics'.
+    let mut stage = control::stage::SimulatedStage::new(&m);
+    let mut looped = control::stage::SimulatedStage::new(&m);
+    for k in 0..n {
+        assert_eq!(
+            stage.respond_with_inputs(u[k], &[o1[k], o2[k]]).to_bits(),
+            y[k].to_bits()
+        );
+        use control::scenario::Plant;
+        let read = looped.measure();
+        if k > 0 {
+            let late = y[k] - 1.1 * 0.5 * (o2[k] - o2[k - 1]);
+            assert!((read - late).abs() <= 1e-12, "k = {k}: {read} vs {late}");
+        }
+        looped.apply_with_inputs(u[k], &[o1[k], o2[k]]);
+    }
+}
+
+#[test]
+fn cross_coupling_inputs_and_ranges_are_checked() {
+    let fs = 1000.0;
+    let m = model(
+        fs,
+        json!(null),
+        unit_gain(),
+        json!([{"kind": "cross_coupling", "channel": 2, "num": [1.0], "den": [0.01, 1.0]}]),
+    );
+    let u = [1.0; 10];
+    let short = [0.0; 9];
+    let ok = [0.0; 10];
+    let e = m.simulate_with_inputs(&u, &[&ok]).unwrap_err().to_string();
+    assert!(
+        e.contains(
+            "field `others`: 1 other input(s) for a cross_coupling of channel 2 is not allowed"
+        ),
+        "{e}"
+    );
+    let e = m
+        .simulate_with_inputs(&u, &[&ok, &short])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("field `others[1]`: 9 samples for 10 of `u` is not allowed (allowed: as many samples as `u`)"),
+        "{e}"
+    );
+    let bad = [0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let e = m
+        .simulate_with_inputs(&u, &[&ok, &bad])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("field `others[1]`: sample 1 = NaN"), "{e}");
+    assert_eq!(
+        m.simulate_with_inputs(&u, &[&ok, &ok]).unwrap(),
+        vec![1.0; 10]
+    );
+    let base = model(fs, json!(null), unit_gain(), json!([]));
+    let cases = [
+        (
+            "cross_coupling:channel=0,num=1,den=1 1",
+            "field `extra[0].channel`: 0 is not allowed (allowed: an integer >= 1",
+        ),
+        (
+            "cross_coupling:channel=1,num=1 0 0,den=1 1",
+            "in `extra[0]`: field `num`: degree 2 is not allowed",
+        ),
+        (
+            "cross_coupling:channel=1,num=1,den=0",
+            "in `extra[0]`: field `den`",
+        ),
+        (
+            "cross_coupling:channel=1,num=,den=1",
+            "in `extra[0]`: field `num`: no coefficients given",
+        ),
+    ];
+    for (text, expect) in cases {
+        let e = extra_error(&base, text);
+        assert!(e.contains(expect), "{text}: expected `{expect}` in: {e}");
+    }
+    let nine = ["cross_coupling:channel=1,num=1,den=1 1"; 9].join(";");
+    assert!(extra_error(&base, &nine).contains(
+        "field `extra[8]`: a 9th cross_coupling path is not allowed (allowed: at most 8"
+    ));
+    let e = parse_extra_physics("cross_coupling:channel=-1,num=1,den=1")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("key `channel`: `-1` is not allowed (allowed: an integer >= 1)"),
+        "{e}"
+    );
+}

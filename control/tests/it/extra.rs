@@ -101,6 +101,11 @@ fn every_kind_prints_and_parses_back() {
             quadratic: -1e-4,
             cubic: 2e-6,
         },
+        ExtensionSpec::CrossCoupling {
+            channel: 2,
+            num: vec![0.02, 1.0],
+            den: vec![1e-3, 1.0 / 7.0, 1.0],
+        },
     ];
     let text = format_extra_physics(&all);
     assert_eq!(parse_extra_physics(&text).unwrap(), all);
@@ -249,6 +254,16 @@ fn any_extension() -> impl Strategy<Value = ExtensionSpec> {
                 tau_min_s,
                 tau_max_s,
                 gains
+            }),
+        (
+            0usize..100,
+            proptest::collection::vec(num.clone(), 0..4),
+            proptest::collection::vec(num.clone(), 0..4)
+        )
+            .prop_map(|(channel, num, den)| ExtensionSpec::CrossCoupling {
+                channel,
+                num,
+                den
             }),
         (num.clone(), num.clone(), num.clone()).prop_map(|(centre, quadratic, cubic)| {
             ExtensionSpec::SensorNonlinearity {

@@ -345,7 +345,8 @@ fn every_kind() -> serde_json::Value {
         {"kind": "structural_mode", "freq_hz": 900.0, "zeta": 0.05, "zero_freq_hz": 700.0, "zero_zeta": -0.1},
         {"kind": "output_asymmetry", "centre": 1.0, "quadratic": 0.01, "cubic": -0.001},
         {"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 100.0, "gains": [0.01, 0.02, 0.0, 0.01, 0.005]},
-        {"kind": "sensor_nonlinearity", "centre": 3.0, "quadratic": -0.01, "cubic": 0.001}
+        {"kind": "sensor_nonlinearity", "centre": 3.0, "quadratic": -0.01, "cubic": 0.001},
+        {"kind": "cross_coupling", "channel": 1, "num": [0.02, 1.0], "den": [0.001, 1.0]}
     ])
 }
 
@@ -367,6 +368,7 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
     assert_eq!(x.output_asymmetry.unwrap().centre, 1.0);
     assert_eq!(x.log_creep.as_ref().unwrap().terms()[4].tau_s, 100.0);
     assert_eq!(x.sensor_nonlinearity.unwrap().quadratic, -0.01);
+    assert_eq!(x.cross_couplings[0].channel, 1);
     let d = x.drift.unwrap();
     assert_eq!((d.um_per_s, d.initial_um), (0.01 - 0.002, 0.2));
     // Written and read back: the same file, and the same simulation to the bit.
@@ -403,6 +405,9 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         serde_json::json!({"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 1.0, "gains": [0.1, -0.1]}),
         serde_json::json!({"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 1.0, "gains": vec![0.1; 25]}),
         serde_json::json!({"kind": "sensor_nonlinearity", "centre": 3.0, "cubic": 0.001}),
+        serde_json::json!({"kind": "cross_coupling", "channel": 0, "num": [1.0], "den": [1.0, 1.0]}),
+        serde_json::json!({"kind": "cross_coupling", "channel": 1, "num": [], "den": [1.0, 1.0]}),
+        serde_json::json!({"kind": "cross_coupling", "channel": 1, "den": [1.0, 1.0]}),
     ];
     for e in bad {
         let text = with(&["extensions"], serde_json::json!([e]));
