@@ -81,7 +81,7 @@ impl<'a> Data<'a> {
 
     /// The model's output on this recording, other inputs included.
     pub fn simulate(&self, model: &Model) -> Option<Vec<f64>> {
-        model.simulate(self.u).ok()
+        model.simulate_with_inputs(self.u, self.others).ok()
     }
 
     /// `y − simulate(model)`, or `None` if the model cannot run on the recording.
@@ -114,6 +114,46 @@ impl<'a> Data<'a> {
         }
         let x = svd.solve(&bs, 0.0).ok()?;
         Some((0..m).map(|i| x[i] / scale[i]).collect())
+    }
+
+    /// Non-negative least squares for `bases` (projected coordinate descent on the
+    /// column-scaled normal equations); `None` when every basis is zero.
+    pub fn nnls(&self, target: &[f64], bases: &[&[f64]]) -> Option<Vec<f64>> {
+        let (g, b) = self.normal_equations(target, bases);
+        let m = bases.len();
+        let scale: Vec<f64> = (0..m).map(|i| g[(i, i)].sqrt()).collect();
+        if !scale.iter().any(|s| *s > 0.0) {
+            return None;
+        }
+        // In scaled coordinates z_i = s_i x_i the Gram matrix has a unit diagonal.
+        let gs = |i: usize, j: usize| g[(i, j)] / (scale[i] * scale[j]);
+        let mut z = vec![0.0; m];
+        for _ in 0..2000 {
+            let mut moved = 0.0f64;
+            for i in (0..m).filter(|&i| scale[i] > 0.0) {
+                let r = b[i] / scale[i]
+                    - (0..m)
+                        .filter(|&j| scale[j] > 0.0)
+                        .map(|j| gs(i, j) * z[j])
+                        .sum::<f64>();
+                let zi = (z[i] + r).max(0.0);
+                moved = moved.max((zi - z[i]).abs());
+                z[i] = zi;
+            }
+            if moved
+                <= 1e-9
+                    * z.iter()
+                        .fold(0.0f64, |a, v| a.max(v.abs()))
+                        .max(f64::MIN_POSITIVE)
+            {
+                break;
+            }
+        }
+        Some(
+            (0..m)
+                .map(|i| if scale[i] > 0.0 { z[i] / scale[i] } else { 0.0 })
+                .collect(),
+        )
     }
 
     fn normal_equations(&self, target: &[f64], bases: &[&[f64]]) -> (DMatrix<f64>, DVector<f64>) {

@@ -43,6 +43,11 @@ use crate::model::{ExtensionSpec, Model};
 /// A remainder this many times the sensor noise, and not white, is `unexplained`.
 pub const UNEXPLAINED_RATIO: f64 = 1.5;
 
+/// Of candidates whose held-out RMSE is within this fraction of the best one's, the
+/// one with the fewest parameters is named: the data cannot tell them apart, and the
+/// simpler form says more.
+pub const PARSIMONY: f64 = 0.03;
+
 /// How the finder judges.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DiagnoseOptions {
@@ -370,7 +375,7 @@ fn select(
         });
         done += remaining.len() as f64;
         progress((0.8 * done / steps).min(0.8));
-        let mut best: Option<(Fitted, f64)> = None;
+        let mut eligible: Vec<(Fitted, f64)> = Vec::new();
         for (f, judged) in tried.into_iter().flatten() {
             if let Some(reason) = verdict(&f.checks) {
                 let c = f.candidate;
@@ -385,17 +390,27 @@ fn select(
                 }
                 continue;
             }
-            if best.as_ref().is_none_or(|b| judged < b.1) {
-                best = Some((f, judged));
-            }
+            eligible.push((f, judged));
         }
+        // The simplest of the forms within PARSIMONY of the best held-out RMSE.
+        let lowest = eligible.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
+        let best = eligible
+            .into_iter()
+            .filter(|e| e.1 <= lowest * (1.0 + PARSIMONY))
+            .min_by(|a, b| {
+                (a.0.candidate.complexity(), a.1)
+                    .partial_cmp(&(b.0.candidate.complexity(), b.1))
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            });
         let Some((f, after)) = best.filter(|b| significant(b.1)) else {
             break;
         };
         let Some(next) = extended(&current, &f.extension) else {
             break;
         };
-        remaining.retain(|c| *c != f.candidate);
+        if !f.candidate.repeats() {
+            remaining.retain(|c| *c != f.candidate);
+        }
         current = next;
         rmse_now = after;
         kept.push(f);

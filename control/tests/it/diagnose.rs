@@ -429,10 +429,12 @@ fn a_concealed_creep_is_stated_as_its_share_of_the_displacement_with_an_uncertai
     let y = record(&truth, &u, 1);
     let d = run(&model, &u, &y);
     let f = d.findings.first().unwrap();
-    assert_eq!(f.effect, "creep", "{:?}", d.findings);
+    // Two lags a decade apart: the log-spaced bank follows them, one lag would not.
+    assert_eq!(f.effect, "log_creep", "{:?}", d.findings);
     let fraction = param(&f.parameters, "fraction");
-    // One lag over 8 s sees most of the 6 s lag and all of the 0.6 s one.
-    assert!((0.02..=0.06).contains(&fraction), "{fraction}");
+    // The bank ends at the recording's 8 s, so a little of the 6 s lag is out of reach
+    // and some goes to its longest lag: within 1 % of the displacement.
+    assert!((fraction - 0.045).abs() < 0.01, "{fraction}");
     let pct = format!("{:.2} %", fraction * 100.0);
     assert!(f.explanation.contains(&pct), "{} / {pct}", f.explanation);
     assert!(
@@ -445,10 +447,10 @@ fn a_concealed_creep_is_stated_as_its_share_of_the_displacement_with_an_uncertai
         let s = param(&f.uncertainty, name);
         assert!(s.is_finite() && s >= 0.0, "{name}: {s}");
     }
-    let s_tau = param(&f.uncertainty, "tau_s");
+    let s_fraction = param(&f.uncertainty, "fraction");
     assert!(
-        s_tau > 0.0 && s_tau < param(&f.parameters, "tau_s"),
-        "{s_tau}"
+        s_fraction > 0.0 && s_fraction < 0.2 * fraction,
+        "{s_fraction}"
     );
     assert!(f.explanation.contains(" ± "), "{}", f.explanation);
 }
@@ -475,4 +477,99 @@ fn the_uncertainty_of_a_creep_covers_the_concealed_values() {
             "{name}: {v} ± {s} vs {truth}"
         );
     }
+}
+
+#[test]
+fn a_hidden_structural_mode_with_its_zero_pair_is_named_and_fitted() {
+    // A mode at 800 Hz with an anti-resonance at 600 Hz, reached by ±0.1 V of
+    // broadband command.
+    let hidden = ExtensionSpec::StructuralMode {
+        freq_hz: 800.0,
+        zeta: 0.02,
+        zero_freq_hz: 600.0,
+        zero_zeta: 0.02,
+    };
+    let ((name, p, before, after), _) = case_with(vec![hidden], 0.1);
+    assert_eq!(name, Some("structural_mode"), "{p:?}");
+    assert!((param(&p, "freq_hz") - 800.0).abs() < 16.0, "{p:?}");
+    assert!((param(&p, "zero_freq_hz") - 600.0).abs() < 30.0, "{p:?}");
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn a_shape_on_the_hysteresis_output_is_named_and_fitted() {
+    // The hysteresis output of the test stage spans about 0..9 (its unit): a 3 % bow.
+    let hidden = ExtensionSpec::OutputAsymmetry {
+        centre: 4.5,
+        quadratic: 0.01,
+        cubic: 0.0,
+    };
+    let ((name, p, before, after), _) = case_with(vec![hidden], 0.0);
+    assert!(
+        matches!(name, Some("output_asymmetry") | Some("sensor_nonlinearity")),
+        "{name:?} {p:?}"
+    );
+    assert!(after < 0.5 * before, "{before} -> {after}");
+}
+
+#[test]
+fn a_recording_that_starts_after_a_rest_elsewhere_is_named_with_that_rest() {
+    // The stage had rested at 8 V before the recording began.
+    let ((name, p, before, after), _) = case_with(
+        vec![ExtensionSpec::InitialHysteresisState { rest_v: 8.0 }],
+        0.0,
+    );
+    assert_eq!(name, Some("initial_hysteresis_state"), "{p:?}");
+    assert!((param(&p, "rest_v") - 8.0).abs() < 0.3, "{p:?}");
+    assert!(after <= before * 1.01, "{before} -> {after}");
+}
+
+#[test]
+fn the_part_of_the_output_that_follows_another_actuator_is_named_cross_coupling() {
+    let model = stage();
+    let u = excitation(8.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
+    // A second actuator driven by its own multi-sine; 5 % of it reaches this output
+    // through a 200 Hz path.
+    let other = excitation(8.0, &[0.5, 1.7, 3.3], 0.7);
+    let w = 2.0 * std::f64::consts::PI * 200.0;
+    let path = ExtensionSpec::CrossCoupling {
+        channel: 1,
+        num: vec![0.05 * w * w],
+        den: vec![1.0, 2.0 * 0.3 * w, w * w],
+    };
+    let truth = model
+        .with_extra(&[
+            path,
+            ExtensionSpec::SensorNoise {
+                rms: 0.001,
+                seed: 1,
+            },
+        ])
+        .unwrap();
+    let y = truth.simulate_with_inputs(&u, &[&other]).unwrap();
+    let d = control::diagnose::diagnose_with_inputs(
+        &model,
+        TS_S,
+        &u,
+        &y,
+        &[&other],
+        DiagnoseOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let f = &d.findings[0];
+    assert_eq!(f.effect, "cross_coupling", "{:?}", d.findings);
+    assert_eq!(param(&f.parameters, "channel"), 1.0);
+    // The static gain of the path: 0.05 per volt of the other command.
+    assert!(
+        (param(&f.parameters, "dc_gain") - 0.05).abs() < 0.005,
+        "{:?}",
+        f.parameters
+    );
+    assert!(
+        d.rmse_after < 0.2 * d.rmse_before,
+        "{} -> {}",
+        d.rmse_before,
+        d.rmse_after
+    );
 }

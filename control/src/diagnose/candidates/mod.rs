@@ -7,6 +7,9 @@
 //! unit size; the other parameters (a time constant, a frequency, a rail, a rate)
 //! come from a grid and a golden-section refinement of the fitting blocks' RMSE.
 
+mod coupling;
+mod richer;
+
 use super::bounds::Check;
 use super::data::Data;
 use super::search::{golden, log_search};
@@ -33,11 +36,23 @@ pub enum Candidate {
     InputSaturation,
     /// `slew_rate_limit`.
     SlewRateLimit,
+    /// `structural_mode`.
+    StructuralMode,
+    /// `output_asymmetry`.
+    OutputAsymmetry,
+    /// `log_creep`.
+    LogCreep,
+    /// `initial_hysteresis_state`.
+    InitialState,
+    /// `sensor_nonlinearity`.
+    SensorNonlinearity,
+    /// `cross_coupling`, one channel at a time.
+    CrossCoupling,
 }
 
 impl Candidate {
     /// Every candidate, in the order they are tried.
-    pub const ALL: [Candidate; 9] = [
+    pub const ALL: [Candidate; 15] = [
         Self::TimeDelay,
         Self::GainError,
         Self::SensorDrift,
@@ -47,6 +62,12 @@ impl Candidate {
         Self::AsymmetricHysteresis,
         Self::InputSaturation,
         Self::SlewRateLimit,
+        Self::StructuralMode,
+        Self::OutputAsymmetry,
+        Self::LogCreep,
+        Self::InitialState,
+        Self::SensorNonlinearity,
+        Self::CrossCoupling,
     ];
 
     /// Its name in reports.
@@ -61,7 +82,33 @@ impl Candidate {
             Self::AsymmetricHysteresis => "asymmetric_hysteresis",
             Self::InputSaturation => "input_saturation",
             Self::SlewRateLimit => "slew_rate_limit",
+            Self::StructuralMode => "structural_mode",
+            Self::OutputAsymmetry => "output_asymmetry",
+            Self::LogCreep => "log_creep",
+            Self::InitialState => "initial_hysteresis_state",
+            Self::SensorNonlinearity => "sensor_nonlinearity",
+            Self::CrossCoupling => "cross_coupling",
         }
+    }
+
+    /// How many numbers it fits: of two forms that explain the residual about as well,
+    /// the finder names the one with fewer.
+    pub const fn complexity(self) -> usize {
+        match self {
+            Self::TimeDelay | Self::GainError | Self::RateDependentHysteresis => 1,
+            Self::SlewRateLimit | Self::InitialState => 1,
+            Self::SensorDrift | Self::Creep | Self::InputSaturation => 2,
+            Self::AsymmetricHysteresis | Self::OutputAsymmetry | Self::SensorNonlinearity => 3,
+            Self::UnmodeledResonance => 3,
+            Self::StructuralMode => 4,
+            Self::LogCreep => 8,
+            Self::CrossCoupling => 9,
+        }
+    }
+
+    /// Whether it can be named again once kept (a coupling per other input).
+    pub const fn repeats(self) -> bool {
+        matches!(self, Self::CrossCoupling)
     }
 }
 
@@ -194,6 +241,12 @@ pub(crate) fn fit(c: Candidate, model: &Model, data: &Data) -> Option<Fitted> {
         Candidate::AsymmetricHysteresis => asymmetric(&ctx),
         Candidate::InputSaturation => saturation(&ctx),
         Candidate::SlewRateLimit => slew_limit(&ctx),
+        Candidate::StructuralMode => richer::structural_mode(&ctx),
+        Candidate::OutputAsymmetry => richer::output_asymmetry(&ctx),
+        Candidate::LogCreep => richer::log_creep(&ctx),
+        Candidate::InitialState => richer::initial_state(&ctx),
+        Candidate::SensorNonlinearity => richer::sensor_nonlinearity(&ctx),
+        Candidate::CrossCoupling => coupling::cross_coupling(&ctx),
     }
 }
 
