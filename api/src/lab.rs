@@ -431,6 +431,10 @@ pub enum JobIn {
         /// The output column (default `y`).
         #[serde(default)]
         output: Option<String>,
+        /// Other actuators' command columns, channel 1 first (default none): the
+        /// finder names the part of the output that follows one (`cross_coupling`).
+        #[serde(default)]
+        other_inputs: Vec<String>,
     },
     /// Whether this machine can hold a loop rate (`piezolab check-machine`): a thread
     /// with the loops' priority, CPU and memory lock spins half of each second and

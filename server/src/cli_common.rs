@@ -59,6 +59,26 @@ impl MappingArgs {
         Ok(m.with_units(&self.input_unit, &self.output_unit))
     }
 
+    /// Reads the columns `names` of `path` as further inputs (the other actuators'
+    /// commands), each through this mapping with it in the input's place, so they are
+    /// checked and aligned as the input is.
+    pub fn read_others(&self, path: &Path, names: &[String]) -> Result<Vec<Vec<f64>>> {
+        names
+            .iter()
+            .map(|name| {
+                let mut m = self.mapping()?;
+                m.input.name = name.clone();
+                let rec = read_recording(path, &m).with_context(|| {
+                    format!("reading the other input `{name}` of {}", path.display())
+                })?;
+                Ok(rec
+                    .values(name)
+                    .context("the recording has no such input column")?
+                    .to_vec())
+            })
+            .collect()
+    }
+
     /// Reads `path` with this mapping: `(recording, u, y)`.
     pub fn read(&self, path: &Path) -> Result<(Recording, Vec<f64>, Vec<f64>)> {
         let rec = read_recording(path, &self.mapping()?)

@@ -28,18 +28,24 @@ pub struct DiagnoseArgs {
     /// Where to write the model with the findings added.
     #[arg(long)]
     out_model: Option<PathBuf>,
+    /// Another actuator's command column (repeat for each, in channel order 1, 2, …):
+    /// the finder looks for the part of the output that follows it (`cross_coupling`).
+    #[arg(long = "other-input")]
+    other_inputs: Vec<String>,
 }
 
 /// Runs `diagnose`.
 pub fn run(a: &DiagnoseArgs) -> Result<()> {
     let model = read_model(&a.model)?;
     let (rec, u, y) = a.mapping.read(&a.recording)?;
+    let others = a.mapping.read_others(&a.recording, &a.other_inputs)?;
+    let others: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
     let pb = ProgressBar::new(100);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} {percent:>3} % {msg} {elapsed}") {
         pb.set_style(style);
     }
     pb.set_message("trying the candidate effects");
-    let d = diagnosis::run(&model, rec.sample_rate_hz(), &u, &y, &mut |p| {
+    let d = diagnosis::run(&model, rec.sample_rate_hz(), &u, &y, &others, &mut |p| {
         pb.set_position((p * 100.0) as u64)
     });
     pb.finish_and_clear();

@@ -7,7 +7,9 @@ use api::diagnosis::{
     RejectedReport, RejectionKind, ResidualReport,
 };
 use control::diagnose::residual::{self, ResidualTests};
-use control::diagnose::{DiagnoseError, DiagnoseOptions, Diagnosis, RejectReason, diagnose};
+use control::diagnose::{
+    DiagnoseError, DiagnoseOptions, Diagnosis, RejectReason, diagnose_with_inputs,
+};
 use control::model::Model;
 use thiserror::Error;
 
@@ -29,13 +31,15 @@ pub enum DiagnosisError {
     Diagnose(#[from] DiagnoseError),
 }
 
-/// Diagnoses `model` against the recording (`u`, `y`) sampled at `recording_hz`;
-/// `progress` is told the fraction done.
+/// Diagnoses `model` against the recording (`u`, `y`, and the other actuators'
+/// commands `others`, channel 1 first) sampled at `recording_hz`; `progress` is told
+/// the fraction done.
 pub fn run(
     model: &Model,
     recording_hz: f64,
     u: &[f64],
     y: &[f64],
+    others: &[&[f64]],
     progress: &mut dyn FnMut(f64),
 ) -> Result<Diagnosis, DiagnosisError> {
     let fs = model.sample_rate_hz();
@@ -45,11 +49,12 @@ pub fn run(
             model_hz: fs,
         });
     }
-    Ok(diagnose(
+    Ok(diagnose_with_inputs(
         model,
         1.0 / fs,
         u,
         y,
+        others,
         DiagnoseOptions::default(),
         progress,
     )?)

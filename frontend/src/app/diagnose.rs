@@ -221,6 +221,7 @@ pub fn DiagnosePage(open: Option<i64>) -> impl IntoView {
     let recording_id = RwSignal::new(None::<i64>);
     let input_col = RwSignal::new("u".to_owned());
     let output_col = RwSignal::new("y".to_owned());
+    let other_cols = RwSignal::new(String::new());
     let progress = RwSignal::new(None::<f64>);
     let message = RwSignal::new(String::new());
     let shown = RwSignal::new(None::<Value>);
@@ -257,8 +258,15 @@ pub fn DiagnosePage(open: Option<i64>) -> impl IntoView {
             message.set("choose a model and a recording first".into());
             return;
         };
+        let others: Vec<String> = other_cols
+            .get_untracked()
+            .split(',')
+            .map(|c| c.trim().to_owned())
+            .filter(|c| !c.is_empty())
+            .collect();
         let body = json!({"kind": "diagnose", "model_id": mid, "recording_id": rid,
-                          "input": input_col.get_untracked(), "output": output_col.get_untracked()});
+                          "input": input_col.get_untracked(), "output": output_col.get_untracked(),
+                          "other_inputs": others});
         shown.set(None);
         leptos::task::spawn_local(async move {
             let job = match net::post("/api/jobs", &body).await {
@@ -308,6 +316,7 @@ pub fn DiagnosePage(open: Option<i64>) -> impl IntoView {
                 </select></label>
             {text_field("diag_input", "input column", input_col)}
             {text_field("diag_output", "output column", output_col)}
+            {text_field("diag_others", "other actuators' command columns (comma-separated, optional)", other_cols)}
             <div class="buttons"><button id="diagnose" on:click=diagnose>"Diagnose"</button>
                 {move || progress.get().map(|p| view! { <progress id="diagnose-progress" max="1" value=p.to_string()></progress> })}
             </div>

@@ -131,6 +131,7 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
         run_id,
         input: input_col,
         output: output_col,
+        other_inputs,
     } = input.clone()
     else {
         return Err(ApiError::internal(
@@ -155,6 +156,10 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
     let output_col = output_col.unwrap_or_else(|| "y".to_owned());
     let u = column(&rec, "input", &input_col)?;
     let y = column(&rec, "output", &output_col)?;
+    let others = other_inputs
+        .iter()
+        .map(|name| column(&rec, "other_inputs", name))
+        .collect::<ApiResult<Vec<Vec<f64>>>>()?;
     let (fs, rec_fs) = (model.sample_rate_hz(), rec.sample_rate_hz());
     if (rec_fs - fs).abs() > 1e-6 * fs {
         let field = source.field();
@@ -195,7 +200,8 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
                     let _ = tx.send(p);
                 }
             };
-            let d = crate::diagnosis::run(&model, rec_fs, &u, &y, &mut progress)
+            let others: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
+            let d = crate::diagnosis::run(&model, rec_fs, &u, &y, &others, &mut progress)
                 .map_err(|e| e.to_string())?;
             let report = crate::diagnosis::report(&d, &model, y.len());
             Ok::<_, String>((report, model.to_json(), d.model.to_json()))
