@@ -8,6 +8,7 @@ mod examples;
 mod extra;
 mod hysteresis;
 mod identify;
+mod independent_stage;
 mod linear;
 mod margins;
 mod metrics;
