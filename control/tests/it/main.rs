@@ -3,6 +3,7 @@
 mod controller_config;
 mod controllers;
 mod diagnose;
+mod diagnose_independent;
 mod dynamics;
 mod examples;
 mod extra;
