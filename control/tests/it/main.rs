@@ -3,12 +3,14 @@
 mod controller_config;
 mod controllers;
 mod diagnose;
+mod diagnose_independent;
 mod dynamics;
 mod examples;
 mod extensions;
 mod extra;
 mod hysteresis;
 mod identify;
+mod independent_stage;
 mod linear;
 mod margins;
 mod metrics;
