@@ -201,7 +201,13 @@ fn noise_rms(e: &[f64]) -> f64 {
 }
 
 /// The `unexplained` finding for a structured remainder, if there is one.
-fn unexplained(t: &ResidualTests, rmse_now: f64, noise: f64, unit: &str) -> Option<Finding> {
+fn unexplained(
+    t: &ResidualTests,
+    everywhere: Vec<(f64, f64)>,
+    rmse_now: f64,
+    noise: f64,
+    unit: &str,
+) -> Option<Finding> {
     let structured = !t.whiteness.passed || !t.excess_bands_hz.is_empty();
     if !(structured && rmse_now > UNEXPLAINED_RATIO * noise) {
         return None;
@@ -266,7 +272,13 @@ fn unexplained(t: &ResidualTests, rmse_now: f64, noise: f64, unit: &str) -> Opti
     Some(Finding {
         effect: "unexplained",
         explanation,
-        time_windows_s: t.hot_windows_s.clone(),
+        // A remainder with no hot window is spread over the recording: say where it
+        // is largest all the same.
+        time_windows_s: if t.hot_windows_s.is_empty() {
+            everywhere
+        } else {
+            t.hot_windows_s.clone()
+        },
         band_hz: band,
         parameters: vec![
             ("rmse_um", rmse_now),
@@ -537,7 +549,11 @@ pub fn diagnose_with_inputs(
         .ok_or_else(|| {
             DiagnoseError::Model("the augmented model does not run on the recording".to_owned())
         })?;
-    if let Some(u) = unexplained(&tests_now, rmse_now, noise, &unit) {
+    let spread_over = data
+        .residual(&current)
+        .map(|e| residual::largest_windows(&e, ts_s, chunk))
+        .unwrap_or_default();
+    if let Some(u) = unexplained(&tests_now, spread_over, rmse_now, noise, &unit) {
         findings.push(u);
     }
     progress(1.0);

@@ -76,11 +76,7 @@ pub(super) fn cross_coupling(x: &Ctx) -> Option<Fitted> {
 }
 
 /// The fitted path from `channel` and its fitting blocks' sum of squares.
-fn channel_path(
-    x: &Ctx,
-    secs: &[Section],
-    channel: usize,
-) -> Option<(f64, Fitted)> {
+fn channel_path(x: &Ctx, secs: &[Section], channel: usize) -> Option<(f64, Fitted)> {
     let mut bases = Vec::new();
     let mut terms = Vec::new();
     for (k, (den, nums)) in secs.iter().enumerate() {
