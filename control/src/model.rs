@@ -1299,6 +1299,16 @@ impl Model {
         Ok(u.iter().map(|&uk| stage.respond(uk)).collect())
     }
 
+    /// The linear part's input `w_lin(k)` over `u` (other inputs at 0): what every
+    /// parallel branch (`creep`, `unmodeled_resonance`, `log_creep`) is driven by.
+    pub fn linear_input(&self, u: &[f64]) -> Result<Vec<f64>, ModelError> {
+        if let Some(index) = u.iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::InputNotFinite { index });
+        }
+        let mut stage = SimulatedStage::new(self);
+        Ok(u.iter().map(|&uk| stage.linear_input(uk)).collect())
+    }
+
     /// As [`Model::simulate`], with the other actuators' commands: `others[c − 1]`
     /// drives every `cross_coupling` path of `channel` c (each as long as `u`).
     /// Channels beyond the paths' are not read. [`Model::simulate`] is this with

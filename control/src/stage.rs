@@ -46,7 +46,9 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::hysteresis::PlayBank;
 use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
-use crate::model::{Asymmetry, HysteresisModel, Model, Resonance, Shape, StructuralMode};
+use crate::model::{
+    Asymmetry, ExtensionSpec, HysteresisModel, LogCreep, Model, Resonance, Shape, StructuralMode,
+};
 use crate::scenario::Plant;
 
 /// The linear part's state: fixed-size and unrolled up to order 8, general above.
@@ -90,6 +92,67 @@ pub(crate) fn mode_zoh(r: &Resonance, ts_s: f64) -> Option<Mode> {
         x: [0.0; 2],
         x0: [0.0; 2],
     })
+}
+
+/// The response, from the zero state, of one parallel branch of the linear part to
+/// its input `w` (the linear part's input [`SimulatedStage::linear_input`]), exactly
+/// as the stage computes the branch: an `unmodeled_resonance` mode, a `creep` term or
+/// a `log_creep` bank (before `gain_error`). `None` for any other extension or one
+/// that does not discretise at `ts_s`. The mismatch finder fits branches with it
+/// without running the whole stage for each trial.
+pub fn parallel_branch_response(ext: &ExtensionSpec, ts_s: f64, w: &[f64]) -> Option<Vec<f64>> {
+    let lags = |terms: &[(f64, f64)]| {
+        let mut out = vec![0.0; w.len()];
+        for &(tau_s, gain) in terms {
+            let a = (-ts_s / tau_s).exp();
+            let mut s = 0.0;
+            for (o, &wk) in out.iter_mut().zip(w) {
+                *o += gain * s;
+                s = a * s + (1.0 - a) * wk;
+            }
+        }
+        out
+    };
+    match ext {
+        &ExtensionSpec::UnmodeledResonance {
+            freq_hz,
+            zeta,
+            gain,
+        } => {
+            let mut m = mode_zoh(
+                &Resonance {
+                    freq_hz,
+                    zeta,
+                    gain,
+                },
+                ts_s,
+            )?;
+            Some(
+                w.iter()
+                    .map(|&wk| {
+                        let y = m.output();
+                        m.advance(wk);
+                        y
+                    })
+                    .collect(),
+            )
+        }
+        &ExtensionSpec::Creep { tau_s, gain } => Some(lags(&[(tau_s, gain)])),
+        ExtensionSpec::LogCreep {
+            tau_min_s,
+            tau_max_s,
+            gains,
+        } => {
+            let bank = LogCreep {
+                tau_min_s: *tau_min_s,
+                tau_max_s: *tau_max_s,
+                gains: gains.clone(),
+            };
+            let terms: Vec<(f64, f64)> = bank.terms().iter().map(|t| (t.tau_s, t.gain)).collect();
+            Some(lags(&terms))
+        }
+        _ => None,
+    }
 }
 
 /// One structural mode in series, ZOH-discretised: `x(k+1) = A x(k) + B m(k)`, output
@@ -520,6 +583,16 @@ impl SimulatedStage {
     /// `v(k−1)`: the amplifier's last output after saturation and slew limit.
     pub fn amplifier_output_v(&self) -> f64 {
         self.v_last
+    }
+
+    /// Applies `u(k)` as [`SimulatedStage::respond`] does (other inputs at 0) and
+    /// returns the linear part's input `w_lin(k)` (amplifier, hysteresis, shapes,
+    /// delay and structural modes applied), which every parallel branch sees.
+    pub fn linear_input(&mut self, u: f64) -> f64 {
+        let w = self.front(u);
+        self.advance(w);
+        self.advance_couplings(&[]);
+        w
     }
 
     /// The model's convention: returns `y(k)` for the input `u(k)`, with

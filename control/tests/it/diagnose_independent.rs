@@ -181,16 +181,25 @@ fn case(label: &str, truth: impl Fn(u64) -> IndependentStage) -> Outcome {
 }
 
 #[test]
-fn logarithmic_creep_is_named_creep_and_the_augmented_model_predicts_better() {
+fn logarithmic_creep_is_named_log_creep_and_the_augmented_model_predicts_better() {
     // 1 % of the stage input per decade since each change, from τ0 = 10 ms: 0.02 um a
-    // decade after a 2 um step, still rising at the end of every hold. The first-order
-    // creep takes most of it; what remains is reported as unexplained. Measured: creep
-    // (τ 0.21 s, gain 0.024), second recording 0.163 -> 0.028 um.
+    // decade after a 2 um step, still rising at the end of every hold. The generator's
+    // creep is a·log10(1 + t/τ0), not the finder's bank of lags; the bank follows it
+    // over the decades the recording covers.
     let o = case("log creep 1 %/decade, τ0 10 ms", |seed| {
         nominal(seed).log_creep(0.01, 0.01)
     });
-    assert_eq!(o.first(), Some("creep"), "{:?}", o.names());
+    assert_eq!(o.first(), Some("log_creep"), "{:?}", o.names());
     assert!(o.after < 0.25 * o.before, "{} -> {}", o.before, o.after);
+    // About 1 % of the displacement per decade.
+    let f = &o.diagnosis.findings[0];
+    let per_decade = f
+        .parameters
+        .iter()
+        .find(|p| p.0 == "fraction_per_decade")
+        .unwrap()
+        .1;
+    assert!((0.005..=0.02).contains(&per_decade), "{per_decade}");
 }
 
 #[test]

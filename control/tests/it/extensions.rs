@@ -4,7 +4,7 @@
 
 use control::hysteresis::PrandtlIshlinskii;
 use control::model::extra::parse_extra_physics;
-use control::model::{Model, structural_mode_coefficients, structural_mode_zero};
+use control::model::{ExtensionSpec, Model, structural_mode_coefficients, structural_mode_zero};
 use serde_json::json;
 use std::f64::consts::PI;
 
@@ -822,4 +822,54 @@ fn cross_coupling_inputs_and_ranges_are_checked() {
         e.contains("key `channel`: `-1` is not allowed (allowed: an integer >= 1)"),
         "{e}"
     );
+}
+
+#[test]
+fn a_parallel_branch_alone_is_what_it_adds_to_the_whole_stage() {
+    // The response of a branch to the linear part's input, times the gain error,
+    // against the difference of two runs of the whole stage with and without it.
+    let base = Model::from_json(include_str!("../../../examples/ming2018-stage.json"))
+        .unwrap()
+        .with_extra(&[
+            ExtensionSpec::GainError { factor: 1.03 },
+            ExtensionSpec::InputDelay { samples: 2 },
+        ])
+        .unwrap();
+    let ts_s = 1.0 / base.sample_rate_hz();
+    let u: Vec<f64> = (0..4000)
+        .map(|k| 5.0 + 4.0 * (2.0 * std::f64::consts::PI * 3.0 * k as f64 * ts_s).sin())
+        .collect();
+    let w = base.linear_input(&u).unwrap();
+    let y0 = base.simulate(&u).unwrap();
+    for ext in [
+        ExtensionSpec::Creep {
+            tau_s: 0.3,
+            gain: 0.02,
+        },
+        ExtensionSpec::UnmodeledResonance {
+            freq_hz: 400.0,
+            zeta: 0.05,
+            gain: 0.01,
+        },
+        ExtensionSpec::LogCreep {
+            tau_min_s: 0.01,
+            tau_max_s: 1.0,
+            gains: vec![0.01, 0.0, 0.02],
+        },
+    ] {
+        let y1 = base
+            .with_extra(std::slice::from_ref(&ext))
+            .unwrap()
+            .simulate(&u)
+            .unwrap();
+        let b = control::stage::parallel_branch_response(&ext, ts_s, &w).unwrap();
+        for k in 0..u.len() {
+            assert!(
+                (y1[k] - y0[k] - 1.03 * b[k]).abs() < 1e-12,
+                "{ext:?} at {k}: {} vs {}",
+                y1[k] - y0[k],
+                1.03 * b[k]
+            );
+        }
+    }
 }

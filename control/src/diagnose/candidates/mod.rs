@@ -167,13 +167,37 @@ struct Ctx<'m, 'd, 'a> {
     /// The command's extremes.
     u_lo: f64,
     u_hi: f64,
+    /// The linear part's input, once a branch needs it.
+    w_lin: std::cell::OnceCell<Option<Vec<f64>>>,
 }
 
 impl Ctx<'_, '_, '_> {
     /// The response an effect of unit size adds: simulation with it minus the model's.
+    /// A parallel branch of the linear part is, when everything after it is linear,
+    /// the branch's response to the linear part's input times the gain error: one
+    /// filter pass instead of a run of the whole stage.
     fn basis(&self, ext: &ExtensionSpec) -> Option<Vec<f64>> {
+        if let Some(w) = self.linear_input() {
+            let factor = self.model.extensions().gain;
+            if let Some(b) = crate::stage::parallel_branch_response(ext, self.data.ts_s, w) {
+                return Some(b.into_iter().map(|v| factor * v).collect());
+            }
+        }
         let s = self.data.simulate(&extended(self.model, ext)?)?;
         Some(s.iter().zip(&self.base).map(|(a, b)| a - b).collect())
+    }
+
+    /// The linear part's input, when the branches' responses add to the output
+    /// linearly from the zero state (no sensor nonlinearity, no start at a rest).
+    fn linear_input(&self) -> Option<&[f64]> {
+        self.w_lin
+            .get_or_init(|| {
+                let x = self.model.extensions();
+                (x.sensor_nonlinearity.is_none() && x.rest_v.is_none())
+                    .then(|| self.model.linear_input(self.data.u).ok())
+                    .flatten()
+            })
+            .as_deref()
     }
 
     /// RMSE on the fitting blocks of the model with `ext`; infinite if it cannot run.
@@ -230,6 +254,7 @@ pub(crate) fn fit(c: Candidate, model: &Model, data: &Data) -> Option<Fitted> {
         y_range: y_hi - y_lo,
         u_lo,
         u_hi,
+        w_lin: std::cell::OnceCell::new(),
     };
     match c {
         Candidate::TimeDelay => time_delay(&ctx),
