@@ -155,6 +155,64 @@ pub fn parallel_branch_response(ext: &ExtensionSpec, ts_s: f64, w: &[f64]) -> Op
     }
 }
 
+/// The linear part's output `y_lin` (dynamics and every parallel branch, before
+/// `gain_error`) for its input `w` (the linear part's input, structural modes
+/// applied), from the zero state. With [`SimulatedStage::linear_input`] it lets the
+/// mismatch finder try a change that acts on `w` alone (a delay, a structural mode)
+/// with a filter pass instead of a run of the whole stage.
+pub fn linear_part_response(model: &Model, w: &[f64]) -> Vec<f64> {
+    let ts_s = 1.0 / model.sample_rate_hz();
+    let x = model.extensions();
+    let mut y = model.dynamics().dlsim(w);
+    let branches = x
+        .resonances
+        .iter()
+        .map(|r| ExtensionSpec::UnmodeledResonance {
+            freq_hz: r.freq_hz,
+            zeta: r.zeta,
+            gain: r.gain,
+        })
+        .chain(x.creep.iter().map(|c| ExtensionSpec::Creep {
+            tau_s: c.tau_s,
+            gain: c.gain,
+        }))
+        .chain(x.log_creep.iter().map(|l| ExtensionSpec::LogCreep {
+            tau_min_s: l.tau_min_s,
+            tau_max_s: l.tau_max_s,
+            gains: l.gains.clone(),
+        }));
+    for b in branches {
+        if let Some(r) = parallel_branch_response(&b, ts_s, w) {
+            y.iter_mut().zip(r).for_each(|(a, b)| *a += b);
+        }
+    }
+    y
+}
+
+/// The output of the structural mode `ext` (`M(s)`, unit DC gain) for the input `w`,
+/// from the zero state, as the stage applies it; `None` for another extension.
+pub fn structural_mode_response(ext: &ExtensionSpec, ts_s: f64, w: &[f64]) -> Option<Vec<f64>> {
+    let &ExtensionSpec::StructuralMode {
+        freq_hz,
+        zeta,
+        zero_freq_hz,
+        zero_zeta,
+    } = ext
+    else {
+        return None;
+    };
+    let mut m = structural_zoh(
+        &StructuralMode {
+            freq_hz,
+            zeta,
+            zero_freq_hz,
+            zero_zeta,
+        },
+        ts_s,
+    )?;
+    Some(w.iter().map(|&wk| m.step(wk)).collect())
+}
+
 /// One structural mode in series, ZOH-discretised: `x(k+1) = A x(k) + B m(k)`, output
 /// `C x(k) + D m(k)`.
 #[derive(Debug, Clone)]

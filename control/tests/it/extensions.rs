@@ -873,3 +873,56 @@ fn a_parallel_branch_alone_is_what_it_adds_to_the_whole_stage() {
         }
     }
 }
+
+#[test]
+fn a_change_of_the_linear_input_alone_is_what_it_does_to_the_whole_stage() {
+    // A structural mode and more input delay act on the linear part's input only: the
+    // linear part's response to the changed input, times the gain error, against two
+    // runs of the whole stage.
+    let base = Model::from_json(include_str!("../../../examples/ming2018-stage.json"))
+        .unwrap()
+        .with_extra(&[
+            ExtensionSpec::GainError { factor: 0.98 },
+            ExtensionSpec::Creep {
+                tau_s: 0.5,
+                gain: 0.02,
+            },
+        ])
+        .unwrap();
+    let ts_s = 1.0 / base.sample_rate_hz();
+    let u: Vec<f64> = (0..4000)
+        .map(|k| 5.0 + 4.0 * (2.0 * std::f64::consts::PI * 7.0 * k as f64 * ts_s).sin())
+        .collect();
+    let w = base.linear_input(&u).unwrap();
+    let y0 = base.simulate(&u).unwrap();
+    let l0 = control::stage::linear_part_response(&base, &w);
+    let mode = ExtensionSpec::StructuralMode {
+        freq_hz: 700.0,
+        zeta: 0.03,
+        zero_freq_hz: 500.0,
+        zero_zeta: 0.02,
+    };
+    let mw = control::stage::structural_mode_response(&mode, ts_s, &w).unwrap();
+    let shifted: Vec<f64> = (0..w.len())
+        .map(|k| if k >= 3 { w[k - 3] } else { 0.0 })
+        .collect();
+    for (ext, w_new) in [
+        (mode, mw),
+        (ExtensionSpec::InputDelay { samples: 3 }, shifted),
+    ] {
+        let y1 = base
+            .with_extra(std::slice::from_ref(&ext))
+            .unwrap()
+            .simulate(&u)
+            .unwrap();
+        let l1 = control::stage::linear_part_response(&base, &w_new);
+        for k in 0..u.len() {
+            let fast = 0.98 * (l1[k] - l0[k]);
+            assert!(
+                (y1[k] - y0[k] - fast).abs() < 1e-9,
+                "{ext:?} at {k}: {} vs {fast}",
+                y1[k] - y0[k]
+            );
+        }
+    }
+}

@@ -169,6 +169,8 @@ struct Ctx<'m, 'd, 'a> {
     u_hi: f64,
     /// The linear part's input, once a branch needs it.
     w_lin: std::cell::OnceCell<Option<Vec<f64>>>,
+    /// The linear part's output for it, once a change of it is tried.
+    y_lin: std::cell::OnceCell<Vec<f64>>,
 }
 
 impl Ctx<'_, '_, '_> {
@@ -181,6 +183,9 @@ impl Ctx<'_, '_, '_> {
             let factor = self.model.extensions().gain;
             if let Some(b) = crate::stage::parallel_branch_response(ext, self.data.ts_s, w) {
                 return Some(b.into_iter().map(|v| factor * v).collect());
+            }
+            if let Some(m) = crate::stage::structural_mode_response(ext, self.data.ts_s, w) {
+                return self.change_of_linear_input(&m);
             }
         }
         let s = self.data.simulate(&extended(self.model, ext)?)?;
@@ -198,6 +203,35 @@ impl Ctx<'_, '_, '_> {
                     .flatten()
             })
             .as_deref()
+    }
+
+    /// What the output changes by when the linear part's input becomes `w_new`
+    /// (everything after it is linear: the change is the linear part's response to the
+    /// difference, times the gain error); `None` without the fast path.
+    fn change_of_linear_input(&self, w_new: &[f64]) -> Option<Vec<f64>> {
+        let w = self.linear_input()?;
+        let y0 = self
+            .y_lin
+            .get_or_init(|| crate::stage::linear_part_response(self.model, w));
+        let y1 = crate::stage::linear_part_response(self.model, w_new);
+        let factor = self.model.extensions().gain;
+        Some(y1.iter().zip(y0).map(|(a, b)| factor * (a - b)).collect())
+    }
+
+    /// RMSE on the fitting blocks of the model with `d` more samples of input delay:
+    /// the linear part's input shifted, when the fast path applies, else a run.
+    fn delay_cost(&self, d: usize) -> f64 {
+        let Some(w) = self.linear_input() else {
+            return self.cost(Some(ExtensionSpec::InputDelay { samples: d }));
+        };
+        let shifted: Vec<f64> = (0..w.len())
+            .map(|k| if k >= d { w[k - d] } else { 0.0 })
+            .collect();
+        self.change_of_linear_input(&shifted)
+            .map_or(f64::INFINITY, |c| {
+                let r: Vec<f64> = self.e.iter().zip(&c).map(|(e, c)| e - c).collect();
+                self.data.rmse(&r, false)
+            })
     }
 
     /// RMSE on the fitting blocks of the model with `ext`; infinite if it cannot run.
@@ -255,6 +289,7 @@ pub(crate) fn fit(c: Candidate, model: &Model, data: &Data) -> Option<Fitted> {
         u_lo,
         u_hi,
         w_lin: std::cell::OnceCell::new(),
+        y_lin: std::cell::OnceCell::new(),
     };
     match c {
         Candidate::TimeDelay => time_delay(&ctx),
@@ -291,7 +326,7 @@ fn time_delay(x: &Ctx) -> Option<Fitted> {
         }
         grid.push(next);
     }
-    let cost = |d: usize| x.cost(Some(ExtensionSpec::InputDelay { samples: d }));
+    let cost = |d: usize| x.delay_cost(d);
     let scored: Vec<(f64, usize)> = grid.iter().map(|&d| (cost(d), d)).collect();
     let (i, &(mut best_cost, mut best)) = scored
         .iter()
