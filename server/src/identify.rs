@@ -249,14 +249,15 @@ pub fn window_thresholds(n: usize, u: &[f64]) -> Result<Vec<f64>, IdentifyError>
 
 /// The operator start states worth trying for a window, with how each was chosen.
 ///
-/// A window that starts at rest at `u₀ ≤ 0` (input and output still,
-/// [`starts_at_rest`]) starts with every operator at `u₀`, the state that coming down
-/// to `u₀` and resting there leaves; the model file's zero state gives the same
-/// operators from its first sample on (`f_r(u₀, 0) = u₀`), so `simulate` reproduces
-/// the fit. At rest at `u₀ > 0` the zero state (a rise from rest at 0 to `u₀`) is
-/// used: a rest reached from above needs the model file to name its start state. A
-/// window that starts in motion has no reading of its history: the zero state.
-fn start_candidates(u: &[f64], y: &[f64]) -> Vec<(f64, String)> {
+/// A window that starts at rest at `u₀` (input and output still, [`starts_at_rest`])
+/// starts with every operator at `u₀`, the state a long rest there leaves. For
+/// `u₀ ≤ 0` the model file's zero state gives the same operators from its first sample
+/// on (`f_r(u₀, 0) = u₀`); for `u₀ > 0` the model file names the start
+/// (`initial_hysteresis_state`), which it can when the window is where the recording
+/// starts (`named_start`); the zero state (a rise from rest at 0 to `u₀`) is tried
+/// too, and the better fit kept. A window that starts in motion has no reading of its
+/// history: the zero state.
+fn start_candidates(u: &[f64], y: &[f64], named_start: bool) -> Vec<(f64, String)> {
     let u0 = u[0];
     if !starts_at_rest(u, y) {
         return vec![(
@@ -264,18 +265,23 @@ fn start_candidates(u: &[f64], y: &[f64]) -> Vec<(f64, String)> {
             "the zero state (the window starts in motion)".to_owned(),
         )];
     }
-    if u0 > 0.0 {
-        vec![(
-            0.0,
-            format!(
-                "the zero state (the window starts at rest at {u0}, taken as reached by a rise from 0)"
-            ),
-        )]
+    let at_u0 = (
+        u0,
+        format!("every operator at {u0} (the window starts at rest there)"),
+    );
+    if u0 <= 0.0 {
+        return vec![at_u0];
+    }
+    let zero = (
+        0.0,
+        format!(
+            "the zero state (the window starts at rest at {u0}, taken as reached by a rise from 0)"
+        ),
+    );
+    if named_start {
+        vec![zero, at_u0]
     } else {
-        vec![(
-            u0,
-            format!("every operator at {u0} (the window starts at rest there)"),
-        )]
+        vec![zero]
     }
 }
 
@@ -306,9 +312,10 @@ fn fit_window(
     thresholds: &[f64],
     fit_offset: bool,
     choice: WeightsChoice,
+    named_start: bool,
 ) -> Result<(PiSolution, String, String), IdentifyError> {
     let mut best: Option<(PiSolution, String, String)> = None;
-    for (start, source) in start_candidates(uw, yw) {
+    for (start, source) in start_candidates(uw, yw, named_start) {
         let problem = PiProblem {
             u: uw,
             y: yw,
@@ -351,7 +358,8 @@ pub fn identify_hysteresis(
     let y: Vec<f64> = y_raw.iter().map(|v| (v - off) / gain).collect();
     let (uw, yw) = (&u[win.clone()], &y[win.clone()]);
     let r = window_thresholds(req.operators, uw)?;
-    let (sol, weights_reason, start_source) = fit_window(uw, yw, &r, fit_offset, req.weights)?;
+    let (sol, weights_reason, start_source) =
+        fit_window(uw, yw, &r, fit_offset, req.weights, req.window.start == 0)?;
     let validation_rmse_pct = (win.end < rec.len()).then(|| {
         // The model runs on from the window's start; the rest of the record validates it.
         let pred = evaluate_from(&sol.fit.model, &u[win.start..], sol.start, sol.offset);
@@ -414,6 +422,16 @@ fn hysteresis_file(
             .retain(|e| !matches!(e, ExtensionSpec::OutputOffset { .. }));
         file.extensions
             .push(ExtensionSpec::OutputOffset { value: off });
+    }
+    // A start at rest away from 0 (every operator at it, the linear part settled),
+    // when the window is where the recording starts.
+    file.extensions
+        .retain(|e| !matches!(e, ExtensionSpec::InitialHysteresisState { .. }));
+    let rest_v = sol.start;
+    if rest_v != 0.0 && req.window.start == 0 && (file.input.min..=file.input.max).contains(&rest_v)
+    {
+        file.extensions
+            .push(ExtensionSpec::InitialHysteresisState { rest_v });
     }
     file
 }

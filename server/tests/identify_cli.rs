@@ -694,3 +694,97 @@ fn identify_dynamics_fit_percent_handles_the_operating_point() {
         assert!(old < 0.0, "{policy:?}: {old}");
     }
 }
+
+/// A recording that starts held at +60 V reached from above (the stage came down from
+/// +120 V before it), then cycles down to −20 V and back: the start state "every
+/// operator at 60 V" is not the model file's zero state, so the file names it
+/// (`initial_hysteresis_state`), and `simulate` on the file reproduces the fit.
+#[test]
+fn identify_hysteresis_names_a_start_at_rest_away_from_zero_in_the_model_file() {
+    use server::recording::{Column, Recording, csv};
+    let (hold, top, pre) = (60.0, 120.0, 400);
+    let mut u_all: Vec<f64> = (0..pre / 2)
+        .map(|k| top * k as f64 / (pre / 2) as f64)
+        .collect();
+    u_all.extend((0..pre / 2).map(|k| top + (hold - top) * k as f64 / (pre / 2) as f64));
+    u_all.extend(std::iter::repeat_n(hold, 500));
+    for i in 1..=8 {
+        let a = 40.0 * i as f64 / 8.0;
+        u_all
+            .extend((0..1000).map(|k| {
+                hold - a * (1.0 - (2.0 * std::f64::consts::PI * k as f64 / 1000.0).cos())
+            }));
+    }
+    let sigma = 0.02;
+    let clean = symmetric_pi(&u_all, 70.0, 1.7);
+    let noise = white_noise(clean.len(), sigma, 7);
+    let y: Vec<f64> = clean[pre..]
+        .iter()
+        .zip(&noise)
+        .map(|(a, b)| a + b)
+        .collect();
+    let u = u_all[pre..].to_vec();
+    let rec = Recording::new(
+        1000.0,
+        0.0,
+        vec![
+            Column::new("u", "V", u.clone()),
+            Column::new("y", "um", y.clone()),
+        ],
+    )
+    .unwrap();
+    let path = tmp("held-above.csv");
+    csv::write_file(&rec, &path, Some("t")).unwrap();
+    let out = tmp("held-above-pi.json");
+    let o = piezolab(&[
+        "identify",
+        "hysteresis",
+        "--recording",
+        path.to_str().unwrap(),
+        "--out-model",
+        out.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fit = rmse_of(&stdout, "fit on");
+    println!("{stdout}");
+    let file = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        file.contains("initial_hysteresis_state"),
+        "{stdout}\n{file}"
+    );
+    assert!(
+        stdout.contains(&format!("every operator at {hold}")),
+        "{stdout}"
+    );
+    let sim = tmp("held-above-sim.csv");
+    let o = piezolab(&[
+        "simulate",
+        "--model",
+        out.to_str().unwrap(),
+        "--input",
+        path.to_str().unwrap(),
+        "--out",
+        sim.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let simulated = server::recording::read_recording(
+        &sim,
+        &server::recording::Mapping::time_column("t", "u", "y"),
+    )
+    .unwrap();
+    let e: Vec<f64> = simulated
+        .values("y")
+        .unwrap()
+        .iter()
+        .zip(&y)
+        .map(|(a, b)| a - b)
+        .collect();
+    let range = y.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - y.iter().copied().fold(f64::INFINITY, f64::min);
+    let sim_pct = 100.0 * control::metrics::rmse(&e) / range;
+    assert!(
+        (sim_pct - fit).abs() < 1e-3,
+        "simulate {sim_pct} %, fit {fit} %"
+    );
+}
