@@ -14,7 +14,7 @@ pub(crate) struct Data<'a> {
     /// The measured output, output unit.
     pub y: &'a [f64],
     /// The other actuators' commands, in the recording's order (channel 1 first).
-    pub others: &'a [&'a [f64]],
+    pub others: Vec<&'a [f64]>,
     /// Sample time, s.
     pub ts_s: f64,
     /// Samples the fits see.
@@ -36,10 +36,24 @@ impl<'a> Data<'a> {
         Self {
             u,
             y,
-            others,
+            others: others.to_vec(),
             ts_s,
             fit: judge.iter().map(|j| !j).collect(),
             judge,
+        }
+    }
+
+    /// The first `n` samples of the recording, with their blocks (a search's data when
+    /// the recording is long: simulating from the start to sample `n` is all it costs).
+    pub fn prefix(&self, n: usize) -> Data<'a> {
+        let n = n.min(self.y.len());
+        Data {
+            u: &self.u[..n],
+            y: &self.y[..n],
+            others: self.others.iter().map(|o| &o[..n]).collect(),
+            ts_s: self.ts_s,
+            fit: self.fit[..n].to_vec(),
+            judge: self.judge[..n].to_vec(),
         }
     }
 
@@ -52,7 +66,7 @@ impl<'a> Data<'a> {
         Data {
             u: self.u,
             y: self.y,
-            others: self.others,
+            others: self.others.clone(),
             ts_s: self.ts_s,
             fit,
             judge: self.judge.clone(),
@@ -81,7 +95,7 @@ impl<'a> Data<'a> {
 
     /// The model's output on this recording, other inputs included.
     pub fn simulate(&self, model: &Model) -> Option<Vec<f64>> {
-        model.simulate_with_inputs(self.u, self.others).ok()
+        model.simulate_with_inputs(self.u, &self.others).ok()
     }
 
     /// `y − simulate(model)`, or `None` if the model cannot run on the recording.

@@ -380,8 +380,11 @@ fn select(
     while kept.len() < options.max_effects && !remaining.is_empty() && rmse_now > 1.2 * noise {
         let significant = |r: f64| r < rmse_now * (1.0 - options.min_gain);
         // Every remaining candidate fitted on top of what is kept, on all cores.
+        let Some(base) = data.simulate(&current) else {
+            break;
+        };
         let tried = par::par_map(&remaining, |&c| {
-            let f = candidates::fit(c, &current, data)?;
+            let f = candidates::fit_with_base(c, &current, data, &base)?;
             let (_, judged) = data.judged(&current, &f.extension)?;
             Some((f, judged))
         });

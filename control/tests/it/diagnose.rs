@@ -573,3 +573,20 @@ fn the_part_of_the_output_that_follows_another_actuator_is_named_cross_coupling(
         d.rmse_after
     );
 }
+
+#[test]
+fn a_long_recording_is_searched_on_its_head_and_judged_whole() {
+    // 60 s (300 000 samples): the costly searches see the first 2^18 samples only, the
+    // finding is judged on all of them; a hidden delay of 2 samples still comes out.
+    let model = stage();
+    let truth = model
+        .with_extra(&[ExtensionSpec::InputDelay { samples: 2 }])
+        .unwrap();
+    let u = excitation(60.0, &[0.3, 1.1, 2.3, 4.7], 0.0);
+    let y = record(&truth, &u, 1);
+    let d = run(&model, &u, &y);
+    let f = &d.findings[0];
+    assert_eq!(f.effect, "time_delay", "{:?}", d.findings);
+    assert_eq!(param(&f.parameters, "samples"), 2.0);
+    assert!(d.rmse_after < 0.5 * d.rmse_before);
+}

@@ -106,6 +106,21 @@ impl Candidate {
         }
     }
 
+    /// Whether its search runs the stage once per trial (so a long recording's search
+    /// uses its first [`SEARCH_SAMPLES`]).
+    const fn searches_on_prefix(self) -> bool {
+        matches!(
+            self,
+            Self::TimeDelay
+                | Self::UnmodeledResonance
+                | Self::StructuralMode
+                | Self::RateDependentHysteresis
+                | Self::InputSaturation
+                | Self::SlewRateLimit
+                | Self::InitialState
+        )
+    }
+
     /// Whether it can be named again once kept (a coupling per other input).
     pub const fn repeats(self) -> bool {
         matches!(self, Self::CrossCoupling)
@@ -262,10 +277,35 @@ impl Ctx<'_, '_, '_> {
     }
 }
 
+/// Samples the searches of the candidates that need a run of the stage per trial see
+/// at most (52 s at 5 kHz, 13 s at 20 kHz): plenty to place a delay, a mode or a rail,
+/// and the cost of a long recording's search stays bounded. The found effect is judged
+/// on the whole recording all the same.
+pub(crate) const SEARCH_SAMPLES: usize = 1 << 18;
+
 /// Fits `c` to the residual of `model` on the fitting blocks of `data`; `None` when
 /// the effect does not apply (e.g. already in the model) or cannot be fitted.
 pub(crate) fn fit(c: Candidate, model: &Model, data: &Data) -> Option<Fitted> {
     let base = data.simulate(model)?;
+    fit_with_base(c, model, data, &base)
+}
+
+/// [`fit`] with the model's simulation of the whole recording given (the same for
+/// every candidate of a round).
+pub(crate) fn fit_with_base(
+    c: Candidate,
+    model: &Model,
+    data: &Data,
+    base: &[f64],
+) -> Option<Fitted> {
+    if c.searches_on_prefix() && data.y.len() > SEARCH_SAMPLES {
+        let head = data.prefix(SEARCH_SAMPLES);
+        return fit_on(c, model, &head, base[..SEARCH_SAMPLES].to_vec());
+    }
+    fit_on(c, model, data, base.to_vec())
+}
+
+fn fit_on(c: Candidate, model: &Model, data: &Data, base: Vec<f64>) -> Option<Fitted> {
     let e: Vec<f64> = data.y.iter().zip(&base).map(|(a, b)| a - b).collect();
     let extremes = |v: &[f64]| {
         v.iter()
