@@ -8,10 +8,7 @@
 //! finder must name it first, and the augmented model must predict a second
 //! recording (another input, another noise seed) better than the base model.
 //!
-//! Both recordings start at 0 V, the model's zero state. The generator's extra
-//! pole-zero modes are not among the cases: such a mode leaves the static gain as it
-//! is, while the `unmodeled_resonance` candidate adds a mode with a static gain of its
-//! own, and the finder does not name it today.
+//! Both recordings start at 0 V, the model's zero state.
 
 use control::diagnose::{DiagnoseOptions, Diagnosis, diagnose};
 use control::hysteresis::uniform_thresholds;
@@ -21,7 +18,9 @@ use control::model::{
     OutputSpec,
 };
 
-use super::independent_stage::{IndependentStage, growing_triangles, multisine, staircase};
+use super::independent_stage::{
+    IndependentStage, PoleZero, growing_triangles, multisine, staircase,
+};
 
 const FS: f64 = 5000.0;
 /// The main mode: 600 Hz, ζ 0.15, unit DC gain.
@@ -109,6 +108,17 @@ fn second_input() -> Vec<f64> {
         .collect()
 }
 
+/// A judging command with steps, for effects that show after them: another staircase
+/// from 0 V (holds of 0.775 s) and another dither.
+fn second_staircase() -> Vec<f64> {
+    let hold = 0.775;
+    let steps = staircase(FS, &[0.0, 6.0, 2.0, 8.0, 4.0, 9.0, 3.0, 7.0], hold);
+    let d = dither(8.0 * hold, 2.1);
+    (0..steps.len())
+        .map(|k| steps[k] + fade_in(k, hold) * d[k])
+        .collect()
+}
+
 fn rmse(a: &[f64], b: &[f64]) -> f64 {
     (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
 }
@@ -141,6 +151,11 @@ impl Outcome {
 /// Diagnoses the base model on a recording of `truth(1)` under [`first_input`], and
 /// predicts a recording of `truth(2)` under [`second_input`] with both models.
 fn case(label: &str, truth: impl Fn(u64) -> IndependentStage) -> Outcome {
+    case_judged_on(label, truth, second_input())
+}
+
+/// The same, the second recording under the command `u2`.
+fn case_judged_on(label: &str, truth: impl Fn(u64) -> IndependentStage, u2: Vec<f64>) -> Outcome {
     let model = base_model();
     let u = first_input();
     let y = truth(1).generate(&u, None);
@@ -153,7 +168,6 @@ fn case(label: &str, truth: impl Fn(u64) -> IndependentStage) -> Outcome {
         &mut |_| {},
     )
     .unwrap();
-    let u2 = second_input();
     let y2 = truth(2).generate(&u2, None);
     let before = rmse(&model.simulate(&u2).unwrap(), &y2);
     let after = rmse(&diagnosis.model.simulate(&u2).unwrap(), &y2);
@@ -183,23 +197,16 @@ fn case(label: &str, truth: impl Fn(u64) -> IndependentStage) -> Outcome {
 #[test]
 fn logarithmic_creep_is_named_log_creep_and_the_augmented_model_predicts_better() {
     // 1 % of the stage input per decade since each change, from τ0 = 10 ms: 0.02 um a
-    // decade after a 2 um step, still rising at the end of every hold. The generator's
-    // creep is a·log10(1 + t/τ0), not the finder's bank of lags; the bank follows it
-    // over the decades the recording covers.
+    // decade after a 2 um step, still rising at the end of every hold. The finder's
+    // bank of lags (5 ms to the recording's 9.2 s) follows it. Measured: 0.92 % per
+    // decade, judged RMSE at the noise (0.0116 um), second recording 0.163 -> 0.020 um.
     let o = case("log creep 1 %/decade, τ0 10 ms", |seed| {
         nominal(seed).log_creep(0.01, 0.01)
     });
     assert_eq!(o.first(), Some("log_creep"), "{:?}", o.names());
-    assert!(o.after < 0.25 * o.before, "{} -> {}", o.before, o.after);
-    // About 1 % of the displacement per decade.
-    let f = &o.diagnosis.findings[0];
-    let per_decade = f
-        .parameters
-        .iter()
-        .find(|p| p.0 == "fraction_per_decade")
-        .unwrap()
-        .1;
-    assert!((0.005..=0.02).contains(&per_decade), "{per_decade}");
+    let per_decade = o.param("fraction_per_decade");
+    assert!((per_decade - 0.01).abs() < 0.002, "{per_decade}");
+    assert!(o.after < 0.2 * o.before, "{} -> {}", o.before, o.after);
 }
 
 #[test]
@@ -240,4 +247,37 @@ fn a_dead_time_between_samples_is_named_a_time_delay_of_the_nearest_samples() {
     let samples = o.param("samples");
     assert!(samples == 2.0 || samples == 3.0, "{samples}");
     assert!(o.after < 0.85 * o.before, "{} -> {}", o.before, o.after);
+}
+
+#[test]
+fn a_pole_zero_pair_in_series_is_named_a_structural_mode() {
+    // A lightly damped mode at 1200 Hz (ζ 0.01) with its zero pair at 1400 Hz
+    // (ζ 0.03), in series with the main mode: unit gain at DC, so the calibration
+    // could not see it; each step rings at 1200 Hz. The second recording is another
+    // staircase, whose steps ring too. Measured: 1203 Hz, ζ 0.013, zero 1367 Hz
+    // (zero ζ 0.15), judged 0.0276 -> 0.0142 um; second recording 0.0423 -> 0.0168 um.
+    let o = case_judged_on(
+        "pole-zero 1200/1400 Hz",
+        |seed| {
+            nominal(seed).pole_zero(PoleZero {
+                zero_hz: 1400.0,
+                zero_zeta: 0.03,
+                pole_hz: 1200.0,
+                pole_zeta: 0.01,
+            })
+        },
+        second_staircase(),
+    );
+    assert_eq!(o.first(), Some("structural_mode"), "{:?}", o.names());
+    assert!(
+        (o.param("freq_hz") - 1200.0).abs() < 24.0,
+        "{}",
+        o.param("freq_hz")
+    );
+    assert!(
+        (o.param("zero_freq_hz") - 1400.0).abs() < 70.0,
+        "{}",
+        o.param("zero_freq_hz")
+    );
+    assert!(o.after < 0.6 * o.before, "{} -> {}", o.before, o.after);
 }
