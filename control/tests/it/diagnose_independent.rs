@@ -10,7 +10,7 @@
 //!
 //! Both recordings start at 0 V, the model's zero state.
 
-use control::diagnose::{DiagnoseOptions, Diagnosis, diagnose};
+use control::diagnose::{DiagnoseOptions, Diagnosis, diagnose, diagnose_with_inputs};
 use control::hysteresis::uniform_thresholds;
 use control::identify::pi_least_squares_offset;
 use control::model::{
@@ -19,7 +19,7 @@ use control::model::{
 };
 
 use super::independent_stage::{
-    IndependentStage, PoleZero, growing_triangles, multisine, staircase,
+    IndependentStage, PoleZero, SecondOrder, growing_triangles, multisine, staircase,
 };
 
 const FS: f64 = 5000.0;
@@ -280,4 +280,66 @@ fn a_pole_zero_pair_in_series_is_named_a_structural_mode() {
         o.param("zero_freq_hz")
     );
     assert!(o.after < 0.6 * o.before, "{} -> {}", o.before, o.after);
+}
+
+#[test]
+fn another_actuators_command_through_its_own_path_is_named_cross_coupling() {
+    // The neighbour actuator's command reaches this output through 0.15 um/V at
+    // 150 Hz, ζ 0.3. Its commands are a staircase and a slow multi-sine of their own,
+    // uncorrelated with this channel's, both from 0 V. Measured: DC gain 0.149 um/V,
+    // second recording 0.723 -> 0.021 um.
+    let path = SecondOrder {
+        freq_hz: 150.0,
+        zeta: 0.3,
+        gain: 0.15,
+    };
+    let truth = |seed| nominal(seed).coupling(path);
+    let model = base_model();
+    let u = first_input();
+    let hold = 0.6;
+    let v = staircase(
+        FS,
+        &[
+            0.0, 5.0, 1.0, 8.0, 3.0, 9.0, 6.0, 2.0, 7.0, 4.0, 0.0, 5.0, 8.0, 2.0, 6.0, 3.0,
+        ],
+        hold,
+    );
+    let v = &v[..u.len()];
+    let y = truth(1).generate(&u, Some(v));
+    let d = diagnose_with_inputs(
+        &model,
+        1.0 / FS,
+        &u,
+        &y,
+        &[v],
+        DiagnoseOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let u2 = second_input();
+    let v2: Vec<f64> = multisine(FS, 7.0, 5.0, 4.0, &[0.35, 1.1, 3.3], 2.4)
+        .iter()
+        .enumerate()
+        .map(|(k, x)| fade_in(k, 1.0) * x)
+        .collect();
+    let y2 = truth(2).generate(&u2, Some(&v2));
+    let before = rmse(&model.simulate(&u2).unwrap(), &y2);
+    let after = rmse(&d.model.simulate_with_inputs(&u2, &[&v2]).unwrap(), &y2);
+    eprintln!(
+        "| cross-coupling 0.15 um/V | {:?} | {:?} | judged {:.4} -> {:.4} | second recording {before:.4} -> {after:.4} um |",
+        d.findings.iter().map(|f| f.effect).collect::<Vec<_>>(),
+        d.findings.iter().map(|f| &f.parameters).collect::<Vec<_>>(),
+        d.rmse_before,
+        d.rmse_after,
+    );
+    let first = &d.findings[0];
+    assert_eq!(first.effect, "cross_coupling", "{:?}", d.findings);
+    let dc = first
+        .parameters
+        .iter()
+        .find(|(n, _)| *n == "dc_gain")
+        .unwrap()
+        .1;
+    assert!((dc - 0.15).abs() < 0.01, "{dc}");
+    assert!(after < 0.1 * before, "{before} -> {after}");
 }
