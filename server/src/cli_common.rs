@@ -160,6 +160,19 @@ pub struct InputMappingArgs {
 }
 
 impl InputMappingArgs {
+    /// Reads the column `name` of `path` through this mapping in the input's place
+    /// (another actuator's command, checked and aligned as the input is).
+    pub fn read_column(&self, path: &Path, name: &str) -> Result<Vec<f64>> {
+        let other = Self {
+            input_column: name.to_owned(),
+            ..self.clone()
+        };
+        other
+            .read(path)
+            .map(|(_, _, v)| v)
+            .with_context(|| format!("reading the other input `{name}`"))
+    }
+
     /// Reads `path`: `(sample_rate_hz, t0_s, u)`; the file needs no output column.
     pub fn read(&self, path: &Path) -> Result<(f64, f64, Vec<f64>)> {
         let full = MappingArgs {

@@ -21,6 +21,10 @@ pub struct SimulateArgs {
     /// Where to write `t, u, y` (.csv, .mat or .json).
     #[arg(long)]
     out: PathBuf,
+    /// Another actuator's command column (repeat for each, channel 1 first): it drives
+    /// the model's `cross_coupling` paths of that channel (absent: those run at 0).
+    #[arg(long = "other-input")]
+    other_inputs: Vec<String>,
 }
 
 /// Runs `simulate`.
@@ -33,7 +37,19 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
             "the recording is sampled at {sample_rate_hz} Hz and the model at {fs} Hz (allowed: the same rate)"
         );
     }
-    let y = model.simulate(&u).context("simulating the model")?;
+    let others = a
+        .other_inputs
+        .iter()
+        .map(|name| a.mapping.read_column(&a.input, name))
+        .collect::<Result<Vec<Vec<f64>>>>()?;
+    let others: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
+    // Without other inputs the paths run at 0, as in the realtime loop.
+    let y = if others.is_empty() {
+        model.simulate(&u)
+    } else {
+        model.simulate_with_inputs(&u, &others)
+    }
+    .context("simulating the model")?;
     let out = Recording::new(
         sample_rate_hz,
         t0_s,

@@ -788,3 +788,65 @@ fn identify_hysteresis_names_a_start_at_rest_away_from_zero_in_the_model_file() 
         "simulate {sim_pct} %, fit {fit} %"
     );
 }
+
+/// `simulate --other-input` feeds a model's cross-coupling path: a static path of 0.5
+/// per volt from the second column adds 0.5·u2 to the output, exactly.
+#[test]
+fn simulate_feeds_other_inputs_to_the_cross_coupling_paths() {
+    use server::recording::{Column, Recording, csv};
+    let u: Vec<f64> = (0..1000).map(|k| (k as f64 * 0.01).sin()).collect();
+    let u2: Vec<f64> = (0..1000).map(|k| (k as f64 * 0.037).cos()).collect();
+    let rec = Recording::new(
+        1000.0,
+        0.0,
+        vec![
+            Column::new("u", "V", u.clone()),
+            Column::new("u2", "V", u2.clone()),
+        ],
+    )
+    .unwrap();
+    let path = tmp("two-inputs.csv");
+    csv::write_file(&rec, &path, Some("t")).unwrap();
+    let model = tmp("coupled.json");
+    std::fs::write(
+        &model,
+        r#"{"format": "piezolab.model/1", "sample_rate_hz": 1000.0,
+            "input": {"unit": "V", "min": -2.0, "max": 2.0}, "output": {"unit": "um"},
+            "dynamics": {"kind": "discrete_state_space", "a": [[0.5]], "b": [0.5], "c": [1.0], "d": 0.0},
+            "extensions": [{"kind": "cross_coupling", "channel": 1, "num": [0.5], "den": [1.0]}]}"#,
+    )
+    .unwrap();
+    let run = |extra: &[&str], out: &str| {
+        let out = tmp(out);
+        let mut args = vec![
+            "simulate",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = piezolab(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        server::recording::read_recording(
+            &out,
+            &server::recording::Mapping::time_column("t", "u", "y"),
+        )
+        .unwrap()
+        .values("y")
+        .unwrap()
+        .to_vec()
+    };
+    let alone = run(&[], "alone.csv");
+    let coupled = run(&["--other-input", "u2"], "coupled.csv");
+    for k in 0..u.len() {
+        assert!(
+            (coupled[k] - alone[k] - 0.5 * u2[k]).abs() < 1e-5,
+            "{k}: {} vs {}",
+            coupled[k] - alone[k],
+            0.5 * u2[k]
+        );
+    }
+}
