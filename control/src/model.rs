@@ -691,11 +691,6 @@ impl Extensions {
             noise: None,
             rest_v: None,
         };
-        let once = |at: &str, kind: &'static str| ModelError::Value {
-            field: at.to_string(),
-            value: format!("a second `{kind}`"),
-            allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state, output_asymmetry, log_creep, sensor_nonlinearity",
-        };
         for (at, e) in specs {
             match e {
                 ExtensionSpec::InputDelay { samples } => {
@@ -874,215 +869,266 @@ impl Extensions {
                         cubic: *cubic,
                     });
                 }
-                ExtensionSpec::InitialHysteresisState { rest_v } => {
-                    if !(rest_v.is_finite() && *rest_v >= input.0 && *rest_v <= input.1) {
-                        return Err(value_error(
-                            format!("{at}.rest_v"),
-                            *rest_v,
-                            "input.min <= rest_v <= input.max",
-                        ));
-                    }
-                    if dynamics.dc_gain().is_err() {
-                        return Err(value_error(
-                            format!("{at}.rest_v"),
-                            *rest_v,
-                            "only with dynamics that have a steady state (I − A invertible, no pole at z = 1)",
-                        ));
-                    }
-                    if x.rest_v.is_some() {
-                        return Err(once(&at, "initial_hysteresis_state"));
-                    }
-                    x.rest_v = Some(*rest_v);
+                ExtensionSpec::InitialHysteresisState { .. }
+                | ExtensionSpec::LogCreep { .. }
+                | ExtensionSpec::CrossCoupling { .. } => {
+                    x.collect_rest_creep_coupling(at, e, sample_rate_hz, input, dynamics)?
                 }
-                ExtensionSpec::LogCreep {
-                    tau_min_s,
-                    tau_max_s,
-                    gains,
-                } => {
-                    if !(0.005..=1000.0).contains(tau_min_s) {
-                        return Err(value_error(
-                            format!("{at}.tau_min_s"),
-                            *tau_min_s,
-                            "0.005 <= tau_min_s <= tau_max_s <= 1000",
-                        ));
-                    }
-                    if !(*tau_min_s..=1000.0).contains(tau_max_s) {
-                        return Err(value_error(
-                            format!("{at}.tau_max_s"),
-                            *tau_max_s,
-                            "0.005 <= tau_min_s <= tau_max_s <= 1000",
-                        ));
-                    }
-                    if gains.is_empty() || gains.len() > MAX_LOG_CREEP_LAGS {
-                        return Err(ModelError::Value {
-                            field: format!("{at}.gains"),
-                            value: format!("{} gains", gains.len()),
-                            allowed: "1..=24 gains",
-                        });
-                    }
-                    if gains.len() == 1 && tau_max_s != tau_min_s {
-                        return Err(value_error(
-                            format!("{at}.tau_max_s"),
-                            *tau_max_s,
-                            "equal to tau_min_s when `gains` has one entry",
-                        ));
-                    }
-                    for (i, g) in gains.iter().enumerate() {
-                        if !g.is_finite() {
-                            return Err(value_error(format!("{at}.gains[{i}]"), *g, "finite"));
-                        }
-                        if *g < 0.0 {
-                            return Err(value_error(format!("{at}.gains[{i}]"), *g, ">= 0"));
-                        }
-                    }
-                    if x.log_creep.is_some() {
-                        return Err(once(&at, "log_creep"));
-                    }
-                    x.log_creep = Some(LogCreep {
-                        tau_min_s: *tau_min_s,
-                        tau_max_s: *tau_max_s,
-                        gains: gains.clone(),
-                    });
-                }
-                ExtensionSpec::CrossCoupling { channel, num, den } => {
-                    if *channel == 0 {
-                        return Err(ModelError::Value {
-                            field: format!("{at}.channel"),
-                            value: "0".into(),
-                            allowed: "an integer >= 1 (1 = the first other input)",
-                        });
-                    }
-                    let tf = TransferFunction::new(num.clone(), den.clone()).map_err(|source| {
-                        ModelError::CrossCoupling {
-                            at: at.clone(),
-                            source,
-                        }
-                    })?;
-                    let cont = tf
-                        .to_state_space()
-                        .map_err(|source| ModelError::CrossCoupling {
-                            at: at.clone(),
-                            source,
-                        })?;
-                    let discrete =
-                        c2d_zoh(&cont.balanced(), 1.0 / sample_rate_hz).map_err(|source| {
-                            ModelError::CrossCouplingDiscretise {
-                                at: at.clone(),
-                                source,
-                            }
-                        })?;
-                    if x.cross_couplings.len() == MAX_CROSS_COUPLINGS {
-                        return Err(ModelError::Value {
-                            field: at,
-                            value: "a 9th cross_coupling path".into(),
-                            allowed: "at most 8 cross_coupling paths in all",
-                        });
-                    }
-                    x.cross_couplings.push(CrossCoupling {
-                        channel: *channel,
-                        num: num.clone(),
-                        den: den.clone(),
-                        discrete,
-                    });
-                }
-                ExtensionSpec::SensorNonlinearity {
-                    centre,
-                    quadratic,
-                    cubic,
-                } => {
-                    finite(&at, "centre", *centre)?;
-                    finite(&at, "quadratic", *quadratic)?;
-                    finite(&at, "cubic", *cubic)?;
-                    if x.sensor_nonlinearity.is_some() {
-                        return Err(once(&at, "sensor_nonlinearity"));
-                    }
-                    x.sensor_nonlinearity = Some(Shape {
-                        centre: *centre,
-                        quadratic: *quadratic,
-                        cubic: *cubic,
-                    });
-                }
-                ExtensionSpec::OutputAsymmetry {
-                    centre,
-                    quadratic,
-                    cubic,
-                } => {
-                    finite(&at, "centre", *centre)?;
-                    finite(&at, "quadratic", *quadratic)?;
-                    finite(&at, "cubic", *cubic)?;
-                    if !has_hysteresis {
-                        return Err(ModelError::Value {
-                            field: at,
-                            value: "output_asymmetry without a hysteresis model".into(),
-                            allowed: "only in a model whose `hysteresis` is not null",
-                        });
-                    }
-                    if x.output_asymmetry.is_some() {
-                        return Err(once(&at, "output_asymmetry"));
-                    }
-                    x.output_asymmetry = Some(Shape {
-                        centre: *centre,
-                        quadratic: *quadratic,
-                        cubic: *cubic,
-                    });
-                }
-                ExtensionSpec::StructuralMode {
-                    freq_hz,
-                    zeta,
-                    zero_freq_hz,
-                    zero_zeta,
-                } => {
-                    let nyquist = sample_rate_hz / 2.0;
-                    if !(freq_hz.is_finite() && *freq_hz > 0.0 && *freq_hz < nyquist) {
-                        return Err(value_error(
-                            format!("{at}.freq_hz"),
-                            *freq_hz,
-                            "0 < freq_hz < sample_rate_hz / 2",
-                        ));
-                    }
-                    if !(*zeta > 0.0 && *zeta < 1.0) {
-                        return Err(value_error(format!("{at}.zeta"), *zeta, "0 < zeta < 1"));
-                    }
-                    if !(zero_freq_hz.is_finite() && *zero_freq_hz > 0.0 && *zero_freq_hz < nyquist)
-                    {
-                        return Err(value_error(
-                            format!("{at}.zero_freq_hz"),
-                            *zero_freq_hz,
-                            "0 < zero_freq_hz < sample_rate_hz / 2",
-                        ));
-                    }
-                    if !(*zero_zeta > -1.0 && *zero_zeta < 1.0) {
-                        return Err(value_error(
-                            format!("{at}.zero_zeta"),
-                            *zero_zeta,
-                            "-1 < zero_zeta < 1",
-                        ));
-                    }
-                    let m = StructuralMode {
-                        freq_hz: *freq_hz,
-                        zeta: *zeta,
-                        zero_freq_hz: *zero_freq_hz,
-                        zero_zeta: *zero_zeta,
-                    };
-                    if crate::stage::structural_zoh(&m, 1.0 / sample_rate_hz).is_none() {
-                        return Err(value_error(
-                            format!("{at}.zero_freq_hz"),
-                            *zero_freq_hz,
-                            "a mode with a finite ZOH discretisation (freq_hz / zero_freq_hz not so large that it overflows)",
-                        ));
-                    }
-                    if x.structural_modes.len() == MAX_STRUCTURAL_MODES {
-                        return Err(ModelError::Value {
-                            field: at,
-                            value: "a 5th structural mode".into(),
-                            allowed: "at most 4 structural_mode entries in all",
-                        });
-                    }
-                    x.structural_modes.push(m);
+                ExtensionSpec::SensorNonlinearity { .. }
+                | ExtensionSpec::OutputAsymmetry { .. }
+                | ExtensionSpec::StructuralMode { .. } => {
+                    x.collect_shapes_modes(at, e, sample_rate_hz, has_hysteresis)?
                 }
             }
         }
         Ok(x)
+    }
+
+    /// The start at rest, the log creep bank and the cross-coupling paths of
+    /// [`Extensions::collect`], validated into `self`.
+    fn collect_rest_creep_coupling(
+        &mut self,
+        at: String,
+        e: &ExtensionSpec,
+        sample_rate_hz: f64,
+        input: (f64, f64),
+        dynamics: &DiscreteSs,
+    ) -> Result<(), ModelError> {
+        let x = self;
+        match e {
+            ExtensionSpec::InitialHysteresisState { rest_v } => {
+                if !(rest_v.is_finite() && *rest_v >= input.0 && *rest_v <= input.1) {
+                    return Err(value_error(
+                        format!("{at}.rest_v"),
+                        *rest_v,
+                        "input.min <= rest_v <= input.max",
+                    ));
+                }
+                if dynamics.dc_gain().is_err() {
+                    return Err(value_error(
+                        format!("{at}.rest_v"),
+                        *rest_v,
+                        "only with dynamics that have a steady state (I − A invertible, no pole at z = 1)",
+                    ));
+                }
+                if x.rest_v.is_some() {
+                    return Err(once(&at, "initial_hysteresis_state"));
+                }
+                x.rest_v = Some(*rest_v);
+            }
+            ExtensionSpec::LogCreep {
+                tau_min_s,
+                tau_max_s,
+                gains,
+            } => {
+                if !(0.005..=1000.0).contains(tau_min_s) {
+                    return Err(value_error(
+                        format!("{at}.tau_min_s"),
+                        *tau_min_s,
+                        "0.005 <= tau_min_s <= tau_max_s <= 1000",
+                    ));
+                }
+                if !(*tau_min_s..=1000.0).contains(tau_max_s) {
+                    return Err(value_error(
+                        format!("{at}.tau_max_s"),
+                        *tau_max_s,
+                        "0.005 <= tau_min_s <= tau_max_s <= 1000",
+                    ));
+                }
+                if gains.is_empty() || gains.len() > MAX_LOG_CREEP_LAGS {
+                    return Err(ModelError::Value {
+                        field: format!("{at}.gains"),
+                        value: format!("{} gains", gains.len()),
+                        allowed: "1..=24 gains",
+                    });
+                }
+                if gains.len() == 1 && tau_max_s != tau_min_s {
+                    return Err(value_error(
+                        format!("{at}.tau_max_s"),
+                        *tau_max_s,
+                        "equal to tau_min_s when `gains` has one entry",
+                    ));
+                }
+                for (i, g) in gains.iter().enumerate() {
+                    if !g.is_finite() {
+                        return Err(value_error(format!("{at}.gains[{i}]"), *g, "finite"));
+                    }
+                    if *g < 0.0 {
+                        return Err(value_error(format!("{at}.gains[{i}]"), *g, ">= 0"));
+                    }
+                }
+                if x.log_creep.is_some() {
+                    return Err(once(&at, "log_creep"));
+                }
+                x.log_creep = Some(LogCreep {
+                    tau_min_s: *tau_min_s,
+                    tau_max_s: *tau_max_s,
+                    gains: gains.clone(),
+                });
+            }
+            ExtensionSpec::CrossCoupling { channel, num, den } => {
+                if *channel == 0 {
+                    return Err(ModelError::Value {
+                        field: format!("{at}.channel"),
+                        value: "0".into(),
+                        allowed: "an integer >= 1 (1 = the first other input)",
+                    });
+                }
+                let tf = TransferFunction::new(num.clone(), den.clone()).map_err(|source| {
+                    ModelError::CrossCoupling {
+                        at: at.clone(),
+                        source,
+                    }
+                })?;
+                let cont = tf
+                    .to_state_space()
+                    .map_err(|source| ModelError::CrossCoupling {
+                        at: at.clone(),
+                        source,
+                    })?;
+                let discrete =
+                    c2d_zoh(&cont.balanced(), 1.0 / sample_rate_hz).map_err(|source| {
+                        ModelError::CrossCouplingDiscretise {
+                            at: at.clone(),
+                            source,
+                        }
+                    })?;
+                if x.cross_couplings.len() == MAX_CROSS_COUPLINGS {
+                    return Err(ModelError::Value {
+                        field: at,
+                        value: "a 9th cross_coupling path".into(),
+                        allowed: "at most 8 cross_coupling paths in all",
+                    });
+                }
+                x.cross_couplings.push(CrossCoupling {
+                    channel: *channel,
+                    num: num.clone(),
+                    den: den.clone(),
+                    discrete,
+                });
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The shapes (sensor nonlinearity, output asymmetry) and the structural modes of
+    /// [`Extensions::collect`], validated into `self`.
+    fn collect_shapes_modes(
+        &mut self,
+        at: String,
+        e: &ExtensionSpec,
+        sample_rate_hz: f64,
+        has_hysteresis: bool,
+    ) -> Result<(), ModelError> {
+        let x = self;
+        match e {
+            ExtensionSpec::SensorNonlinearity {
+                centre,
+                quadratic,
+                cubic,
+            } => {
+                finite(&at, "centre", *centre)?;
+                finite(&at, "quadratic", *quadratic)?;
+                finite(&at, "cubic", *cubic)?;
+                if x.sensor_nonlinearity.is_some() {
+                    return Err(once(&at, "sensor_nonlinearity"));
+                }
+                x.sensor_nonlinearity = Some(Shape {
+                    centre: *centre,
+                    quadratic: *quadratic,
+                    cubic: *cubic,
+                });
+            }
+            ExtensionSpec::OutputAsymmetry {
+                centre,
+                quadratic,
+                cubic,
+            } => {
+                finite(&at, "centre", *centre)?;
+                finite(&at, "quadratic", *quadratic)?;
+                finite(&at, "cubic", *cubic)?;
+                if !has_hysteresis {
+                    return Err(ModelError::Value {
+                        field: at,
+                        value: "output_asymmetry without a hysteresis model".into(),
+                        allowed: "only in a model whose `hysteresis` is not null",
+                    });
+                }
+                if x.output_asymmetry.is_some() {
+                    return Err(once(&at, "output_asymmetry"));
+                }
+                x.output_asymmetry = Some(Shape {
+                    centre: *centre,
+                    quadratic: *quadratic,
+                    cubic: *cubic,
+                });
+            }
+            ExtensionSpec::StructuralMode {
+                freq_hz,
+                zeta,
+                zero_freq_hz,
+                zero_zeta,
+            } => {
+                let nyquist = sample_rate_hz / 2.0;
+                if !(freq_hz.is_finite() && *freq_hz > 0.0 && *freq_hz < nyquist) {
+                    return Err(value_error(
+                        format!("{at}.freq_hz"),
+                        *freq_hz,
+                        "0 < freq_hz < sample_rate_hz / 2",
+                    ));
+                }
+                if !(*zeta > 0.0 && *zeta < 1.0) {
+                    return Err(value_error(format!("{at}.zeta"), *zeta, "0 < zeta < 1"));
+                }
+                if !(zero_freq_hz.is_finite() && *zero_freq_hz > 0.0 && *zero_freq_hz < nyquist) {
+                    return Err(value_error(
+                        format!("{at}.zero_freq_hz"),
+                        *zero_freq_hz,
+                        "0 < zero_freq_hz < sample_rate_hz / 2",
+                    ));
+                }
+                if !(*zero_zeta > -1.0 && *zero_zeta < 1.0) {
+                    return Err(value_error(
+                        format!("{at}.zero_zeta"),
+                        *zero_zeta,
+                        "-1 < zero_zeta < 1",
+                    ));
+                }
+                let m = StructuralMode {
+                    freq_hz: *freq_hz,
+                    zeta: *zeta,
+                    zero_freq_hz: *zero_freq_hz,
+                    zero_zeta: *zero_zeta,
+                };
+                if crate::stage::structural_zoh(&m, 1.0 / sample_rate_hz).is_none() {
+                    return Err(value_error(
+                        format!("{at}.zero_freq_hz"),
+                        *zero_freq_hz,
+                        "a mode with a finite ZOH discretisation (freq_hz / zero_freq_hz not so large that it overflows)",
+                    ));
+                }
+                if x.structural_modes.len() == MAX_STRUCTURAL_MODES {
+                    return Err(ModelError::Value {
+                        field: at,
+                        value: "a 5th structural mode".into(),
+                        allowed: "at most 4 structural_mode entries in all",
+                    });
+                }
+                x.structural_modes.push(m);
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+/// A second entry of a kind the model may carry once.
+fn once(at: &str, kind: &'static str) -> ModelError {
+    ModelError::Value {
+        field: at.to_string(),
+        value: format!("a second `{kind}`"),
+        allowed: "at most one of each of input_saturation, slew_rate_limit, sensor_noise, rate_dependent_hysteresis, asymmetric_hysteresis, initial_hysteresis_state, output_asymmetry, log_creep, sensor_nonlinearity",
     }
 }
 
