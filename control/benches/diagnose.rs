@@ -1,5 +1,5 @@
-//! The mismatch finder on a 16 s, 5 kHz recording (80 000 samples), every candidate,
-//! one core. Target: 10 s.
+//! The mismatch finder on a 16 s, 5 kHz recording (80 000 samples), every candidate.
+//! Target: 3 s on one core (`taskset -c 0 cargo bench -p control --bench diagnose`).
 //!
 //! The recording is 000's stage model plus a hidden 3-sample delay and 3 % creep
 //! (τ = 2 s), under a multi-sine with ±0.05 V of broadband command, 10 nm of sensor

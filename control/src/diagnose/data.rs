@@ -113,93 +113,117 @@ impl<'a> Data<'a> {
     /// Least-squares coefficients of `bases` for `target` over the fitting samples
     /// (normal equations, columns scaled to unit norm); `None` if they are singular.
     pub fn ls(&self, target: &[f64], bases: &[&[f64]]) -> Option<Vec<f64>> {
-        let (g, b) = self.normal_equations(target, bases);
-        let m = bases.len();
-        let scale: Vec<f64> = (0..m).map(|i| g[(i, i)].sqrt()).collect();
-        if !scale.iter().all(|s| s.is_finite() && *s > 0.0) {
-            return None;
-        }
-        let gs = DMatrix::from_fn(m, m, |i, j| g[(i, j)] / (scale[i] * scale[j]));
-        let bs = DVector::from_fn(m, |i, _| b[i] / scale[i]);
-        let svd = gs.svd(true, true);
-        let (hi, lo) = (svd.singular_values.max(), svd.singular_values.min());
-        if lo.is_nan() || lo <= 1e-12 * hi {
-            return None;
-        }
-        let x = svd.solve(&bs, 0.0).ok()?;
-        Some((0..m).map(|i| x[i] / scale[i]).collect())
+        let (g, b) = normal_equations(&self.fit, target, bases);
+        solve_normal(&g, &b)
     }
 
-    /// Non-negative least squares for `bases` (projected coordinate descent on the
-    /// column-scaled normal equations); `None` when every basis is zero.
+    /// Non-negative least squares for `bases` over the fitting samples; `None` when
+    /// every basis is zero.
     pub fn nnls(&self, target: &[f64], bases: &[&[f64]]) -> Option<Vec<f64>> {
-        let (g, b) = self.normal_equations(target, bases);
-        let m = bases.len();
-        let scale: Vec<f64> = (0..m).map(|i| g[(i, i)].sqrt()).collect();
-        if !scale.iter().any(|s| *s > 0.0) {
-            return None;
-        }
-        // In scaled coordinates z_i = s_i x_i the Gram matrix has a unit diagonal.
-        let gs = |i: usize, j: usize| g[(i, j)] / (scale[i] * scale[j]);
-        let mut z = vec![0.0; m];
-        for _ in 0..2000 {
-            let mut moved = 0.0f64;
-            for i in (0..m).filter(|&i| scale[i] > 0.0) {
-                let r = b[i] / scale[i]
-                    - (0..m)
-                        .filter(|&j| scale[j] > 0.0)
-                        .map(|j| gs(i, j) * z[j])
-                        .sum::<f64>();
-                let zi = (z[i] + r).max(0.0);
-                moved = moved.max((zi - z[i]).abs());
-                z[i] = zi;
-            }
-            if moved
-                <= 1e-9
-                    * z.iter()
-                        .fold(0.0f64, |a, v| a.max(v.abs()))
-                        .max(f64::MIN_POSITIVE)
-            {
-                break;
-            }
-        }
-        Some(
-            (0..m)
-                .map(|i| if scale[i] > 0.0 { z[i] / scale[i] } else { 0.0 })
-                .collect(),
-        )
-    }
-
-    fn normal_equations(&self, target: &[f64], bases: &[&[f64]]) -> (DMatrix<f64>, DVector<f64>) {
-        let m = bases.len();
-        let mut g = DMatrix::zeros(m, m);
-        let mut b = DVector::zeros(m);
-        for k in (0..target.len()).filter(|&k| self.fit[k]) {
-            for i in 0..m {
-                b[i] += bases[i][k] * target[k];
-                for j in i..m {
-                    g[(i, j)] += bases[i][k] * bases[j][k];
-                }
-            }
-        }
-        for i in 0..m {
-            for j in 0..i {
-                g[(i, j)] = g[(j, i)];
-            }
-        }
-        (g, b)
+        let (g, b) = normal_equations(&self.fit, target, bases);
+        nnls_normal(&g, &b)
     }
 
     /// Sum of squares of `e − Σ c_i basis_i` on the fitting samples.
     pub fn fit_sse(&self, e: &[f64], bases: &[&[f64]], c: &[f64]) -> f64 {
-        let mut s = 0.0;
-        for k in (0..e.len()).filter(|&k| self.fit[k]) {
-            let mut r = e[k];
-            for (b, c) in bases.iter().zip(c) {
-                r -= c * b[k];
-            }
-            s += r * r;
-        }
-        s
+        sse_on(&self.fit, e, bases, c)
     }
+}
+
+/// The normal equations `(BᵀB, Bᵀt)` of `bases` for `target` over the samples where
+/// `mask` holds.
+pub(crate) fn normal_equations(
+    mask: &[bool],
+    target: &[f64],
+    bases: &[&[f64]],
+) -> (DMatrix<f64>, DVector<f64>) {
+    let m = bases.len();
+    let mut g = DMatrix::zeros(m, m);
+    let mut b = DVector::zeros(m);
+    for k in (0..target.len()).filter(|&k| mask[k]) {
+        for i in 0..m {
+            b[i] += bases[i][k] * target[k];
+            for j in i..m {
+                g[(i, j)] += bases[i][k] * bases[j][k];
+            }
+        }
+    }
+    symmetrise(&mut g);
+    (g, b)
+}
+
+/// Copies the upper triangle of `g` to the lower.
+pub(crate) fn symmetrise(g: &mut DMatrix<f64>) {
+    for i in 0..g.nrows() {
+        for j in 0..i {
+            g[(i, j)] = g[(j, i)];
+        }
+    }
+}
+
+/// The least-squares solution of the normal equations `g x = b`, columns scaled to
+/// unit norm; `None` if they are singular.
+pub(crate) fn solve_normal(g: &DMatrix<f64>, b: &DVector<f64>) -> Option<Vec<f64>> {
+    let m = b.len();
+    let scale: Vec<f64> = (0..m).map(|i| g[(i, i)].sqrt()).collect();
+    if !scale.iter().all(|s| s.is_finite() && *s > 0.0) {
+        return None;
+    }
+    let gs = DMatrix::from_fn(m, m, |i, j| g[(i, j)] / (scale[i] * scale[j]));
+    let bs = DVector::from_fn(m, |i, _| b[i] / scale[i]);
+    let svd = gs.svd(true, true);
+    let (hi, lo) = (svd.singular_values.max(), svd.singular_values.min());
+    if lo.is_nan() || lo <= 1e-12 * hi {
+        return None;
+    }
+    let x = svd.solve(&bs, 0.0).ok()?;
+    Some((0..m).map(|i| x[i] / scale[i]).collect())
+}
+
+/// Non-negative least squares from the normal equations `g x = b` (projected
+/// coordinate descent on the column-scaled equations); `None` when every basis is zero.
+pub(crate) fn nnls_normal(g: &DMatrix<f64>, b: &DVector<f64>) -> Option<Vec<f64>> {
+    let m = b.len();
+    let scale: Vec<f64> = (0..m).map(|i| g[(i, i)].sqrt()).collect();
+    if !scale.iter().any(|s| *s > 0.0) {
+        return None;
+    }
+    // In scaled coordinates z_i = s_i x_i the Gram matrix has a unit diagonal.
+    let gs = |i: usize, j: usize| g[(i, j)] / (scale[i] * scale[j]);
+    let mut z = vec![0.0; m];
+    for _ in 0..2000 {
+        let mut moved = 0.0f64;
+        for i in (0..m).filter(|&i| scale[i] > 0.0) {
+            let r = b[i] / scale[i]
+                - (0..m)
+                    .filter(|&j| scale[j] > 0.0)
+                    .map(|j| gs(i, j) * z[j])
+                    .sum::<f64>();
+            let zi = (z[i] + r).max(0.0);
+            moved = moved.max((zi - z[i]).abs());
+            z[i] = zi;
+        }
+        let largest = z.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if moved <= 1e-9 * largest.max(f64::MIN_POSITIVE) {
+            break;
+        }
+    }
+    Some(
+        (0..m)
+            .map(|i| if scale[i] > 0.0 { z[i] / scale[i] } else { 0.0 })
+            .collect(),
+    )
+}
+
+/// Sum of squares of `e − Σ c_i basis_i` over the samples where `mask` holds.
+pub(crate) fn sse_on(mask: &[bool], e: &[f64], bases: &[&[f64]], c: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for k in (0..e.len()).filter(|&k| mask[k]) {
+        let mut r = e[k];
+        for (b, c) in bases.iter().zip(c) {
+            r -= c * b[k];
+        }
+        s += r * r;
+    }
+    s
 }

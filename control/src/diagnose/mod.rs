@@ -28,6 +28,7 @@ mod par;
 mod refine;
 pub mod residual;
 mod search;
+mod slow;
 
 use thiserror::Error;
 

@@ -5,7 +5,7 @@
 //! blocks.
 
 use super::bounds::verdict;
-use super::candidates::{Fitted, extended, fit};
+use super::candidates::{Fitted, extended, fit, fit_with_base};
 use super::data::Data;
 use super::par::par_map;
 use crate::model::Model;
@@ -102,8 +102,17 @@ pub(crate) fn spread(
     block: usize,
 ) -> Vec<(&'static str, f64)> {
     let groups: Vec<usize> = (0..GROUPS).collect();
+    // The groups differ in which samples fit, not in the run: one run serves them all.
+    let Some(base) = data.simulate(others) else {
+        return Vec::new();
+    };
     let refits: Vec<Fitted> = par_map(&groups, |&g| {
-        fit(f.candidate, others, &data.without_group(block, g, GROUPS))
+        fit_with_base(
+            f.candidate,
+            others,
+            &data.without_group(block, g, GROUPS),
+            &base,
+        )
     })
     .into_iter()
     .flatten()

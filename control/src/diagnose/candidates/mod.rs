@@ -13,6 +13,7 @@ mod richer;
 use super::bounds::Check;
 use super::data::Data;
 use super::search::{golden, log_search};
+use super::slow::BlockMeans;
 use crate::model::{ExtensionSpec, HysteresisModel, Model, ModelFile};
 
 /// A left-out effect the finder can fit.
@@ -199,8 +200,11 @@ impl Ctx<'_, '_, '_> {
             if let Some(b) = crate::stage::parallel_branch_response(ext, self.data.ts_s, w) {
                 return Some(b.into_iter().map(|v| factor * v).collect());
             }
-            if let Some(m) = crate::stage::structural_mode_response(ext, self.data.ts_s, w) {
-                return self.change_of_linear_input(&m);
+            if matches!(ext, ExtensionSpec::StructuralMode { .. }) {
+                let ts_s = self.data.ts_s;
+                return self.change_after_linear_part(|y| {
+                    crate::stage::structural_mode_response(ext, ts_s, y)
+                });
             }
         }
         let s = self.data.simulate(&extended(self.model, ext)?)?;
@@ -220,33 +224,42 @@ impl Ctx<'_, '_, '_> {
             .as_deref()
     }
 
-    /// What the output changes by when the linear part's input becomes `w_new`
-    /// (everything after it is linear: the change is the linear part's response to the
-    /// difference, times the gain error); `None` without the fast path.
-    fn change_of_linear_input(&self, w_new: &[f64]) -> Option<Vec<f64>> {
+    /// What the output changes by when a linear, time-invariant operator `filter` (a
+    /// structural mode, a delay) is put in series with the linear part. Both start at
+    /// rest, so the series commute: the change is `filter(y_lin) − y_lin`, times the
+    /// gain error, where `y_lin` is the linear part's response computed once. One pass
+    /// of a second-order filter instead of a run of the linear part. `None` without
+    /// the fast path.
+    fn change_after_linear_part(
+        &self,
+        filter: impl FnOnce(&[f64]) -> Option<Vec<f64>>,
+    ) -> Option<Vec<f64>> {
         let w = self.linear_input()?;
         let y0 = self
             .y_lin
             .get_or_init(|| crate::stage::linear_part_response(self.model, w));
-        let y1 = crate::stage::linear_part_response(self.model, w_new);
+        let y1 = filter(y0)?;
         let factor = self.model.extensions().gain;
         Some(y1.iter().zip(y0).map(|(a, b)| factor * (a - b)).collect())
     }
 
     /// RMSE on the fitting blocks of the model with `d` more samples of input delay:
-    /// the linear part's input shifted, when the fast path applies, else a run.
+    /// the linear part's output shifted, when the fast path applies, else a run.
     fn delay_cost(&self, d: usize) -> f64 {
-        let Some(w) = self.linear_input() else {
-            return self.cost(Some(ExtensionSpec::InputDelay { samples: d }));
+        let shift = |y: &[f64]| {
+            Some(
+                (0..y.len())
+                    .map(|k| if k >= d { y[k - d] } else { 0.0 })
+                    .collect(),
+            )
         };
-        let shifted: Vec<f64> = (0..w.len())
-            .map(|k| if k >= d { w[k - d] } else { 0.0 })
-            .collect();
-        self.change_of_linear_input(&shifted)
-            .map_or(f64::INFINITY, |c| {
+        match self.change_after_linear_part(shift) {
+            Some(c) => {
                 let r: Vec<f64> = self.e.iter().zip(&c).map(|(e, c)| e - c).collect();
                 self.data.rmse(&r, false)
-            })
+            }
+            None => self.cost(Some(ExtensionSpec::InputDelay { samples: d })),
+        }
     }
 
     /// RMSE on the fitting blocks of the model with `ext`; infinite if it cannot run.
@@ -460,13 +473,16 @@ fn creep(x: &Ctx) -> Option<Fitted> {
         let g = x.data.ls(&x.e, &[&c])?[0];
         Some((x.data.fit_sse(&x.e, &[&c], &[g]), g))
     };
-    let tau_s = log_search(
-        |tau| fit_tau(tau).map_or(f64::INFINITY, |(r, _)| r),
-        lo,
-        hi,
-        13,
-        25,
-    )?;
+    // τ is searched on block means when the branch adds to the output linearly; the
+    // gain at the found τ comes from the samples.
+    let means = x
+        .linear_input()
+        .and_then(|w| BlockMeans::for_lags(w, &x.e, &x.data.fit, x.data.ts_s, lo));
+    let cost = |tau: f64| match &means {
+        Some(m) => m.sse_after(&m.lag(tau)),
+        None => fit_tau(tau).map_or(f64::INFINITY, |(r, _)| r),
+    };
+    let tau_s = log_search(cost, lo, hi, 13, 25)?;
     let (_, gain) = fit_tau(tau_s)?;
     let fraction = x.fraction(gain);
     Some(x.fitted(

@@ -5,8 +5,10 @@
 
 use super::{Candidate, Ctx, Fitted};
 use crate::diagnose::bounds::Check;
+use crate::diagnose::data::nnls_normal;
 use crate::diagnose::search::golden;
-use crate::model::{ExtensionSpec, structural_mode_zero};
+use crate::diagnose::slow::lag_bank_normal_equations;
+use crate::model::{ExtensionSpec, LogCreep, structural_mode_zero};
 
 /// Pole frequencies log-spaced from 20 Hz to 0.45 fs and two dampings; at each the
 /// zero pair's coefficients `(c1, c2)` of `M(s) = 1 + (c2 s² + c1 s)/D(s)` come from
@@ -231,15 +233,32 @@ pub(super) fn log_creep(x: &Ctx) -> Option<Fitted> {
         tau_max_s,
         gains,
     };
-    let bases: Vec<Vec<f64>> = (0..n)
-        .map(|i| {
-            let mut g = vec![0.0; n];
-            g[i] = 1.0;
-            x.basis(&bank(g))
-        })
-        .collect::<Option<_>>()?;
-    let refs: Vec<&[f64]> = bases.iter().map(Vec::as_slice).collect();
-    let gains = x.data.nnls(&x.e, &refs)?;
+    let gains = match x.linear_input() {
+        // The bank adds to the output linearly: its normal equations in one pass.
+        Some(w) => {
+            let unit = LogCreep {
+                tau_min_s,
+                tau_max_s,
+                gains: vec![1.0; n],
+            };
+            let taus: Vec<f64> = (0..n).map(|i| unit.tau_s(i)).collect();
+            let factor = x.model.extensions().gain;
+            let (g, b) =
+                lag_bank_normal_equations(w, &taus, x.data.ts_s, factor, &x.e, &x.data.fit);
+            nnls_normal(&g, &b)?
+        }
+        None => {
+            let bases: Vec<Vec<f64>> = (0..n)
+                .map(|i| {
+                    let mut g = vec![0.0; n];
+                    g[i] = 1.0;
+                    x.basis(&bank(g))
+                })
+                .collect::<Option<_>>()?;
+            let refs: Vec<&[f64]> = bases.iter().map(Vec::as_slice).collect();
+            x.data.nnls(&x.e, &refs)?
+        }
+    };
     let total = gains.iter().sum::<f64>();
     if total.is_nan() || total <= 0.0 {
         return None;
