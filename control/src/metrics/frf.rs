@@ -5,6 +5,7 @@
 //! 50 % overlap (Welch), which makes it unbiased by output noise; the coherence
 //! `|Σ Ū Y|² / (Σ|U|² Σ|Y|²)` tells where the estimate can be trusted.
 
+use nalgebra::{DMatrix, DVector};
 use rustfft::FftPlanner;
 use rustfft::num_complex::Complex64;
 use thiserror::Error;
@@ -36,6 +37,14 @@ pub enum FrfError {
         value: usize,
         /// The record length.
         len: usize,
+    },
+    /// A sample of one of several inputs is NaN or infinite.
+    #[error("field `inputs[{input}]`: sample {index} is not finite (allowed: any finite number)")]
+    InputNotFinite {
+        /// Which input, 0-based.
+        input: usize,
+        /// Index of the first bad sample.
+        index: usize,
     },
     /// A sample is NaN or infinite.
     #[error("field `{field}`: sample {index} is not finite (allowed: any finite number)")]
@@ -86,84 +95,184 @@ pub fn h1_estimate(
     fs_hz: f64,
     segment_len: usize,
 ) -> Result<FrfEstimate, FrfError> {
+    let mut paths = h1_estimate_inputs(&[u], y, fs_hz, segment_len)?;
+    Ok(paths.remove(0))
+}
+
+/// The multiple-input H1 estimate: the response of `y` to each of `inputs` with the
+/// others' parts taken out, `Ĥ(f) = S_uu(f)⁻¹ S_uy(f)` per bin, where `S_uu` is the
+/// inputs' cross-spectral matrix and `S_uy` their cross-spectra with `y` (Bendat &
+/// Piersol ch. 7), each averaged as [`h1_estimate`] averages. Inputs that are driven
+/// at the same time, even correlated ones, are told apart as long as `S_uu` is
+/// invertible; a bin where it is not reads NaN. Each path's `coherence` is the
+/// multiple coherence `S_yu S_uu⁻¹ S_uy / S_yy`: how much of `y` the inputs together
+/// explain there. With one input this is [`h1_estimate`].
+pub fn h1_estimate_inputs(
+    inputs: &[&[f64]],
+    y: &[f64],
+    fs_hz: f64,
+    segment_len: usize,
+) -> Result<Vec<FrfEstimate>, FrfError> {
+    check_records(inputs, y, fs_hz, segment_len)?;
+    let spectra = CrossSpectra::welch(inputs, y, segment_len);
+    let m = inputs.len();
+    let bins = segment_len / 2;
+    let mut h = vec![Vec::with_capacity(bins); m];
+    let mut coherence = Vec::with_capacity(bins);
+    for k in 0..bins {
+        let (hk, c) = spectra.solve(k);
+        for (path, v) in h.iter_mut().zip(hk) {
+            path.push(v);
+        }
+        coherence.push(c);
+    }
+    let freqs_hz: Vec<f64> = (1..=bins)
+        .map(|k| k as f64 * fs_hz / segment_len as f64)
+        .collect();
+    Ok(h.into_iter()
+        .map(|h| FrfEstimate {
+            freqs_hz: freqs_hz.clone(),
+            h,
+            coherence: coherence.clone(),
+            segments: spectra.segments,
+        })
+        .collect())
+}
+
+/// The records' checks: a sample rate, equal lengths, a segment that fits, finite
+/// samples (`u` for a single input, `inputs[i]` for several).
+fn check_records(
+    inputs: &[&[f64]],
+    y: &[f64],
+    fs_hz: f64,
+    segment_len: usize,
+) -> Result<(), FrfError> {
     if !is_positive_finite(fs_hz) {
         return Err(FrfError::SampleRate(fs_hz));
     }
-    if y.len() != u.len() {
-        return Err(FrfError::LengthMismatch {
-            got: y.len(),
-            expected: u.len(),
-        });
+    let n = inputs.first().map_or(0, |u| u.len());
+    for u in inputs {
+        if u.len() != n || y.len() != n {
+            return Err(FrfError::LengthMismatch {
+                got: if u.len() != n { u.len() } else { y.len() },
+                expected: n,
+            });
+        }
     }
-    if segment_len < 4 || segment_len > u.len() {
+    if segment_len < 4 || segment_len > n {
         return Err(FrfError::SegmentLength {
             value: segment_len,
-            len: u.len(),
+            len: n,
         });
     }
-    for (field, v) in [("u", u), ("y", y)] {
-        if let Some(index) = first_non_finite(v) {
-            return Err(FrfError::NotFinite { field, index });
+    for (input, u) in inputs.iter().enumerate() {
+        if let Some(index) = first_non_finite(u) {
+            return Err(if inputs.len() == 1 {
+                FrfError::NotFinite { field: "u", index }
+            } else {
+                FrfError::InputNotFinite { input, index }
+            });
         }
     }
-    let l = segment_len;
-    let hop = l / 2;
-    let segments = (u.len() - l) / hop + 1;
-    // The periodic Hann window: its 50 %-overlapped copies sum to a constant.
-    let window: Vec<f64> = (0..l)
-        .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / l as f64).cos())
-        .collect();
-    let fft = FftPlanner::<f64>::new().plan_fft_forward(l);
-    let bins = l / 2;
-    let mut suu = vec![0.0; bins];
-    let mut syy = vec![0.0; bins];
-    let mut suy = vec![Complex64::new(0.0, 0.0); bins];
-    let mut bu = vec![Complex64::new(0.0, 0.0); l];
-    let mut by = vec![Complex64::new(0.0, 0.0); l];
-    for s in 0..segments {
-        let seg_u = &u[s * hop..s * hop + l];
-        let seg_y = &y[s * hop..s * hop + l];
-        let mean_u = seg_u.iter().sum::<f64>() / l as f64;
-        let mean_y = seg_y.iter().sum::<f64>() / l as f64;
-        for i in 0..l {
-            bu[i] = Complex64::new((seg_u[i] - mean_u) * window[i], 0.0);
-            by[i] = Complex64::new((seg_y[i] - mean_y) * window[i], 0.0);
-        }
-        fft.process(&mut bu);
-        fft.process(&mut by);
-        for k in 0..bins {
-            let (cu, cy) = (bu[k + 1], by[k + 1]);
-            suu[k] += cu.norm_sqr();
-            syy[k] += cy.norm_sqr();
-            suy[k] += cu.conj() * cy;
-        }
+    if let Some(index) = first_non_finite(y) {
+        return Err(FrfError::NotFinite { field: "y", index });
     }
-    let freqs_hz = (1..=bins).map(|k| k as f64 * fs_hz / l as f64).collect();
-    let h = (0..bins)
-        .map(|k| {
-            if suu[k] > 0.0 {
-                suy[k] / suu[k]
-            } else {
-                Complex64::new(f64::NAN, f64::NAN)
+    Ok(())
+}
+
+/// Welch-averaged auto- and cross-spectra of the inputs and the output, bins
+/// `1 ..= L/2` (DC left out).
+struct CrossSpectra {
+    /// `S_uu[k]`, m × m, Hermitian: `Σ Ū_i U_j`.
+    suu: Vec<DMatrix<Complex64>>,
+    /// `S_uy[k]`: `Σ Ū_i Y`.
+    suy: Vec<DVector<Complex64>>,
+    /// `S_yy[k]`: `Σ |Y|²`.
+    syy: Vec<f64>,
+    segments: usize,
+}
+
+impl CrossSpectra {
+    fn welch(inputs: &[&[f64]], y: &[f64], l: usize) -> Self {
+        let m = inputs.len();
+        let hop = l / 2;
+        let segments = (y.len() - l) / hop + 1;
+        // The periodic Hann window: its 50 %-overlapped copies sum to a constant.
+        let window: Vec<f64> = (0..l)
+            .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / l as f64).cos())
+            .collect();
+        let fft = FftPlanner::<f64>::new().plan_fft_forward(l);
+        let bins = l / 2;
+        let zero = Complex64::new(0.0, 0.0);
+        let mut out = Self {
+            suu: vec![DMatrix::from_element(m, m, zero); bins],
+            suy: vec![DVector::from_element(m, zero); bins],
+            syy: vec![0.0; bins],
+            segments,
+        };
+        let spectrum = |x: &[f64]| {
+            let mean = x.iter().sum::<f64>() / l as f64;
+            let mut b: Vec<Complex64> = x
+                .iter()
+                .zip(&window)
+                .map(|(v, w)| Complex64::new((v - mean) * w, 0.0))
+                .collect();
+            fft.process(&mut b);
+            b
+        };
+        for s in 0..segments {
+            let span = s * hop..s * hop + l;
+            let bu: Vec<Vec<Complex64>> =
+                inputs.iter().map(|u| spectrum(&u[span.clone()])).collect();
+            let by = spectrum(&y[span]);
+            for k in 0..bins {
+                let cy = by[k + 1];
+                out.syy[k] += cy.norm_sqr();
+                for i in 0..m {
+                    let ci = bu[i][k + 1].conj();
+                    out.suy[k][i] += ci * cy;
+                    for j in 0..m {
+                        out.suu[k][(i, j)] += ci * bu[j][k + 1];
+                    }
+                }
             }
-        })
-        .collect();
-    let coherence = (0..bins)
-        .map(|k| {
-            let d = suu[k] * syy[k];
-            if d > 0.0 {
-                (suy[k].norm_sqr() / d).min(1.0)
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    Ok(FrfEstimate {
-        freqs_hz,
-        h,
-        coherence,
-        segments,
-    })
+        }
+        out
+    }
+
+    /// Bin `k`'s paths `S_uu⁻¹ S_uy` and the multiple coherence; NaN paths and zero
+    /// coherence where `S_uu` is singular.
+    fn solve(&self, k: usize) -> (Vec<Complex64>, f64) {
+        let (suu, suy, syy) = (&self.suu[k], &self.suy[k], self.syy[k]);
+        let m = suy.len();
+        let nan = Complex64::new(f64::NAN, f64::NAN);
+        let scale = (0..m).map(|i| suu[(i, i)].re).fold(0.0, f64::max);
+        let h = if scale > 0.0 && m == 1 {
+            Some(DVector::from_element(1, suy[0] / suu[(0, 0)].re))
+        } else if scale > 0.0 {
+            suu.clone()
+                .lu()
+                .solve(suy)
+                .filter(|h| h.iter().all(|v| v.is_finite()))
+        } else {
+            None
+        };
+        let Some(h) = h else {
+            return (vec![nan; m], 0.0);
+        };
+        let explained = suy
+            .iter()
+            .zip(h.iter())
+            .map(|(s, h)| s.conj() * h)
+            .sum::<Complex64>()
+            .re;
+        let coherence = if syy > 0.0 {
+            (explained / syy).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (h.iter().copied().collect(), coherence)
+    }
 }
 
 /// Why a bandwidth could not be computed.

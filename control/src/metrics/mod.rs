@@ -14,6 +14,7 @@ mod step;
 pub use delay::{DelayError, DelayShiftedErrors, delay_shifted_errors};
 pub use frf::{
     BandwidthError, FrfError, FrfEstimate, bandwidth_3db, bandwidth_3db_model, h1_estimate,
+    h1_estimate_inputs,
 };
 pub use loop_width::loop_width_pct;
 pub use step::{StepError, StepMetrics, step_metrics};

@@ -4,8 +4,8 @@
 
 use control::metrics::{
     BandwidthError, DelayError, FrfError, StepError, TrackingError, bandwidth_3db,
-    bandwidth_3db_model, delay_shifted_errors, h1_estimate, maxe, range, rmse, step_metrics,
-    tracking_summary,
+    bandwidth_3db_model, delay_shifted_errors, h1_estimate, h1_estimate_inputs, maxe, range, rmse,
+    step_metrics, tracking_summary,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -363,6 +363,69 @@ fn h1_matches_a_known_filter() {
     assert!(coh_dev < 0.03, "mean coherence deviation {coh_dev}");
     assert!(bias < 0.005, "mean relative error {bias}");
     assert!(ratio_worst < 0.05, "worst relative error {ratio_worst}");
+}
+
+/// Three paths driven at once, the inputs correlated (the second input holds a third
+/// of the first): a resonator, the same resonator with its poles moved
+/// (0.9·e^{±0.8j}), and a one-sample delay of gain −0.5. The multiple-input H1 tells
+/// them apart where the single-input one cannot (for path 1 it reads the sum of
+/// path 1 and a third of path 2). Noise-free: the errors are the segments' edges, as
+/// in `h1_matches_a_known_filter`; near the first resonance (47.7 Hz) its edge
+/// transients are noise to the two smaller paths. Observed: mean relative error over
+/// paths and bins 0.22 %, worst 8.6 % (path 2 at 43.5 Hz); multiple coherence above
+/// 0.99 everywhere. Bounds: 1 %, 15 %, 0.99.
+#[test]
+fn multiple_input_h1_separates_paths_driven_at_once() {
+    let fs = 1000.0;
+    let (p1, mut p2) = (Resonator::new(), Resonator::new());
+    p2.a = [-2.0 * 0.9 * 0.8f64.cos(), 0.81];
+    let n = 1 << 17;
+    let u1 = white(n, 11);
+    let u2: Vec<f64> = white(n, 12)
+        .iter()
+        .zip(&u1)
+        .map(|(a, b)| a + b / 3.0)
+        .collect();
+    let u3 = white(n, 13);
+    let (y1, y2) = (p1.simulate(&u1), p2.simulate(&u2));
+    let y: Vec<f64> = (0..n)
+        .map(|k| y1[k] + y2[k] - 0.5 * if k > 0 { u3[k - 1] } else { 0.0 })
+        .collect();
+    let est = h1_estimate_inputs(&[&u1, &u2, &u3], &y, fs, 2048).unwrap();
+    assert_eq!(est.len(), 3);
+    let delay = |f: f64| -0.5 * Complex64::from_polar(1.0, -2.0 * PI * f / fs);
+    let (mut worst, mut mean) = (0.0f64, 0.0);
+    for (k, &f) in est[0].freqs_hz.iter().enumerate() {
+        for (path, truth) in [p1.frf(f, fs), p2.frf(f, fs), delay(f)].iter().enumerate() {
+            let r = (est[path].h[k] - truth).norm() / truth.norm();
+            worst = worst.max(r);
+            mean += r / (3.0 * est[0].freqs_hz.len() as f64);
+        }
+        assert!(
+            est[0].coherence[k] > 0.99,
+            "coherence {} at {f} Hz",
+            est[0].coherence[k]
+        );
+    }
+    assert!(mean < 0.01, "mean relative error {mean}");
+    assert!(worst < 0.15, "worst relative error {worst}");
+    // One input: the single-input estimate, bin for bin.
+    let one = h1_estimate_inputs(&[&u1], &y, fs, 2048).unwrap();
+    let siso = h1_estimate(&u1, &y, fs, 2048).unwrap();
+    assert_eq!(one[0], siso);
+    // Path 1 alone reads path 2's share through the correlation, most at path 2's
+    // resonance (0.8 rad per sample, 127 Hz).
+    let k = (0.8 / (2.0 * PI) * 2048.0).round() as usize - 1;
+    let f = siso.freqs_hz[k];
+    let biased = (siso.h[k] - p1.frf(f, fs)).norm() / p1.frf(f, fs).norm();
+    assert!(biased > 0.1, "{biased}");
+    // A bad sample names its input.
+    let mut bad = u3.clone();
+    bad[7] = f64::NAN;
+    assert_eq!(
+        h1_estimate_inputs(&[&u1, &u2, &bad], &y, fs, 2048).unwrap_err(),
+        FrfError::InputNotFinite { input: 2, index: 7 }
+    );
 }
 
 #[test]
