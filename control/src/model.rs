@@ -279,6 +279,23 @@ pub enum ExtensionSpec {
         /// Denominator, descending powers of s.
         den: Vec<f64>,
     },
+    /// A `cross_coupling` path given as a discrete state space at `sample_rate_hz`
+    /// (`x(k+1) = A x(k) + B u_c(k)`, `y_x(k) = C x(k) + D u_c(k)`, `x(0) = 0`, stable),
+    /// as `identify dynamics --other-input` writes it: the path fitted to a measured
+    /// response is discrete already, and a discrete model has no exact continuous
+    /// transfer function to give instead.
+    CrossCouplingStateSpace {
+        /// Which other input drives it, as for `cross_coupling`.
+        channel: usize,
+        /// `A` as rows (n × n), every eigenvalue inside the unit circle.
+        a: Vec<Vec<f64>>,
+        /// `B` (n).
+        b: Vec<f64>,
+        /// `C` (n).
+        c: Vec<f64>,
+        /// `D`.
+        d: f64,
+    },
     /// A structural mode with its own zero pair, in series ahead of the linear part
     /// (acting on `w_d`, so on the dynamics and every parallel branch), unit DC gain:
     /// `M(s) = (ωp²/ωz²)(s² + 2ζz ωz s + ωz²)/(s² + 2ζp ωp s + ωp²)`,
@@ -351,6 +368,14 @@ pub enum ModelError {
         at: String,
         /// Why the discretisation failed.
         source: C2dError,
+    },
+    /// A `cross_coupling_state_space` path is invalid.
+    #[error("in `{at}`: {source}")]
+    CrossCouplingStateSpace {
+        /// Path of the entry.
+        at: String,
+        /// What is wrong with `a`, `b`, `c` or `d`.
+        source: SsError,
     },
     /// A simulation input sample is NaN or infinite.
     #[error("field `u`: sample {index} is not finite (allowed: any finite number)")]
@@ -472,16 +497,12 @@ impl LogCreep {
 /// Largest number of `cross_coupling` paths a model may carry in all.
 pub const MAX_CROSS_COUPLINGS: usize = 8;
 
-/// A validated `cross_coupling` path.
+/// A validated `cross_coupling` or `cross_coupling_state_space` path.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CrossCoupling {
     /// The other input that drives it, 1-based.
     pub channel: usize,
-    /// Numerator as given.
-    pub num: Vec<f64>,
-    /// Denominator as given.
-    pub den: Vec<f64>,
-    /// Its ZOH discretisation at the model's sample rate.
+    /// The path at the model's sample rate (a transfer function ZOH-discretised).
     pub discrete: DiscreteSs,
 }
 
@@ -871,7 +892,8 @@ impl Extensions {
                 }
                 ExtensionSpec::InitialHysteresisState { .. }
                 | ExtensionSpec::LogCreep { .. }
-                | ExtensionSpec::CrossCoupling { .. } => {
+                | ExtensionSpec::CrossCoupling { .. }
+                | ExtensionSpec::CrossCouplingStateSpace { .. } => {
                     x.collect_rest_creep_coupling(at, e, sample_rate_hz, input, dynamics)?
                 }
                 ExtensionSpec::SensorNonlinearity { .. }
@@ -967,48 +989,70 @@ impl Extensions {
                 });
             }
             ExtensionSpec::CrossCoupling { channel, num, den } => {
-                if *channel == 0 {
-                    return Err(ModelError::Value {
-                        field: format!("{at}.channel"),
-                        value: "0".into(),
-                        allowed: "an integer >= 1 (1 = the first other input)",
-                    });
-                }
-                let tf = TransferFunction::new(num.clone(), den.clone()).map_err(|source| {
-                    ModelError::CrossCoupling {
-                        at: at.clone(),
-                        source,
-                    }
-                })?;
-                let cont = tf
-                    .to_state_space()
+                let tf = TransferFunction::new(num.clone(), den.clone())
+                    .and_then(|tf| tf.to_state_space())
                     .map_err(|source| ModelError::CrossCoupling {
                         at: at.clone(),
                         source,
                     })?;
+                let discrete = c2d_zoh(&tf.balanced(), 1.0 / sample_rate_hz).map_err(|source| {
+                    ModelError::CrossCouplingDiscretise {
+                        at: at.clone(),
+                        source,
+                    }
+                })?;
+                x.push_coupling(at, *channel, discrete)?;
+            }
+            ExtensionSpec::CrossCouplingStateSpace {
+                channel,
+                a,
+                b,
+                c,
+                d,
+            } => {
                 let discrete =
-                    c2d_zoh(&cont.balanced(), 1.0 / sample_rate_hz).map_err(|source| {
-                        ModelError::CrossCouplingDiscretise {
+                    DiscreteSs::new(a.clone(), b.clone(), c.clone(), *d, 1.0 / sample_rate_hz)
+                        .map_err(|source| ModelError::CrossCouplingStateSpace {
                             at: at.clone(),
                             source,
-                        }
-                    })?;
-                if x.cross_couplings.len() == MAX_CROSS_COUPLINGS {
+                        })?;
+                if !discrete.is_stable().unwrap_or(false) {
                     return Err(ModelError::Value {
-                        field: at,
-                        value: "a 9th cross_coupling path".into(),
-                        allowed: "at most 8 cross_coupling paths in all",
+                        field: format!("{at}.a"),
+                        value: "a matrix with an eigenvalue on or outside the unit circle".into(),
+                        allowed: "every eigenvalue strictly inside the unit circle (a stable path)",
                     });
                 }
-                x.cross_couplings.push(CrossCoupling {
-                    channel: *channel,
-                    num: num.clone(),
-                    den: den.clone(),
-                    discrete,
-                });
+                x.push_coupling(at, *channel, discrete)?;
             }
             _ => {}
         }
+        Ok(())
+    }
+
+    /// Adds a validated coupling path from `channel` (at most [`MAX_CROSS_COUPLINGS`]).
+    fn push_coupling(
+        &mut self,
+        at: String,
+        channel: usize,
+        discrete: DiscreteSs,
+    ) -> Result<(), ModelError> {
+        if channel == 0 {
+            return Err(ModelError::Value {
+                field: format!("{at}.channel"),
+                value: "0".into(),
+                allowed: "an integer >= 1 (1 = the first other input)",
+            });
+        }
+        if self.cross_couplings.len() == MAX_CROSS_COUPLINGS {
+            return Err(ModelError::Value {
+                field: at,
+                value: "a 9th cross_coupling path".into(),
+                allowed: "at most 8 cross_coupling paths in all",
+            });
+        }
+        self.cross_couplings
+            .push(CrossCoupling { channel, discrete });
         Ok(())
     }
 

@@ -6,7 +6,8 @@
 //! The keys are the JSON field names; a list (`log_creep`'s `gains`, `cross_coupling`'s
 //! `num` and `den`) is written as
 //! numbers separated by spaces, e.g. `log_creep:tau_min_s=0.01,tau_max_s=100,gains=0.01
-//! 0.01 0.01`. Parsing checks the syntax, the keys and the
+//! 0.01 0.01`, and a matrix (`cross_coupling_state_space`'s `a`) as such rows separated
+//! by `/`. Parsing checks the syntax, the keys and the
 //! number formats, naming the item, the key and what is allowed; the ranges are
 //! checked when the list is added to a model ([`super::Model::with_extra`]), where
 //! the sample rate and the input range are known. Printing gives text that parses
@@ -30,7 +31,7 @@ use super::{ExtensionSpec, ModelError};
 pub const KINDS: &str = "input_delay, output_offset, creep, unmodeled_resonance, input_saturation, \
      slew_rate_limit, sensor_drift, sensor_noise, gain_error, rate_dependent_hysteresis, \
      asymmetric_hysteresis, initial_hysteresis_state, structural_mode, output_asymmetry, log_creep, sensor_nonlinearity, \
-     cross_coupling";
+     cross_coupling, cross_coupling_state_space";
 
 /// Why the inline form of extra physics was refused.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -139,7 +140,7 @@ const fn kind(
     }
 }
 
-const ALL: [Kind; 17] = [
+const ALL: [Kind; 18] = [
     kind("input_delay", &[("samples", true)], "samples", "samples"),
     kind("output_offset", &[("value", true)], "value", "value"),
     kind(
@@ -231,6 +232,18 @@ const ALL: [Kind; 17] = [
         &[("channel", true), ("num", true), ("den", true)],
         "channel, num, den",
         "channel, num, den",
+    ),
+    kind(
+        "cross_coupling_state_space",
+        &[
+            ("channel", true),
+            ("a", true),
+            ("b", true),
+            ("c", true),
+            ("d", true),
+        ],
+        "channel, a, b, c, d",
+        "channel, a, b, c, d",
     ),
 ];
 
@@ -334,6 +347,28 @@ impl<'a> Fields<'a> {
     }
 }
 
+impl Fields<'_> {
+    /// Rows of decimal numbers, the rows separated by `/` and the numbers by spaces
+    /// (`a=0.9 0.1/-0.1 0.9`).
+    fn rows(&self, key: &'static str) -> Result<Vec<Vec<f64>>, ParseExtraPhysicsError> {
+        let raw = self.raw(key).unwrap_or("");
+        raw.split('/')
+            .map(|row| {
+                row.split_whitespace()
+                    .map(|v| v.parse::<f64>())
+                    .collect::<Result<Vec<f64>, _>>()
+                    .map_err(|_| ParseExtraPhysicsError::BadValue {
+                        item: self.item,
+                        kind: self.kind.name,
+                        key,
+                        value: raw.to_string(),
+                        allowed: "rows of decimal numbers separated by spaces, the rows by `/`",
+                    })
+            })
+            .collect()
+    }
+}
+
 /// Parses one item `kind:key=value,...`; `item` is its index, for errors.
 fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysicsError> {
     let (name, body) = text
@@ -419,6 +454,13 @@ fn parse_item(item: usize, text: &str) -> Result<ExtensionSpec, ParseExtraPhysic
             channel: f.parsed("channel", 1, "an integer >= 1")?,
             num: f.nums("num")?,
             den: f.nums("den")?,
+        },
+        "cross_coupling_state_space" => ExtensionSpec::CrossCouplingStateSpace {
+            channel: f.parsed("channel", 1, "an integer >= 1")?,
+            a: f.rows("a")?,
+            b: f.nums("b")?,
+            c: f.nums("c")?,
+            d: f.num("d")?,
         },
         // The kinds above are matched by name, so only `gain_error` is left.
         _ => ExtensionSpec::GainError {
@@ -562,6 +604,22 @@ impl fmt::Display for ExtensionSpec {
                 Spaced(num),
                 Spaced(den)
             ),
+            Self::CrossCouplingStateSpace {
+                channel,
+                a,
+                b,
+                c,
+                d,
+            } => {
+                write!(f, "cross_coupling_state_space:channel={channel},a=")?;
+                for (i, row) in a.iter().enumerate() {
+                    if i > 0 {
+                        f.write_str("/")?;
+                    }
+                    write!(f, "{}", Spaced(row))?;
+                }
+                write!(f, ",b={},c={},d={d}", Spaced(b), Spaced(c))
+            }
         }
     }
 }

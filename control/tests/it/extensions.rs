@@ -926,3 +926,60 @@ fn a_change_of_the_linear_input_alone_is_what_it_does_to_the_whole_stage() {
         }
     }
 }
+
+/// A path given as a discrete state space runs as its recursion, written out here:
+/// a damped rotation `x(k+1) = A x(k) + B u_c(k)`, `y_x = C x + D u_c`.
+#[test]
+fn a_state_space_coupling_path_is_its_recursion() {
+    let fs = 1000.0;
+    let (a, b, c, d) = ([[0.9, 0.2], [-0.2, 0.9]], [1.0, 0.5], [0.3, -0.1], 0.05);
+    let m = model(
+        fs,
+        json!(null),
+        unit_gain(),
+        json!([{"kind": "cross_coupling_state_space", "channel": 1,
+                "a": a, "b": b, "c": c, "d": d}]),
+    );
+    let u = wiggle(400, fs);
+    let other: Vec<f64> = (0..400).map(|k| ((k * 7) % 11) as f64 - 5.0).collect();
+    let got = m.simulate_with_inputs(&u, &[&other]).unwrap();
+    let mut x = [0.0f64; 2];
+    for k in 0..u.len() {
+        let path = c[0] * x[0] + c[1] * x[1] + d * other[k];
+        assert!((got[k] - (u[k] + path)).abs() < 1e-12, "sample {k}");
+        x = [
+            a[0][0] * x[0] + a[0][1] * x[1] + b[0] * other[k],
+            a[1][0] * x[0] + a[1][1] * x[1] + b[1] * other[k],
+        ];
+    }
+    // The inline form parses back to the same entry.
+    let text = m.file().extensions[0].to_string();
+    assert_eq!(
+        text,
+        "cross_coupling_state_space:channel=1,a=0.9 0.2/-0.2 0.9,b=1 0.5,c=0.3 -0.1,d=0.05"
+    );
+    assert_eq!(
+        &text.parse::<ExtensionSpec>().unwrap(),
+        &m.file().extensions[0]
+    );
+    // An unstable path, and a matrix of the wrong shape, are refused with the field.
+    let base = model(fs, json!(null), unit_gain(), json!([]));
+    let cases = [
+        (
+            "cross_coupling_state_space:channel=1,a=1.01,b=1,c=1,d=0",
+            "field `extra[0].a`: a matrix with an eigenvalue on or outside the unit circle is not allowed (allowed: every eigenvalue strictly inside the unit circle",
+        ),
+        (
+            "cross_coupling_state_space:channel=1,a=0.5 0/0 0.5,b=1,c=1 1,d=0",
+            "in `extra[0]`:",
+        ),
+        (
+            "cross_coupling_state_space:channel=0,a=0.5,b=1,c=1,d=0",
+            "field `extra[0].channel`: 0 is not allowed",
+        ),
+    ];
+    for (text, expect) in cases {
+        let e = extra_error(&base, text);
+        assert!(e.contains(expect), "{text}: expected `{expect}` in: {e}");
+    }
+}

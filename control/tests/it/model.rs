@@ -346,7 +346,8 @@ fn every_kind() -> serde_json::Value {
         {"kind": "output_asymmetry", "centre": 1.0, "quadratic": 0.01, "cubic": -0.001},
         {"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 100.0, "gains": [0.01, 0.02, 0.0, 0.01, 0.005]},
         {"kind": "sensor_nonlinearity", "centre": 3.0, "quadratic": -0.01, "cubic": 0.001},
-        {"kind": "cross_coupling", "channel": 1, "num": [0.02, 1.0], "den": [0.001, 1.0]}
+        {"kind": "cross_coupling", "channel": 1, "num": [0.02, 1.0], "den": [0.001, 1.0]},
+        {"kind": "cross_coupling_state_space", "channel": 2, "a": [[0.5, 0.1], [0.0, 0.25]], "b": [1.0, 0.0], "c": [0.0, 0.2], "d": 0.0}
     ])
 }
 
@@ -408,6 +409,9 @@ fn the_schema_and_the_reader_agree_on_every_extension() {
         serde_json::json!({"kind": "cross_coupling", "channel": 0, "num": [1.0], "den": [1.0, 1.0]}),
         serde_json::json!({"kind": "cross_coupling", "channel": 1, "num": [], "den": [1.0, 1.0]}),
         serde_json::json!({"kind": "cross_coupling", "channel": 1, "den": [1.0, 1.0]}),
+        serde_json::json!({"kind": "cross_coupling_state_space", "channel": 0, "a": [[0.5]], "b": [1.0], "c": [1.0], "d": 0.0}),
+        serde_json::json!({"kind": "cross_coupling_state_space", "channel": 1, "a": [[0.5]], "b": [1.0], "c": [1.0]}),
+        serde_json::json!({"kind": "cross_coupling_state_space", "channel": 1, "a": [], "b": [1.0], "c": [1.0], "d": 0.0}),
     ];
     for e in bad {
         let text = with(&["extensions"], serde_json::json!([e]));
