@@ -413,6 +413,11 @@ pub enum JobIn {
         /// The stage the model is for.
         #[serde(default)]
         stage_id: Option<i64>,
+        /// Other actuators' command columns driven at the same time, channel 1 first
+        /// (default none): each becomes a `cross_coupling_state_space` path, fitted
+        /// with the dynamics by the multiple-input H1.
+        #[serde(default)]
+        other_inputs: Vec<String>,
     },
     /// The mismatch finder (`docs/diagnosis-format.md`): a stored model against a stored
     /// recording or a finished run's recording; the report is stored as a diagnosis.

@@ -4,7 +4,8 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use control::model::{Model, ModelFile};
-pub use server::identify::{default_segment, new_model_file, range_of};
+pub use server::identify::{new_model_file, range_of};
+pub use server::identify_dynamics::default_segment;
 use server::recording::{Mapping, Recording, TimeUnit, read_recording};
 use std::path::{Path, PathBuf};
 

@@ -8,9 +8,9 @@ use control::identify::mpi_least_squares;
 use control::model::{HysteresisSpec, InputSpec};
 use indicatif::{ProgressBar, ProgressStyle};
 use server::identify::{
-    DynamicsRequest, HysteresisOutcome, HysteresisRequest, OutputOffset, WeightsChoice,
-    identify_dynamics, identify_hysteresis,
+    HysteresisOutcome, HysteresisRequest, OutputOffset, WeightsChoice, identify_hysteresis,
 };
+use server::identify_dynamics::{DynamicsRequest, identify_dynamics};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -67,6 +67,11 @@ pub struct DynamicsArgs {
     /// Start from this model file: keep its hysteresis, replace its dynamics.
     #[arg(long)]
     model_in: Option<PathBuf>,
+    /// Another actuator's command column driven at the same time (repeat for each, in
+    /// channel order 1, 2, …): the multiple-input H1 separates the paths, and each
+    /// becomes a `cross_coupling_state_space` path of the model.
+    #[arg(long = "other-input")]
+    other_inputs: Vec<String>,
     /// Where to write the model file.
     #[arg(long)]
     out_model: PathBuf,
@@ -338,6 +343,8 @@ fn inverse(a: &InverseArgs) -> Result<()> {
 
 fn dynamics(a: &DynamicsArgs) -> Result<()> {
     let (rec, u, y) = a.mapping.read(&a.recording)?;
+    let others = a.mapping.read_others(&a.recording, &a.other_inputs)?;
+    let others: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
     let win = a.window.range(&rec)?;
     let req = DynamicsRequest {
         window: win.clone(),
@@ -356,7 +363,7 @@ fn dynamics(a: &DynamicsArgs) -> Result<()> {
         output_unit: a.mapping.output_unit.clone(),
     };
     let pb = spinner("estimating the frequency response and fitting");
-    let outcome = identify_dynamics(rec.sample_rate_hz(), &u, &y, &req);
+    let outcome = identify_dynamics(rec.sample_rate_hz(), &u, &y, &others, &req);
     pb.finish_and_clear();
     let o = outcome.context("identifying the dynamics")?;
     let (f_min, f_max) = o.band_hz;
@@ -374,6 +381,16 @@ fn dynamics(a: &DynamicsArgs) -> Result<()> {
         o.max_phase_error_deg,
         o.reflected_poles
     );
+    for (c, name) in o.couplings.iter().zip(&a.other_inputs) {
+        say!(
+            "coupling path from `{name}` (channel {}): delay {} samples, max error {:.3} dB / {:.2} deg over {} points",
+            c.channel,
+            c.delay_samples,
+            c.max_mag_error_db,
+            c.max_phase_error_deg,
+            c.points_used
+        );
+    }
     if let Some((u0, y0)) = o.operating_point {
         say!(
             "operating point removed for the fit %: mean input {u0:.6} {}, mean output {y0:.6} {}",

@@ -28,6 +28,7 @@
 pub mod bode_plot;
 pub mod diagnosis;
 pub mod identify;
+pub mod identify_dynamics;
 pub mod machine_check;
 pub mod recording;
 pub mod run_metrics;

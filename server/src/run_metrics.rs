@@ -112,7 +112,7 @@ pub fn bandwidth(reference: &Reference, s: &[&Sample], ts_s: f64) -> Option<f64>
     let r: Vec<f64> = s[skip..].iter().map(|s| s.r).collect();
     let y: Vec<f64> = s[skip..].iter().map(|s| s.y).collect();
     // At least four or five segments, as many samples each as that allows.
-    let seg = crate::identify::default_segment(r.len(), 8192);
+    let seg = crate::identify_dynamics::default_segment(r.len(), 8192);
     if seg < 64 {
         return None;
     }

@@ -1,6 +1,7 @@
 //! Identification from recordings: Prandtl-Ishlinskii weights by linear least squares
 //! (000 §2.3.2), the modified P-I direct inverse (001 §3.2), and the linear dynamics
-//! (submodules: frequency-response fit, input delay, fit %).
+//! (submodules: frequency-response fit, input delay, fit %, and an ARX fit from several
+//! inputs at once).
 //!
 //! With the thresholds fixed (e.g. by [`crate::hysteresis::uniform_thresholds`]),
 //! eq. (3) of 000 is linear in the weights, so they solve `min ‖Φ q − y‖₂` where
@@ -24,6 +25,7 @@
 //! record's rest state, the output offset fitted beside the weights, `cond(Φ)`, and
 //! plain, monotone or Tikhonov-regularised weights (`pi_fit.rs`).
 
+mod arx;
 mod delay;
 mod dynamics;
 mod fit_percent;
@@ -31,6 +33,7 @@ mod frequency_fit;
 mod pi_constrained;
 mod pi_fit;
 
+pub use arx::{ArxError, ArxFit, MAX_ARX_ORDER, arx_fit, observer_form};
 pub use delay::{DelayEstimate, estimate_delay};
 pub use dynamics::{DynamicsIdentification, IdentifyDynamicsError, identify_dynamics};
 pub use fit_percent::{

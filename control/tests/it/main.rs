@@ -1,5 +1,6 @@
 //! Integration tests of the `control` crate, one module per area.
 
+mod arx;
 mod controller_config;
 mod controllers;
 mod diagnose;

@@ -15,9 +15,9 @@ use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
 use crate::identify::{
-    DynamicsRequest, HysteresisRequest, OutputOffset, WeightsChoice, check_operators,
-    identify_dynamics, identify_hysteresis,
+    HysteresisRequest, OutputOffset, WeightsChoice, check_operators, identify_hysteresis,
 };
+use crate::identify_dynamics::{DynamicsRequest, identify_dynamics};
 use crate::recording::Recording;
 use crate::serve::AppState;
 use crate::serve::body;
@@ -111,7 +111,8 @@ enum Work {
         Vec<f64>,
         HysteresisRequest,
     ),
-    Dynamics(f64, Vec<f64>, Vec<f64>, DynamicsRequest),
+    /// Sample rate, input, output, other inputs.
+    Dynamics(f64, Vec<f64>, Vec<f64>, Vec<Vec<f64>>, DynamicsRequest),
 }
 
 impl Work {
@@ -141,8 +142,9 @@ impl Work {
                     "identify hysteresis (P-I least squares, 000 §2.3.2)",
                 ))
             }
-            Work::Dynamics(fs, u, y, req) => {
-                let o = identify_dynamics(fs, &u, &y, &req).map_err(|e| e.to_string())?;
+            Work::Dynamics(fs, u, y, others, req) => {
+                let others: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
+                let o = identify_dynamics(fs, &u, &y, &others, &req).map_err(|e| e.to_string())?;
                 let figures = json!({
                     "segment": o.segment,
                     "band_hz": [o.band_hz.0, o.band_hz.1],
@@ -154,6 +156,13 @@ impl Work {
                     "fit_percent_zero_state": o.fit_percent.0,
                     "fit_percent_estimated_state": o.fit_percent.1,
                     "fit_percent_operating_point": o.operating_point.map(|(u0, y0)| json!({"u": u0, "y": y0})),
+                    "couplings": o.couplings.iter().map(|c| json!({
+                        "channel": c.channel,
+                        "delay_samples": c.delay_samples,
+                        "points_used": c.points_used,
+                        "max_mag_error_db": c.max_mag_error_db,
+                        "max_phase_error_deg": c.max_phase_error_deg,
+                    })).collect::<Vec<_>>(),
                 });
                 Ok((
                     o.file,
@@ -241,14 +250,20 @@ pub async fn create_job(
             relative_degree,
             delay_samples,
             min_coherence,
+            other_inputs,
             ..
         } => {
             let (order, relative_degree, min_coherence) =
                 dynamics_options(order, relative_degree, min_coherence, end - start)?;
+            let others = other_inputs
+                .into_iter()
+                .map(|name| column("other_inputs", Some(name), "").map(|(_, v)| v))
+                .collect::<ApiResult<Vec<Vec<f64>>>>()?;
             Work::Dynamics(
                 rec.sample_rate_hz(),
                 u,
                 y,
+                others,
                 DynamicsRequest {
                     window: start..end,
                     order,

@@ -248,7 +248,7 @@ pub async fn recording_bode(
             .unwrap_or_default()
     );
     tokio::task::spawn_blocking(move || {
-        let seg = crate::identify::default_segment(u.len(), 1 << 16);
+        let seg = crate::identify_dynamics::default_segment(u.len(), 1 << 16);
         let frf = control::metrics::h1_estimate(&u, &y, fs, seg)
             .map_err(|e| ApiError::invalid("recording", &e))?;
         let mut curves = vec![crate::bode_plot::Curve {
