@@ -141,7 +141,7 @@ pub fn arx_fit(
         .map(|bi| observer_form(&a, bi, ts_s))
         .collect::<Result<Vec<_>, _>>()?;
     let radius = paths[0].spectral_radius().unwrap_or(f64::INFINITY);
-    if !(radius < 1.0) {
+    if radius.is_nan() || radius >= 1.0 {
         return Err(ArxError::Unstable { radius });
     }
     Ok(ArxFit {
@@ -238,7 +238,7 @@ fn solve(g: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
     let bs = DVector::from_fn(m, |i, _| rhs[i] / scale[i]);
     let svd = gs.svd(true, true);
     let (hi, lo) = (svd.singular_values.max(), svd.singular_values.min());
-    if !(lo > 1e-14 * hi) {
+    if lo.is_nan() || lo <= 1e-14 * hi {
         return None;
     }
     let x = svd.solve(&bs, 1e-12 * hi).ok()?;
