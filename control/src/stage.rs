@@ -40,6 +40,10 @@
 //! assert_eq!(stage.measure(), 0.5 * 2.0 + 0.25);
 //! ```
 
+mod frequency;
+
+pub use frequency::linear_chain_response;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

@@ -413,15 +413,28 @@ pub enum ModelCurveError {
     },
 }
 
-/// The model's linear part (with its input delay) on 400 log-spaced frequencies of
-/// `f_lo_hz .. f_hi_hz`, the high end capped just below Nyquist.
+/// The model's linear chain on 400 log-spaced frequencies of `f_lo_hz .. f_hi_hz`,
+/// the high end capped just below Nyquist, labelled "model (linear part)": the whole
+/// chain from the hysteresis output to the sensor as the simulated stage realises it
+/// (`control::stage::linear_chain_response`: the dynamics with every extra mode and
+/// creep term, the structural modes in series, times the gain error, after the input
+/// delay).
 pub fn model_curve(
     model: &control::model::Model,
     f_lo_hz: f64,
     f_hi_hz: f64,
 ) -> Result<Curve, ModelCurveError> {
-    let fs = model.sample_rate_hz();
-    let nyquist = fs / 2.0;
+    linear_chain_curve(model, f_lo_hz, f_hi_hz, "model (linear part)")
+}
+
+/// [`model_curve`] with its own label.
+pub fn linear_chain_curve(
+    model: &control::model::Model,
+    f_lo_hz: f64,
+    f_hi_hz: f64,
+    label: &str,
+) -> Result<Curve, ModelCurveError> {
+    let nyquist = model.sample_rate_hz() / 2.0;
     let f_hi = f_hi_hz.min(nyquist * 0.999);
     let band = ModelCurveError::Band {
         f_lo_hz,
@@ -432,66 +445,9 @@ pub fn model_curve(
         return Err(band);
     }
     let freqs = control::linear::log_space(f_lo_hz, f_hi, 400).map_err(|_| band)?;
-    let d = model.input_delay_samples() as f64;
-    let ts = 1.0 / fs;
-    let g = model.dynamics();
-    let pts = freqs.iter().map(|&f| {
-        let delay = nalgebra::Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f * d * ts);
-        (f, g.freq_response(f) * delay)
-    });
-    Ok(Curve {
-        label: "model (linear part)".into(),
-        points: unwrap_deg(pts),
-        measured: false,
-    })
-}
-
-/// The whole linear chain of `model` from the hysteresis output to the sensor, as the
-/// simulated stage realises it: the dynamics plus every extra mode and creep term
-/// (each ZOH-discretised), times the gain error, after the input delay; on 400
-/// log-spaced frequencies of `f_lo_hz .. f_hi_hz` (capped just below Nyquist).
-/// Without such extensions it equals [`model_curve`].
-pub fn linear_chain_curve(
-    model: &control::model::Model,
-    f_lo_hz: f64,
-    f_hi_hz: f64,
-    label: &str,
-) -> Result<Curve, ModelCurveError> {
-    use nalgebra::{Complex, DMatrix, DVector};
-    let fs = model.sample_rate_hz();
-    let ts = 1.0 / fs;
-    let base = model_curve(model, f_lo_hz, f_hi_hz)?;
-    let x = model.extensions();
-    // Any realisation of a mode gives the same ZOH transfer function.
-    let modes: Vec<control::linear::DiscreteSs> = x
-        .resonances
+    let pts = freqs
         .iter()
-        .filter_map(|r| {
-            let w = 2.0 * std::f64::consts::PI * r.freq_hz;
-            let a = DMatrix::from_row_slice(2, 2, &[0.0, w, -w, -2.0 * r.zeta * w]);
-            let b = DVector::from_column_slice(&[0.0, r.gain * w]);
-            let c = DVector::from_column_slice(&[1.0, 0.0]);
-            let cont = control::linear::ContinuousSs::new(a, b, c, 0.0).ok()?;
-            control::linear::c2d_zoh(&cont, ts).ok()
-        })
-        .collect();
-    let d = model.input_delay_samples() as f64;
-    let g = model.dynamics();
-    let pts = base.points.iter().map(|p| {
-        let f = p.freq_hz;
-        let z = Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f * ts);
-        let mut h = g.freq_response(f);
-        for m in &modes {
-            h += m.freq_response(f);
-        }
-        for c in &x.creep {
-            // s(k+1) = a s(k) + (1 − a) w(k), output g s(k).
-            let a = (-ts / c.tau_s).exp();
-            h += c.gain * (1.0 - a) / (z - a);
-        }
-        let delay = Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f * d * ts);
-        (f, h * x.gain * delay)
-    });
+        .map(|&f| (f, control::stage::linear_chain_response(model, f)));
     Ok(Curve {
         label: label.to_owned(),
         points: unwrap_deg(pts),

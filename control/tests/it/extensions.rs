@@ -983,3 +983,43 @@ fn a_state_space_coupling_path_is_its_recursion() {
         assert!(e.contains(expect), "{text}: expected `{expect}` in: {e}");
     }
 }
+
+/// The linear chain's frequency response against the DFT of the simulated impulse
+/// response (a second method: the stage's own recursion, run in time): dynamics, a
+/// mode, creep, a log-creep bank, a structural mode, a delay and a gain error. The
+/// impulse response has decayed to below 1e-12 after 20 000 samples; observed
+/// relative difference 7.6e-14, bound 1e-8.
+#[test]
+fn the_linear_chain_response_is_the_transform_of_the_impulse_response() {
+    let fs = 1000.0;
+    let m = model(
+        fs,
+        json!(null),
+        json!({"kind": "continuous_transfer_function", "num": [6.0e4], "den": [1.0, 120.0, 4.0e4]}),
+        json!([
+            {"kind": "unmodeled_resonance", "freq_hz": 80.0, "zeta": 0.05, "gain": 0.2},
+            {"kind": "creep", "tau_s": 0.05, "gain": 0.1},
+            {"kind": "log_creep", "tau_min_s": 0.01, "tau_max_s": 0.2, "gains": [0.02, 0.01, 0.03]},
+            {"kind": "structural_mode", "freq_hz": 150.0, "zeta": 0.03, "zero_freq_hz": 120.0, "zero_zeta": 0.05},
+            {"kind": "input_delay", "samples": 3},
+            {"kind": "gain_error", "factor": 1.1}
+        ]),
+    );
+    let n = 20_000;
+    let mut u = vec![0.0; n];
+    u[0] = 1.0;
+    let h = m.simulate(&u).unwrap();
+    assert!(h[n - 100..].iter().all(|v| v.abs() < 1e-12));
+    let mut worst = 0.0f64;
+    for f in [1.0, 10.0, 55.5, 80.0, 120.0, 150.0, 300.0, 499.0] {
+        let w = -2.0 * PI * f / fs;
+        let dft: nalgebra::Complex<f64> = h
+            .iter()
+            .enumerate()
+            .map(|(k, v)| nalgebra::Complex::from_polar(*v, w * k as f64))
+            .sum();
+        let closed = control::stage::linear_chain_response(&m, f);
+        worst = worst.max((dft - closed).norm() / closed.norm());
+    }
+    assert!(worst < 1e-8, "worst relative difference {worst}");
+}
