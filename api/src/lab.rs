@@ -332,6 +332,32 @@ pub struct ServerStatus {
     pub running: Vec<i64>,
 }
 
+/// How the linear dynamics are fitted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum DynamicsMethod {
+    /// A rational model of the chosen order fitted to the H1 estimate, one per path
+    /// (the input delay estimated).
+    #[default]
+    Frequency,
+    /// An ARX model in the time domain: one denominator of the chosen order shared by
+    /// every path (the modes of one structure), for high orders and many inputs.
+    Arx,
+}
+
+impl std::str::FromStr for DynamicsMethod {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "frequency" => Ok(Self::Frequency),
+            "arx" => Ok(Self::Arx),
+            _ => Err(format!("`{s}` is not allowed (allowed: frequency, arx)")),
+        }
+    }
+}
+
 /// Starts a background job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(ToSchema))]
@@ -415,9 +441,12 @@ pub enum JobIn {
         stage_id: Option<i64>,
         /// Other actuators' command columns driven at the same time, channel 1 first
         /// (default none): each becomes a `cross_coupling_state_space` path, fitted
-        /// with the dynamics by the multiple-input H1.
+        /// with the dynamics.
         #[serde(default)]
         other_inputs: Vec<String>,
+        /// How the dynamics are fitted (default `frequency`).
+        #[serde(default)]
+        method: DynamicsMethod,
     },
     /// The mismatch finder (`docs/diagnosis-format.md`): a stored model against a stored
     /// recording or a finished run's recording; the report is stored as a diagnosis.

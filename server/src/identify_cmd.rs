@@ -2,6 +2,7 @@
 //! written as `piezolab.model/1` files.
 
 use anyhow::{Context, Result, bail};
+use api::lab::DynamicsMethod;
 use clap::{Args, Subcommand};
 use control::hysteresis::uniform_thresholds;
 use control::identify::mpi_least_squares;
@@ -72,6 +73,12 @@ pub struct DynamicsArgs {
     /// becomes a `cross_coupling_state_space` path of the model.
     #[arg(long = "other-input")]
     other_inputs: Vec<String>,
+    /// How the paths are fitted: `frequency` (a rational model of `--order` fitted to
+    /// the H1 estimate, per path, the delay estimated) or `arx` (one denominator of
+    /// `--order` shared by every path, by least squares in the time domain: for the
+    /// high orders of a mirror or a stage with many modes).
+    #[arg(long, default_value = "frequency")]
+    method: DynamicsMethod,
     /// Where to write the model file.
     #[arg(long)]
     out_model: PathBuf,
@@ -361,6 +368,7 @@ fn dynamics(a: &DynamicsArgs) -> Result<()> {
         },
         input_unit: a.mapping.input_unit.clone(),
         output_unit: a.mapping.output_unit.clone(),
+        method: a.method,
     };
     let pb = spinner("estimating the frequency response and fitting");
     let outcome = identify_dynamics(rec.sample_rate_hz(), &u, &y, &others, &req);

@@ -11,9 +11,10 @@
 
 use std::ops::Range;
 
+use api::lab::DynamicsMethod;
 use control::identify::{
-    DynamicsFit, DynamicsFitConfig, InitialState, compare_about_operating_point, estimate_delay,
-    fit_frequency_response, fit_percent,
+    DynamicsFit, DynamicsFitConfig, InitialState, arx_fit, compare_about_operating_point,
+    estimate_delay, fit_frequency_response, fit_percent, with_input_delay,
 };
 use control::linear::DiscreteSs;
 use control::metrics::{FrfEstimate, h1_estimate_inputs};
@@ -46,6 +47,8 @@ pub struct DynamicsRequest {
     pub input_unit: String,
     /// The output's unit.
     pub output_unit: String,
+    /// How the paths are fitted.
+    pub method: DynamicsMethod,
 }
 
 /// One other input's fitted path to the output.
@@ -150,9 +153,104 @@ fn state_space(g: &DiscreteSs) -> (Vec<Vec<f64>>, Vec<f64>, Vec<f64>, f64) {
     (a, g.b_flat().to_vec(), g.c_flat().to_vec(), g.d())
 }
 
-/// A discrete model of the linear dynamics fitted to the H1 estimate of `u → y`,
-/// and with `others` (other actuators' commands, as long as `u`) a coupling path
-/// from each.
+/// One path's model and how well it matches its H1 estimate.
+struct PathFit {
+    /// Without the delay.
+    model: DiscreteSs,
+    delay_samples: usize,
+    points_used: usize,
+    max_mag_error_db: f64,
+    max_phase_error_deg: f64,
+    reflected_poles: usize,
+}
+
+impl PathFit {
+    fn from_fit(fit: DynamicsFit) -> Self {
+        Self {
+            delay_samples: fit.delay_samples,
+            points_used: fit.points_used,
+            max_mag_error_db: fit.max_mag_error_db,
+            max_phase_error_deg: fit.max_phase_error_deg,
+            reflected_poles: fit.reflected_poles,
+            model: fit.model,
+        }
+    }
+
+    /// A model fitted another way, compared with the estimate on the points a
+    /// frequency fit would use (in the band, coherent enough).
+    fn against(model: DiscreteSs, frf: &FrfEstimate, band: (f64, f64), min_coherence: f64) -> Self {
+        let (mut points, mut db, mut deg) = (0, 0.0f64, 0.0f64);
+        let used = frf.freqs_hz.iter().zip(&frf.h).zip(&frf.coherence);
+        for ((&f, h), &c) in used {
+            if (band.0..=band.1).contains(&f) && c >= min_coherence && h.norm() > 0.0 {
+                let ratio = model.freq_response(f) / h;
+                db = db.max((20.0 * ratio.norm().log10()).abs());
+                deg = deg.max(ratio.arg().to_degrees().abs());
+                points += 1;
+            }
+        }
+        Self {
+            model,
+            delay_samples: 0,
+            points_used: points,
+            max_mag_error_db: db,
+            max_phase_error_deg: deg,
+            reflected_poles: 0,
+        }
+    }
+
+    fn with_delay(&self) -> Result<DiscreteSs, IdentifyError> {
+        with_input_delay(&self.model, self.delay_samples).map_err(|e| fit_err(&e))
+    }
+}
+
+/// The records of the window about their means (the operating point).
+fn about_mean(v: &[f64]) -> Vec<f64> {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    v.iter().map(|x| x - m).collect()
+}
+
+/// Every input's path: the own input's first.
+fn fit_paths(
+    req: &DynamicsRequest,
+    settings: &Settings,
+    inputs: &[&[f64]],
+    yw: &[f64],
+    frfs: &[FrfEstimate],
+) -> Result<Vec<PathFit>, IdentifyError> {
+    match req.method {
+        DynamicsMethod::Frequency => frfs
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let given = if i == 0 { req.delay_samples } else { None };
+                settings.fit(f, given).map(PathFit::from_fit)
+            })
+            .collect(),
+        DynamicsMethod::Arx => {
+            let centred: Vec<Vec<f64>> = inputs.iter().map(|u| about_mean(u)).collect();
+            let refs: Vec<&[f64]> = centred.iter().map(Vec::as_slice).collect();
+            let fit = arx_fit(
+                &refs,
+                &about_mean(yw),
+                req.order,
+                req.relative_degree,
+                settings.ts_s,
+            )
+            .map_err(|e| fit_err(&e))?;
+            Ok(fit
+                .paths
+                .into_iter()
+                .zip(frfs)
+                .map(|(m, f)| PathFit::against(m, f, settings.band, req.min_coherence))
+                .collect())
+        }
+    }
+}
+
+/// A discrete model of the linear dynamics fitted to the recording of `u → y` (by
+/// [`DynamicsRequest::method`]), and with `others` (other actuators' commands, as
+/// long as `u`) a coupling path from each.
 pub fn identify_dynamics(
     sample_rate_hz: f64,
     u: &[f64],
@@ -183,18 +281,18 @@ pub fn identify_dynamics(
         req.band_hz.1.unwrap_or(0.4 * fs),
     );
     let inputs: Vec<&[f64]> = std::iter::once(uw).chain(ow.iter().copied()).collect();
-    let mut frfs = h1_estimate_inputs(&inputs, yw, fs, seg).map_err(|e| fit_err(&e))?;
-    let frf = frfs.remove(0);
+    let frfs = h1_estimate_inputs(&inputs, yw, fs, seg).map_err(|e| fit_err(&e))?;
     let settings = Settings {
         req,
         ts_s: 1.0 / fs,
         band,
     };
-    let fit = settings.fit(&frf, req.delay_samples)?;
-    let paths: Vec<DynamicsFit> = frfs
-        .iter()
-        .map(|f| settings.fit(f, None))
-        .collect::<Result<_, _>>()?;
+    let mut paths = fit_paths(req, &settings, &inputs, yw, &frfs)?;
+    let own = paths.remove(0);
+    let frf = frfs
+        .into_iter()
+        .next()
+        .ok_or_else(|| fit_err(&"no estimate"))?;
     let min_coherence = frf
         .freqs_hz
         .iter()
@@ -202,27 +300,27 @@ pub fn identify_dynamics(
         .filter(|(f, _)| (band.0..=band.1).contains(*f))
         .map(|(_, &c)| c)
         .fold(f64::INFINITY, f64::min);
-    let with_delay = fit.model_with_delay().map_err(|e| fit_err(&e))?;
+    let with_delay = own.with_delay()?;
     let path_models: Vec<DiscreteSs> = paths
         .iter()
-        .map(|p| p.model_with_delay().map_err(|e| fit_err(&e)))
+        .map(PathFit::with_delay)
         .collect::<Result<_, _>>()?;
     let (fit_percent, operating_point) = if others.is_empty() {
         single_input_fit(&with_delay, uw, yw)
     } else {
         multiple_input_fit(&with_delay, &path_models, uw, &ow, yw)
     };
-    let file = model_file(req, fs, u, &fit, &path_models)?;
+    let file = model_file(req, fs, u, &own, &path_models);
     Ok(DynamicsOutcome {
         file,
         segment: seg,
         band_hz: band,
         min_coherence,
-        points_used: fit.points_used,
-        delay_samples: fit.delay_samples,
-        max_mag_error_db: fit.max_mag_error_db,
-        max_phase_error_deg: fit.max_phase_error_deg,
-        reflected_poles: fit.reflected_poles
+        points_used: own.points_used,
+        delay_samples: own.delay_samples,
+        max_mag_error_db: own.max_mag_error_db,
+        max_phase_error_deg: own.max_phase_error_deg,
+        reflected_poles: own.reflected_poles
             + paths.iter().map(|p| p.reflected_poles).sum::<usize>(),
         couplings: paths
             .iter()
@@ -272,17 +370,13 @@ fn multiple_input_fit(
     yw: &[f64],
 ) -> FitFigures {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    let about = |v: &[f64]| {
-        let m = mean(v);
-        v.iter().map(|x| x - m).collect::<Vec<f64>>()
-    };
-    let mut predicted = g.dlsim(&about(uw));
+    let mut predicted = g.dlsim(&about_mean(uw));
     for (p, o) in paths.iter().zip(ow) {
-        for (a, b) in predicted.iter_mut().zip(p.dlsim(&about(o))) {
+        for (a, b) in predicted.iter_mut().zip(p.dlsim(&about_mean(o))) {
             *a += b;
         }
     }
-    let fit = fit_percent(&about(yw), &predicted).ok();
+    let fit = fit_percent(&about_mean(yw), &predicted).ok();
     ((fit, None), Some((mean(uw), mean(yw))))
 }
 
@@ -293,9 +387,9 @@ fn model_file(
     req: &DynamicsRequest,
     fs: f64,
     u: &[f64],
-    fit: &DynamicsFit,
+    fit: &PathFit,
     paths: &[DiscreteSs],
-) -> Result<ModelFile, IdentifyError> {
+) -> ModelFile {
     let (a, b, c, d) = state_space(&fit.model);
     let mut file = match &req.base {
         Some(m) => m.file().clone(),
@@ -335,5 +429,5 @@ fn model_file(
                 d,
             });
     }
-    Ok(file)
+    file
 }

@@ -850,3 +850,89 @@ fn simulate_feeds_other_inputs_to_the_cross_coupling_paths() {
         );
     }
 }
+
+/// Two actuators driven at once with independent noise: the output is a resonator of
+/// the first plus a first-order lag of the second, written out here. `identify
+/// dynamics --other-input` separates them (both methods): the model's dynamics is the
+/// first path, its `cross_coupling_state_space` the second, and the model predicts a
+/// second recording from both inputs. Observed: prediction error 2.4e-5 (frequency)
+/// and 9e-10 (ARX of order 3, the exact structure: the paths' poles together) of the
+/// output's RMS; bound 1e-2.
+#[test]
+fn identify_dynamics_separates_a_second_actuators_path() {
+    use rand::{Rng, SeedableRng};
+    use server::recording::{Column, Recording, csv};
+    let fs = 2000.0;
+    let noise = |n: usize, seed: u64| -> Vec<f64> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| rng.random::<f64>() - 0.5).collect()
+    };
+    // y = 0.1 q⁻¹ (1 + 0.5 q⁻¹) / (1 − 1.6 q⁻¹ + 0.81 q⁻²) u1 + 0.2 q⁻¹ / (1 − 0.8 q⁻¹) u2.
+    let truth = |u1: &[f64], u2: &[f64]| -> Vec<f64> {
+        let (mut y1, mut y2) = (vec![0.0; u1.len()], vec![0.0; u1.len()]);
+        for k in 1..u1.len() {
+            let (u1p, u1pp) = (u1[k - 1], if k > 1 { u1[k - 2] } else { 0.0 });
+            let y1pp = if k > 1 { y1[k - 2] } else { 0.0 };
+            y1[k] = 0.1 * u1p + 0.05 * u1pp + 1.6 * y1[k - 1] - 0.81 * y1pp;
+            y2[k] = 0.2 * u2[k - 1] + 0.8 * y2[k - 1];
+        }
+        y1.iter().zip(&y2).map(|(a, b)| a + b).collect()
+    };
+    let write = |n: usize, seed: u64, name: &str| -> (PathBuf, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let (u1, u2) = (noise(n, seed), noise(n, seed + 1));
+        let y = truth(&u1, &u2);
+        let rec = Recording::new(
+            fs,
+            0.0,
+            vec![
+                Column::new("u1", "V", u1.clone()),
+                Column::new("u2", "V", u2.clone()),
+                Column::new("y", "um", y.clone()),
+            ],
+        )
+        .unwrap();
+        let path = tmp(name);
+        csv::write_file(&rec, &path, Some("t")).unwrap();
+        (path, u1, u2, y)
+    };
+    let (train, ..) = write(1 << 16, 1, "two.csv");
+    let (_, u1, u2, y) = write(8000, 7, "two-check.csv");
+    for (method, order) in [("frequency", "2"), ("arx", "3")] {
+        let out = tmp("two.json");
+        let o = piezolab(&[
+            "identify",
+            "dynamics",
+            "--recording",
+            train.to_str().unwrap(),
+            "--input",
+            "u1",
+            "--output",
+            "y",
+            "--other-input",
+            "u2",
+            "--method",
+            method,
+            "--order",
+            order,
+            "--delay-samples",
+            "0",
+            "--out-model",
+            out.to_str().unwrap(),
+        ]);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            stdout.contains("coupling path from `u2` (channel 1)"),
+            "{stdout}"
+        );
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert!(text.contains("\"cross_coupling_state_space\""), "{text}");
+        let model = Model::from_json(&text).unwrap();
+        let got = model.simulate_with_inputs(&u1, &[&u2]).unwrap();
+        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        let err: Vec<f64> = got.iter().zip(&y).map(|(a, b)| a - b).collect();
+        let rel = rms(&err[200..]) / rms(&y[200..]);
+        eprintln!("{method}: prediction error {:.3e} of the output RMS", rel);
+        assert!(rel < 0.01, "{method}: {rel}");
+    }
+}

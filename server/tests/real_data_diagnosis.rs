@@ -115,7 +115,7 @@ fn the_real_5khz_actuator_recording_is_identified_with_defaults_and_diagnosed() 
 /// The test file's RMSE over the three outputs of the models diagnosed on the
 /// training file, each simulated with the other two actuators' commands.
 #[test]
-fn the_cubespec_mirror_is_identified_per_output_and_diagnosed_with_its_other_actuators() {
+fn the_cubespec_mirror_is_identified_from_all_its_actuators_and_diagnosed() {
     let dir = tempfile::tempdir().unwrap();
     let train = data("cubespec-fsm-6400hz/train_300mV_r1.csv");
     let test = data("cubespec-fsm-6400hz/test_300mV_r1.csv");
@@ -147,8 +147,16 @@ fn the_cubespec_mirror_is_identified_per_output_and_diagnosed_with_its_other_act
             &u,
             "--output",
             &y,
+            "--method",
+            "arx",
             "--order",
-            "8",
+            "50",
+            "--relative-degree",
+            "0",
+            "--other-input",
+            &others[0],
+            "--other-input",
+            &others[1],
             "--out-model",
             model.to_str().unwrap(),
         ]);
@@ -183,7 +191,7 @@ fn the_cubespec_mirror_is_identified_per_output_and_diagnosed_with_its_other_act
         let (ut, yt) = (read(&test, &u), read(&test, &y));
         let ot: Vec<Vec<f64>> = others.iter().map(|o| read(&test, o)).collect();
         let ot: Vec<&[f64]> = ot.iter().map(Vec::as_slice).collect();
-        let before = load(&model).simulate(&ut).unwrap();
+        let before = load(&model).simulate_with_inputs(&ut, &ot).unwrap();
         let after = load(&augmented).simulate_with_inputs(&ut, &ot).unwrap();
         for k in 0..yt.len() {
             sse_before += (yt[k] - before[k]).powi(2);
@@ -196,8 +204,11 @@ fn the_cubespec_mirror_is_identified_per_output_and_diagnosed_with_its_other_act
         (sse_after / n as f64).sqrt(),
     );
     eprintln!(
-        "cubespec test_300mV_r1, RMSE over y1..y3: per-output models {before:.4} um, with the findings {after:.4} um (published: linear MIMO 0.228 um, NN-LFR 0.169 um)"
+        "cubespec test_300mV_r1, RMSE over y1..y3: ARX models from all three actuators {before:.4} um, with the findings {after:.4} um (published: linear MIMO 0.228 um, NN-LFR 0.169 um)"
     );
     // The findings must not make the prediction of another recording worse.
     assert!(after <= before * 1.001, "{before} -> {after}");
+    // Near the published linear baseline (measured 0.245 um; the outputs' RMS is
+    // 3.7-4.5 um): the paths from the other actuators are in the model.
+    assert!(after < 0.30, "{after}");
 }

@@ -513,8 +513,9 @@ pub fn diagnose_with_inputs(
     let (block, chunk) = check_recording(ts_s, u, y, others, &options)?;
     let unit = model.file().output.unit.clone();
     let data = Data::new(u, y, others, ts_s, block);
+    // The model's own residual, its cross-coupling paths driven by the other inputs.
     let e0 = model
-        .simulate(u)
+        .simulate_with_inputs(u, others)
         .map(|s| y.iter().zip(&s).map(|(a, b)| a - b).collect::<Vec<f64>>())
         .map_err(|e| DiagnoseError::Model(e.to_string()))?;
     let noise = noise_rms(&e0);

@@ -90,6 +90,8 @@ pub fn ModelsPage() -> impl IntoView {
     let offset = RwSignal::new("auto".to_owned());
     let weights = RwSignal::new("auto".to_owned());
     let order = RwSignal::new("6".to_owned());
+    let method = RwSignal::new("frequency".to_owned());
+    let others = RwSignal::new(String::new());
     let from_s = RwSignal::new(String::new());
     let to_s = RwSignal::new(String::new());
     let model_name = RwSignal::new("identified".to_owned());
@@ -180,6 +182,8 @@ pub fn ModelsPage() -> impl IntoView {
             body["weights"] = json!(weights.get_untracked());
         } else {
             body["order"] = num(order.get_untracked()).unwrap_or(json!(order.get_untracked()));
+            body["method"] = json!(method.get_untracked());
+            body["other_inputs"] = json!(columns(&others.get_untracked()));
         }
         result.set(None);
         leptos::task::spawn_local(async move {
@@ -245,7 +249,7 @@ pub fn ModelsPage() -> impl IntoView {
             {text_field("model_name", "model name", model_name)}
             {text_field("fit_from_s", "fit from (s)", from_s)}
             {text_field("fit_to_s", "fit to (s)", to_s)}
-            <Show when=move || kind.get() == "identify_hysteresis" fallback=move || text_field("order", "order", order)>
+            <Show when=move || kind.get() == "identify_hysteresis" fallback=move || view! { <DynamicsOptions order method others/> }>
                 {text_field("operators", "operators", operators)}
                 {text_field("output_offset", "output offset (auto, fit, number)", offset)}
                 <label for="weights">"weights"</label>
@@ -278,5 +282,33 @@ pub fn ModelsPage() -> impl IntoView {
                 }
             })}
         </section>
+    }
+}
+
+/// The column names of a comma-separated list, blanks left out.
+fn columns(text: &str) -> Vec<String> {
+    text.split(',')
+        .map(str::trim)
+        .filter(|c| !c.is_empty())
+        .map(str::to_owned)
+        .collect()
+}
+
+/// The dynamics fit's options: its order, how it is fitted, and the other actuators'
+/// command columns driven at the same time (each becomes a coupling path).
+#[component]
+fn DynamicsOptions(
+    order: RwSignal<String>,
+    method: RwSignal<String>,
+    others: RwSignal<String>,
+) -> impl IntoView {
+    view! {
+        {text_field("order", "order", order)}
+        <label for="method">"method"</label>
+        <select id="method" name="method" on:change=move |ev| method.set(event_target_value(&ev))>
+            <option value="frequency">"frequency (a rational model per path, fitted to the H1 estimate)"</option>
+            <option value="arx">"ARX (one denominator shared by every path, least squares in time)"</option>
+        </select>
+        {text_field("other_inputs", "other actuators' columns (comma-separated)", others)}
     }
 }

@@ -251,6 +251,7 @@ pub async fn create_job(
             delay_samples,
             min_coherence,
             other_inputs,
+            method,
             ..
         } => {
             let (order, relative_degree, min_coherence) =
@@ -276,6 +277,7 @@ pub async fn create_job(
                     base,
                     input_unit,
                     output_unit,
+                    method,
                 },
             )
         }
