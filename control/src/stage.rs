@@ -40,8 +40,10 @@
 //! assert_eq!(stage.measure(), 0.5 * 2.0 + 0.25);
 //! ```
 
+mod chain;
 mod frequency;
 
+pub use chain::linear_chain_ss;
 pub use frequency::linear_chain_response;
 
 use rand::SeedableRng;

@@ -331,6 +331,10 @@ pub enum BuildError {
     /// The MPC refuses the model's dynamics with these horizons and weights.
     #[error("in `controller`, with the model's `dynamics`: {0}")]
     Mpc(#[from] MpcError),
+    /// The model's linear chain (its dynamics with the linear extensions) could not be
+    /// realised as one state space.
+    #[error("in the model's linear chain (`dynamics` with its linear `extensions`): {0}")]
+    Chain(SsError),
     /// The model's dynamics have no DC gain.
     #[error(
         "field `controller.gain`: \"model_dc_gain\" is not allowed with this model (allowed: a model whose `dynamics` has a DC gain): {0}"
@@ -604,9 +608,13 @@ impl ControllerConfig {
         self.file.to_json()
     }
 
-    /// Builds the controller for `model`: its sample time, dynamics and hysteresis (allocates; not for the loop's tick).
+    /// Builds the controller for `model`: its sample time, hysteresis, and its linear
+    /// chain as the internal model (the dynamics with every linear extension the stage
+    /// runs: input delay, structural modes, extra modes, creep, log creep, gain error;
+    /// [`crate::stage::linear_chain_ss`]). Allocates; not for the loop's tick.
     pub fn build(&self, model: &Model) -> Result<ConfiguredController, BuildError> {
-        let dynamics = model.dynamics();
+        let chain = crate::stage::linear_chain_ss(model).map_err(BuildError::Chain)?;
+        let dynamics = &chain;
         let ts_s = dynamics.ts_s();
         Ok(match &self.parts {
             Parts::OpenLoop { gain, comp } => {
@@ -686,7 +694,8 @@ fn build_compensator(
     })
 }
 
-/// The complex pole pair of the model's dynamics with the smallest damping ratio.
+/// The complex pole pair of the model's dynamics, its extra modes
+/// (`unmodeled_resonance`) and its structural modes with the smallest damping ratio.
 ///
 /// A continuous transfer function in the file gives its poles directly (as 001's
 /// `P_m(s)` does in the reproduction); discrete dynamics give `s = ln(z)/Ts` for each
@@ -714,8 +723,16 @@ pub fn least_damped_mode(model: &Model) -> Result<Mode, BuildError> {
                 .collect()
         }
     };
+    let x = model.extensions();
+    let extra = x
+        .resonances
+        .iter()
+        .map(|r| (r.freq_hz, r.zeta))
+        .chain(x.structural_modes.iter().map(|m| (m.freq_hz, m.zeta)))
+        .map(|(freq_hz, zeta)| Mode { freq_hz, zeta });
     modes
         .into_iter()
+        .chain(extra)
         .min_by(|a, b| a.zeta.total_cmp(&b.zeta))
         .ok_or(BuildError::NoMode)
 }

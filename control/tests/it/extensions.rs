@@ -988,7 +988,8 @@ fn a_state_space_coupling_path_is_its_recursion() {
 /// response (a second method: the stage's own recursion, run in time): dynamics, a
 /// mode, creep, a log-creep bank, a structural mode, a delay and a gain error. The
 /// impulse response has decayed to below 1e-12 after 20 000 samples; observed
-/// relative difference 7.6e-14, bound 1e-8.
+/// relative difference 7.6e-14, bound 1e-8. The chain's one state space runs as the
+/// stage to 1e-12.
 #[test]
 fn the_linear_chain_response_is_the_transform_of_the_impulse_response() {
     let fs = 1000.0;
@@ -1022,4 +1023,20 @@ fn the_linear_chain_response_is_the_transform_of_the_impulse_response() {
         worst = worst.max((dft - closed).norm() / closed.norm());
     }
     assert!(worst < 1e-8, "worst relative difference {worst}");
+    // The chain as one state space (the controllers' internal model) runs as the
+    // stage: 3 delay states, 2 of the structural mode, 2 of the dynamics, 2 of the
+    // mode, 1 of the creep and 3 of the log creep.
+    let ss = control::stage::linear_chain_ss(&m).unwrap();
+    assert_eq!(ss.order(), 13);
+    let run = ss.dlsim(&u);
+    let far = run
+        .iter()
+        .zip(&h)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    let peak = h.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    assert!(
+        far < 1e-12 * peak.max(1.0),
+        "impulse responses differ by {far}"
+    );
 }

@@ -22,3 +22,4 @@ mod qp;
 mod reference;
 mod scenario;
 mod stage;
+mod whole_model;
