@@ -9,7 +9,7 @@ use counting_alloc::count_allocs;
 use std::path::Path;
 
 use control::controller_config::ControllerConfig;
-use control::model::Model;
+use control::model::{ExtensionSpec, Model};
 use control::stage::SimulatedStage;
 use realtime::{Command, Engine, EngineConfig, SafetyLimits, SimBackend, TickStatus};
 
@@ -24,7 +24,16 @@ fn read(name: &str) -> String {
 /// Runs `config` on `stage` for 3000 ticks with a swap to a second copy of itself in
 /// the middle; returns the allocations counted inside the ticks.
 fn ticks_allocate(stage: &str, config: &str) -> usize {
-    let model = Model::from_json(&read(stage)).expect("stage model");
+    ticks_allocate_with(stage, config, &[])
+}
+
+/// [`ticks_allocate`] with `extra` extensions in the model the controller is built on
+/// and the stage runs.
+fn ticks_allocate_with(stage: &str, config: &str, extra: &[ExtensionSpec]) -> usize {
+    let model = Model::from_json(&read(stage))
+        .expect("stage model")
+        .with_extra(extra)
+        .expect("extensions");
     let cfg = ControllerConfig::from_json(&read(config)).expect("controller config");
     let controller = cfg.build(&model).expect("controller");
     let swap_in = Box::new(cfg.build(&model).expect("controller"));
@@ -92,6 +101,51 @@ fn a_tick_allocates_nothing_with_any_controller_of_either_paper() {
             ticks_allocate(stage, config),
             0,
             "{config} allocated in a tick"
+        );
+    }
+}
+
+/// Controllers built on a model with every linear extension (their internal models
+/// carry delay states, a structural mode, an extra mode, creep and log-creep lags and
+/// the gain error) and a shaper at a found mode tick without allocating.
+#[test]
+fn a_tick_allocates_nothing_with_controllers_built_on_the_whole_model() {
+    let extra = |fs: f64| {
+        vec![
+            ExtensionSpec::InputDelay { samples: 3 },
+            ExtensionSpec::GainError { factor: 1.05 },
+            ExtensionSpec::Creep {
+                tau_s: 2.0,
+                gain: 0.02,
+            },
+            ExtensionSpec::LogCreep {
+                tau_min_s: 0.01,
+                tau_max_s: 10.0,
+                gains: vec![0.01, 0.01, 0.01, 0.01],
+            },
+            ExtensionSpec::StructuralMode {
+                freq_hz: 0.2 * fs,
+                zeta: 0.02,
+                zero_freq_hz: 0.18 * fs,
+                zero_zeta: 0.02,
+            },
+            ExtensionSpec::UnmodeledResonance {
+                freq_hz: 0.15 * fs,
+                zeta: 0.01,
+                gain: 0.01,
+            },
+        ]
+    };
+    let cases = [
+        ("ming2018-stage.json", "mpc-i.json", 5000.0),
+        ("ming2018-stage.json", "ff-mpc-i-constrained.json", 5000.0),
+        ("yang2014-stage.json", "pi-hc-is-sp.json", 20000.0),
+    ];
+    for (stage, config, fs) in cases {
+        assert_eq!(
+            ticks_allocate_with(stage, config, &extra(fs)),
+            0,
+            "{config} on the whole model allocated in a tick"
         );
     }
 }
