@@ -42,6 +42,56 @@ pub struct RunReport {
     pub os: OsGrants,
     /// The recording written, if any.
     pub recording: Option<String>,
+    /// What of the model the controller's internal model holds (MPC and Smith
+    /// predictor; `None` for a controller without one).
+    #[serde(default)]
+    pub internal_model: Option<InternalModel>,
+}
+
+/// The model's linear chain as a controller's internal model holds it: the dynamics
+/// and the linear extensions folded in (docs/controller-config.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InternalModel {
+    /// States in all.
+    pub order: usize,
+    /// States of the model's `dynamics`.
+    pub dynamics_order: usize,
+    /// Input delay, samples (as many delay states).
+    pub delay_samples: usize,
+    /// Structural modes in series (two states each).
+    pub structural_modes: usize,
+    /// Extra modes (`unmodeled_resonance`, two states each).
+    pub extra_modes: usize,
+    /// Creep and log-creep lags (one state each).
+    pub creep_lags: usize,
+    /// The gain error folded in (1 without).
+    pub gain: f64,
+}
+
+impl std::fmt::Display for InternalModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "order {}: the dynamics ({})",
+            self.order, self.dynamics_order
+        )?;
+        if self.delay_samples > 0 {
+            write!(f, ", a {}-sample input delay", self.delay_samples)?;
+        }
+        for (n, what) in [
+            (self.structural_modes, "structural mode(s)"),
+            (self.extra_modes, "extra mode(s)"),
+            (self.creep_lags, "creep lag(s)"),
+        ] {
+            if n > 0 {
+                write!(f, ", {n} {what}")?;
+            }
+        }
+        if self.gain != 1.0 {
+            write!(f, ", gain error x{}", self.gain)?;
+        }
+        Ok(())
+    }
 }
 
 /// 000 eqs 30-31 over the tracked samples.

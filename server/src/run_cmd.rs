@@ -94,6 +94,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .build(&model)
         .with_context(|| format!("building the controller of {}", a.controller.display()))?;
     let label = controller.kind().to_owned();
+    let internal_model = server::run_setup::internal_model(&model, &controller);
 
     let fs_hz = model.sample_rate_hz();
     let ts_s = 1.0 / fs_hz;
@@ -164,6 +165,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
             timer_slack: os.timer_slack,
         },
         recording: a.out.as_ref().map(|p| p.display().to_string()),
+        internal_model,
     };
     if a.json {
         say!("{}", serde_json::to_string_pretty(&report)?);
@@ -331,6 +333,9 @@ fn print_text(r: &RunReport, unit: &str) {
         r.sample_rate_hz,
         r.end
     );
+    if let Some(m) = &r.internal_model {
+        say!("  controller's internal model: {m}");
+    }
     say!(
         "  samples: {} tracked, {} recorded{}",
         r.tracked_samples,

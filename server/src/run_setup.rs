@@ -137,6 +137,27 @@ pub struct RunSetup {
     pub max_overruns: Option<u32>,
 }
 
+/// What of `model` the controller's internal model holds, for the run's report;
+/// `None` for a controller without one.
+pub fn internal_model(
+    model: &Model,
+    controller: &ConfiguredController,
+) -> Option<api::run::InternalModel> {
+    if !controller.has_internal_model() {
+        return None;
+    }
+    let x = model.extensions();
+    Some(api::run::InternalModel {
+        order: control::stage::linear_chain_ss(model).ok()?.order(),
+        dynamics_order: model.dynamics().order(),
+        delay_samples: x.input_delay,
+        structural_modes: x.structural_modes.len(),
+        extra_modes: x.resonances.len(),
+        creep_lags: x.creep.len() + x.log_creep.as_ref().map_or(0, |l| l.gains.len()),
+        gain: x.gain,
+    })
+}
+
 /// The model's sample rate, checked against [`MAX_RATE_HZ`], and the number of
 /// samples of a run of `duration_s`, checked against [`MAX_RUN_SAMPLES`].
 pub fn samples_of(model: &Model, duration_s: f64) -> Result<usize, SetupError> {

@@ -127,6 +127,49 @@ fn a_simulated_run_reports_the_metrics_of_its_recording() {
     // The spin the clock adapted to stays within 2 µs and half the 200 µs period.
     let spin = report.telemetry.spin_us;
     assert!((2.0..=100.0).contains(&spin), "{spin}");
+    // The MPC's internal model is the nominal dynamics, nothing folded in.
+    let m = report
+        .internal_model
+        .expect("the MPC has an internal model");
+    assert_eq!((m.order, m.dynamics_order, m.delay_samples), (6, 6, 0));
+}
+
+/// A model with a found delay, mode and gain error: the report says what the MPC's
+/// internal model holds, in words and in the JSON.
+#[test]
+fn a_run_says_what_of_the_model_its_controller_uses() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let text = std::fs::read_to_string(examples().join("ming2018-stage.json")).expect("model");
+    let mut v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    v["extensions"] = serde_json::json!([
+        {"kind": "input_delay", "samples": 3},
+        {"kind": "creep", "tau_s": 2.0, "gain": 0.02},
+        {"kind": "gain_error", "factor": 1.05}
+    ]);
+    let model = dir.path().join("augmented.json");
+    std::fs::write(&model, v.to_string()).expect("write");
+    let output = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+        .arg("run")
+        .arg("--model")
+        .arg(&model)
+        .arg("--controller")
+        .arg(examples().join("mpc.json"))
+        .args(["--reference", REFERENCE, "--duration-s", "0.2"])
+        .args(["--max-overruns", "1000000000"])
+        .output()
+        .expect("the piezolab binary runs");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(
+        stdout.contains(
+            "controller's internal model: order 10: the dynamics (6), a 3-sample input delay, 1 creep lag(s), gain error x1.05"
+        ),
+        "{stdout}"
+    );
 }
 
 #[test]

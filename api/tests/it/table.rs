@@ -407,6 +407,7 @@ fn metrics_come_from_a_run_report() {
             timer_slack: String::new(),
         },
         recording: None,
+        internal_model: None,
     };
     assert_eq!(
         RunMetrics::from_report(&report),

@@ -31,6 +31,17 @@ impl ConfiguredController {
         }
     }
 
+    /// Whether it predicts with an internal model of the stage (the MPC, and the PI
+    /// loop with its Smith predictor): the model's linear chain
+    /// ([`crate::stage::linear_chain_ss`]).
+    pub fn has_internal_model(&self) -> bool {
+        match self {
+            Self::OpenLoop(_) => false,
+            Self::Mpc(_) => true,
+            Self::Pi(c) => c.smith().is_some(),
+        }
+    }
+
     /// The sample time it was built for, seconds (`None` for the open loop, which has no dynamics).
     pub fn ts_s(&self) -> Option<f64> {
         match self {

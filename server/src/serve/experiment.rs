@@ -121,6 +121,8 @@ pub struct Prepared {
     pub reference_text: String,
     /// The controller's label.
     pub label: String,
+    /// What of the model the controller's internal model holds.
+    pub internal_model: Option<api::run::InternalModel>,
     /// The backend in words.
     pub backend: String,
 }
@@ -356,6 +358,7 @@ impl RunManager {
             reference,
             reference_text,
             label,
+            internal_model,
             backend,
         } = prepared;
         let ts_s = engine.config().ts_s;
@@ -399,6 +402,7 @@ impl RunManager {
             reference,
             reference_text,
             label,
+            internal_model,
             backend,
         };
         std::thread::Builder::new()
@@ -423,6 +427,7 @@ struct Recorder {
     reference: Option<Reference>,
     reference_text: String,
     label: String,
+    internal_model: Option<api::run::InternalModel>,
     backend: String,
 }
 
@@ -500,6 +505,7 @@ impl Recorder {
             format: RUN_REPORT_FORMAT.to_owned(),
             backend: self.backend.clone(),
             controller: self.label.clone(),
+            internal_model: self.internal_model,
             reference: self.reference_text.clone(),
             sample_rate_hz: fs_hz,
             samples: all.len() as u64,

@@ -461,6 +461,7 @@ fn prepare(
         .build(model)
         .map_err(|e| ApiError::invalid("config", &e))?;
     let label = controller.kind().to_owned();
+    let internal_model = run_setup::internal_model(model, &controller);
     let ts_s = 1.0 / model.sample_rate_hz();
     let (r, reference, reference_text) = reference_samples(reference, model, ts_s, n)?;
     let backend_text = input.backend.as_deref().unwrap_or("sim");
@@ -505,6 +506,7 @@ fn prepare(
         reference,
         reference_text,
         label,
+        internal_model,
         backend: backend_name,
     })
 }
