@@ -665,12 +665,23 @@ impl ControllerConfig {
                         Some(ZvShaper::new(design, ts_s, *mode)?)
                     }
                 };
-                let smith = smith.then(|| SmithPredictor::new(dynamics.clone()));
+                let smith = match smith {
+                    false => None,
+                    true => Some(SmithPredictor::with_delay(
+                        dynamics.clone(),
+                        delay_free_chain(model)?,
+                    )),
+                };
                 let comp = build_compensator(comp.as_ref(), model)?;
                 ConfiguredController::Pi(PiLoop::new(pi, comp, shaper, smith)?)
             }
         })
     }
+}
+
+/// The model's linear chain without its input delay (the Smith predictor's `P_0`).
+fn delay_free_chain(model: &Model) -> Result<crate::linear::DiscreteSs, BuildError> {
+    crate::stage::linear_chain_ss_without_delay(model).map_err(BuildError::Chain)
 }
 
 fn build_compensator(

@@ -113,6 +113,15 @@ impl Block {
 
 /// The linear chain of `model` as one discrete state space at its sample time.
 pub fn linear_chain_ss(model: &Model) -> Result<DiscreteSs, SsError> {
+    chain(model, true)
+}
+
+/// [`linear_chain_ss`] without the input delay (`P_0` of `P = z⁻ᵈ P_0`).
+pub fn linear_chain_ss_without_delay(model: &Model) -> Result<DiscreteSs, SsError> {
+    chain(model, false)
+}
+
+fn chain(model: &Model, with_delay: bool) -> Result<DiscreteSs, SsError> {
     let ts_s = 1.0 / model.sample_rate_hz();
     let x = model.extensions();
     let mut parallel = Block::of(model.dynamics());
@@ -125,7 +134,8 @@ pub fn linear_chain_ss(model: &Model) -> Result<DiscreteSs, SsError> {
     for t in x.log_creep.iter().flat_map(|l| l.terms()) {
         parallel = parallel.beside(Block::lag(ts_s, t.tau_s, t.gain));
     }
-    let mut chain: Option<Block> = (x.input_delay > 0).then(|| Block::delay(x.input_delay));
+    let mut chain: Option<Block> =
+        (with_delay && x.input_delay > 0).then(|| Block::delay(x.input_delay));
     for m in x
         .structural_modes
         .iter()

@@ -62,3 +62,52 @@ fn an_mpc_built_on_the_augmented_model_tracks_a_stage_with_a_delay_and_a_gain_er
         assert!(after < 2.5 * ideal, "signal {signal}: {after} vs {ideal}");
     }
 }
+
+/// RMSE (µm) of `controller` built on `design` tracking a 10 Hz sine of 7.5 µm about
+/// 30 µm on 001's stage `truth`, after the first period.
+fn pi_rmse(truth: &Model, design: &Model, controller: &str) -> f64 {
+    let fs = truth.sample_rate_hz();
+    let n = (0.5 * fs) as usize;
+    let r: Vec<f64> = (0..n)
+        .map(|k| 30.0 + 7.5 * (2.0 * std::f64::consts::PI * 10.0 * k as f64 / fs).sin())
+        .collect();
+    let mut stage = SimulatedStage::new(truth);
+    let (lo, hi) = truth.input_range();
+    let mut c = ControllerConfig::from_json(controller)
+        .unwrap()
+        .build(design)
+        .unwrap();
+    let trace = run_closed_loop(
+        &mut stage,
+        &mut c,
+        &r,
+        InputRange::new(lo, hi).unwrap(),
+        1.0 / fs,
+    )
+    .unwrap();
+    trace.tracking((0.1 * fs) as usize).rmse
+}
+
+/// 001's PI+HC+IS+SP on its stage with a concealed delay of 20 samples (1 ms):
+/// designed on the nominal model the loop goes unstable (18.4 µm RMS); built on the
+/// augmented model, the Smith predictor's `u_c` copy runs the delay-free chain and
+/// takes the stage's delay out of the loop with the shaper's (0.51 µm). What is left
+/// is mostly the delay itself: `r(t) − r(t − 1 ms)` of this sine has an RMS of 0.33
+/// µm, and the loop without a delay tracks to 0.18 µm. (With 10 samples the nominal
+/// design is still stable and tracks to 0.18 µm, the predictor's to 0.34 µm: it keeps
+/// the delay's lag; whether to use it there is the tuning's choice.)
+#[test]
+fn a_smith_predictor_built_on_the_augmented_model_keeps_a_delayed_stage_stable() {
+    let nominal = Model::from_json(&example("yang2014-stage.json")).unwrap();
+    let truth = nominal
+        .with_extra(&[ExtensionSpec::InputDelay { samples: 20 }])
+        .unwrap();
+    let config = example("pi-hc-is-sp.json");
+    let before = pi_rmse(&truth, &nominal, &config);
+    let after = pi_rmse(&truth, &truth, &config);
+    assert!(
+        before > 5.0,
+        "the nominal design should lose the loop: {before}"
+    );
+    assert!(after < 0.6, "{before} -> {after}");
+}
