@@ -13,27 +13,28 @@ fn example(name: &str) -> String {
     std::fs::read_to_string(format!("{}/../examples/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
 }
 
-/// RMSE (sensor V) of `controller` built on `design` tracking 000's signal `signal` on
-/// the stage `truth`, after the first period.
-fn rmse(truth: &Model, design: &Model, controller: &str, signal: usize) -> f64 {
-    let (s, _) = ming2018::signals()[signal];
-    let per_period = (s.period_s() / ming2018::TS_S).round() as usize;
-    let r = s.samples_v(per_period * s.periods()).unwrap();
+/// RMSE of `controller` built on `design` tracking `r` on the stage `truth`, after
+/// the first `skip` samples.
+fn track(truth: &Model, design: &Model, controller: &str, r: &[f64], skip: usize) -> f64 {
     let mut stage = SimulatedStage::new(truth);
     let (lo, hi) = truth.input_range();
     let mut c = ControllerConfig::from_json(controller)
         .unwrap()
         .build(design)
         .unwrap();
-    let trace = run_closed_loop(
-        &mut stage,
-        &mut c,
-        &r,
-        InputRange::new(lo, hi).unwrap(),
-        ming2018::TS_S,
-    )
-    .unwrap();
-    trace.tracking(per_period).rmse
+    let range = InputRange::new(lo, hi).unwrap();
+    let ts_s = 1.0 / truth.sample_rate_hz();
+    let trace = run_closed_loop(&mut stage, &mut c, r, range, ts_s).unwrap();
+    trace.tracking(skip).rmse
+}
+
+/// RMSE (sensor V) of `controller` built on `design` tracking 000's signal `signal` on
+/// the stage `truth`, after the first period.
+fn rmse(truth: &Model, design: &Model, controller: &str, signal: usize) -> f64 {
+    let (s, _) = ming2018::signals()[signal];
+    let per_period = (s.period_s() / ming2018::TS_S).round() as usize;
+    let r = s.samples_v(per_period * s.periods()).unwrap();
+    track(truth, design, controller, &r, per_period)
 }
 
 /// 000's MPC+I gains (Nc = 3, Q0 = 1, R0 = 0.1, Ki = 595 1/s) with the horizon
@@ -67,25 +68,10 @@ fn an_mpc_built_on_the_augmented_model_tracks_a_stage_with_a_delay_and_a_gain_er
 /// 30 µm on 001's stage `truth`, after the first period.
 fn pi_rmse(truth: &Model, design: &Model, controller: &str) -> f64 {
     let fs = truth.sample_rate_hz();
-    let n = (0.5 * fs) as usize;
-    let r: Vec<f64> = (0..n)
+    let r: Vec<f64> = (0..(0.5 * fs) as usize)
         .map(|k| 30.0 + 7.5 * (2.0 * std::f64::consts::PI * 10.0 * k as f64 / fs).sin())
         .collect();
-    let mut stage = SimulatedStage::new(truth);
-    let (lo, hi) = truth.input_range();
-    let mut c = ControllerConfig::from_json(controller)
-        .unwrap()
-        .build(design)
-        .unwrap();
-    let trace = run_closed_loop(
-        &mut stage,
-        &mut c,
-        &r,
-        InputRange::new(lo, hi).unwrap(),
-        1.0 / fs,
-    )
-    .unwrap();
-    trace.tracking((0.1 * fs) as usize).rmse
+    track(truth, design, controller, &r, (0.1 * fs) as usize)
 }
 
 /// 001's PI+HC+IS+SP on its stage with a concealed delay of 20 samples (1 ms):
