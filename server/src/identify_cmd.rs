@@ -47,7 +47,8 @@ pub struct DynamicsArgs {
     /// Poles minus zeros: 0 biproper, 1 strictly proper.
     #[arg(long, default_value_t = 1)]
     relative_degree: usize,
-    /// Input delay in samples; default: estimated over 0..=--max-delay-samples.
+    /// Input delay in samples; default: estimated over 0..=--max-delay-samples
+    /// (`--method frequency`), 0 (`--method arx`, which does not estimate one).
     #[arg(long)]
     delay_samples: Option<usize>,
     /// Largest delay the estimate tries.

@@ -178,12 +178,20 @@ impl PathFit {
 
     /// A model fitted another way, compared with the estimate on the points a
     /// frequency fit would use (in the band, coherent enough).
-    fn against(model: DiscreteSs, frf: &FrfEstimate, band: (f64, f64), min_coherence: f64) -> Self {
+    fn against(
+        model: DiscreteSs,
+        delay_samples: usize,
+        frf: &FrfEstimate,
+        band: (f64, f64),
+        min_coherence: f64,
+    ) -> Self {
         let (mut points, mut db, mut deg) = (0, 0.0f64, 0.0f64);
         let used = frf.freqs_hz.iter().zip(&frf.h).zip(&frf.coherence);
+        let ts_s = model.ts_s();
         for ((&f, h), &c) in used {
             if (band.0..=band.1).contains(&f) && c >= min_coherence && h.norm() > 0.0 {
-                let ratio = model.freq_response(f) / h;
+                let lag = -2.0 * std::f64::consts::PI * f * ts_s * delay_samples as f64;
+                let ratio = model.freq_response(f) * nalgebra::Complex::from_polar(1.0, lag) / h;
                 db = db.max((20.0 * ratio.norm().log10()).abs());
                 deg = deg.max(ratio.arg().to_degrees().abs());
                 points += 1;
@@ -191,7 +199,7 @@ impl PathFit {
         }
         Self {
             model,
-            delay_samples: 0,
+            delay_samples,
             points_used: points,
             max_mag_error_db: db,
             max_phase_error_deg: deg,
@@ -228,7 +236,14 @@ fn fit_paths(
             })
             .collect(),
         DynamicsMethod::Arx => {
-            let centred: Vec<Vec<f64>> = inputs.iter().map(|u| about_mean(u)).collect();
+            // ARX does not estimate a delay: the own input's is the one given (or 0),
+            // and the fit sees u(k − d).
+            let d = req.delay_samples.unwrap_or(0);
+            let mut centred: Vec<Vec<f64>> = inputs.iter().map(|u| about_mean(u)).collect();
+            let own = &centred[0];
+            centred[0] = (0..own.len())
+                .map(|k| if k >= d { own[k - d] } else { 0.0 })
+                .collect();
             let refs: Vec<&[f64]> = centred.iter().map(Vec::as_slice).collect();
             let fit = arx_fit(
                 &refs,
@@ -242,7 +257,11 @@ fn fit_paths(
                 .paths
                 .into_iter()
                 .zip(frfs)
-                .map(|(m, f)| PathFit::against(m, f, settings.band, req.min_coherence))
+                .enumerate()
+                .map(|(i, (m, f))| {
+                    let delay = if i == 0 { d } else { 0 };
+                    PathFit::against(m, delay, f, settings.band, req.min_coherence)
+                })
                 .collect())
         }
     }

@@ -852,11 +852,12 @@ fn simulate_feeds_other_inputs_to_the_cross_coupling_paths() {
 }
 
 /// Two actuators driven at once with independent noise: the output is a resonator of
-/// the first plus a first-order lag of the second, written out here. `identify
+/// the first behind a 2-sample delay plus a first-order lag of the second, written out
+/// here (the delay given to the fit, as a user who knows it would). `identify
 /// dynamics --other-input` separates them (both methods): the model's dynamics is the
 /// first path, its `cross_coupling_state_space` the second, and the model predicts a
-/// second recording from both inputs. Observed: prediction error 2.4e-5 (frequency)
-/// and 9e-10 (ARX of order 3, the exact structure: the paths' poles together) of the
+/// second recording from both inputs. Observed: prediction error 3.4e-5 (frequency)
+/// and 1.7e-7 (ARX of order 3, the exact structure: the paths' poles together) of the
 /// output's RMS; bound 1e-2.
 #[test]
 fn identify_dynamics_separates_a_second_actuators_path() {
@@ -867,8 +868,12 @@ fn identify_dynamics_separates_a_second_actuators_path() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         (0..n).map(|_| rng.random::<f64>() - 0.5).collect()
     };
-    // y = 0.1 q⁻¹ (1 + 0.5 q⁻¹) / (1 − 1.6 q⁻¹ + 0.81 q⁻²) u1 + 0.2 q⁻¹ / (1 − 0.8 q⁻¹) u2.
+    // y = q⁻² 0.1 q⁻¹ (1 + 0.5 q⁻¹) / (1 − 1.6 q⁻¹ + 0.81 q⁻²) u1 + 0.2 q⁻¹ / (1 − 0.8 q⁻¹) u2:
+    // the first path behind a 2-sample delay.
     let truth = |u1: &[f64], u2: &[f64]| -> Vec<f64> {
+        let u1: Vec<f64> = (0..u1.len())
+            .map(|k| if k >= 2 { u1[k - 2] } else { 0.0 })
+            .collect();
         let (mut y1, mut y2) = (vec![0.0; u1.len()], vec![0.0; u1.len()]);
         for k in 1..u1.len() {
             let (u1p, u1pp) = (u1[k - 1], if k > 1 { u1[k - 2] } else { 0.0 });
@@ -915,7 +920,7 @@ fn identify_dynamics_separates_a_second_actuators_path() {
             "--order",
             order,
             "--delay-samples",
-            "0",
+            "2",
             "--out-model",
             out.to_str().unwrap(),
         ]);
@@ -925,6 +930,7 @@ fn identify_dynamics_separates_a_second_actuators_path() {
             stdout.contains("coupling path from `u2` (channel 1)"),
             "{stdout}"
         );
+        assert!(stdout.contains("input delay 2 samples"), "{stdout}");
         let text = std::fs::read_to_string(&out).unwrap();
         assert!(text.contains("\"cross_coupling_state_space\""), "{text}");
         let model = Model::from_json(&text).unwrap();
@@ -933,6 +939,6 @@ fn identify_dynamics_separates_a_second_actuators_path() {
         let err: Vec<f64> = got.iter().zip(&y).map(|(a, b)| a - b).collect();
         let rel = rms(&err[200..]) / rms(&y[200..]);
         eprintln!("{method}: prediction error {:.3e} of the output RMS", rel);
-        assert!(rel < 0.01, "{method}: {rel}");
+        assert!(rel < 0.01, "{method}: {rel}\n{stdout}");
     }
 }
