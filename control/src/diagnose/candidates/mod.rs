@@ -12,7 +12,7 @@ mod richer;
 
 use super::bounds::Check;
 use super::data::Data;
-use super::search::{golden, log_search};
+use super::search::{ModeGrid, log_search, mode_search};
 use super::slow::BlockMeans;
 use crate::model::{ExtensionSpec, HysteresisModel, Model, ModelFile};
 
@@ -517,32 +517,16 @@ fn resonance(x: &Ctx) -> Option<Fitted> {
         Some((x.data.fit_sse(&x.e, &[&c], &g), g[0]))
     };
     let sse = |r: Option<(f64, f64)>| r.map_or(f64::INFINITY, |(s, _)| s);
-    let mut best: Option<(f64, f64, f64)> = None;
-    for i in 0..=40 {
-        let freq_hz = f_lo * (f_hi / f_lo).powf(i as f64 / 40.0);
-        for zeta in [0.01, 0.03, 0.1] {
-            let r = sse(fit_mode(freq_hz, zeta));
-            if best.is_none_or(|b| r < b.0) {
-                best = Some((r, freq_hz, zeta));
-            }
-        }
-    }
-    let (_, f0, z0) = best?;
-    let step = (f_hi / f_lo).powf(1.0 / 40.0);
-    let freq_hz = golden(
-        |l| sse(fit_mode(l.exp(), z0)),
-        (f0 / step).ln(),
-        (f0 * step).min(0.49 * fs).ln(),
-        15,
-    )
-    .exp();
-    let zeta = golden(
-        |l| sse(fit_mode(freq_hz, l.exp())),
-        (z0 / 3.0).ln(),
-        (z0 * 3.0).min(0.9).ln(),
-        15,
-    )
-    .exp();
+    let grid = ModeGrid {
+        f_lo,
+        f_hi,
+        f_cap: 0.49 * fs,
+        steps: 40,
+        zetas: &[0.01, 0.03, 0.1],
+        zeta_span: 3.0,
+        iterations: 15,
+    };
+    let (freq_hz, zeta) = mode_search(|f, z| sse(fit_mode(f, z)), &grid)?;
     let (_, gain) = fit_mode(freq_hz, zeta)?;
     let relative = x.fraction(gain);
     let mut f = x.fitted(

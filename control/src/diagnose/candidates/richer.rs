@@ -6,7 +6,7 @@
 use super::{Candidate, Ctx, Fitted};
 use crate::diagnose::bounds::Check;
 use crate::diagnose::data::nnls_normal;
-use crate::diagnose::search::golden;
+use crate::diagnose::search::{ModeGrid, golden, mode_search};
 use crate::diagnose::slow::lag_bank_normal_equations;
 use crate::model::{ExtensionSpec, LogCreep, structural_mode_zero};
 
@@ -43,26 +43,16 @@ pub(super) fn structural_mode(x: &Ctx) -> Option<Fitted> {
         Some((x.data.fit_sse(&x.e, &[&b1, &b2], &c), c[0], c[1]))
     };
     let sse = |r: Option<(f64, f64, f64)>| r.map_or(f64::INFINITY, |r| r.0);
-    let n = 24;
-    let step = (f_hi / f_lo).powf(1.0 / n as f64);
-    let (_, f0, z0) = (0..=n)
-        .flat_map(|i| [0.01, 0.05].map(|z| (f_lo * step.powi(i), z)))
-        .map(|(f, z)| (sse(fit_at(f, z)), f, z))
-        .min_by(|a, b| a.0.total_cmp(&b.0))?;
-    let freq_hz = golden(
-        |l| sse(fit_at(l.exp(), z0)),
-        (f0 / step).ln(),
-        (f0 * step).min(0.49 * fs).ln(),
-        12,
-    )
-    .exp();
-    let zeta = golden(
-        |l| sse(fit_at(freq_hz, l.exp())),
-        (z0 / 4.0).ln(),
-        (z0 * 4.0).min(0.9).ln(),
-        12,
-    )
-    .exp();
+    let grid = ModeGrid {
+        f_lo,
+        f_hi,
+        f_cap: 0.49 * fs,
+        steps: 24,
+        zetas: &[0.01, 0.05],
+        zeta_span: 4.0,
+        iterations: 12,
+    };
+    let (freq_hz, zeta) = mode_search(|f, z| sse(fit_at(f, z)), &grid)?;
     let (_, c1, c2) = fit_at(freq_hz, zeta)?;
     let (zero_freq_hz, zero_zeta) = structural_mode_zero(freq_hz, zeta, c1, c2)?;
     let mut f = x.fitted(
