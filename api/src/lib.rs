@@ -10,6 +10,7 @@
 //!   simulated values;
 //! - [`live`]: the binary frames of the live WebSocket stream of a run, with their
 //!   encoder and decoder (`docs/live-frames.md`);
+//! - [`tune`]: the report of a gain search on a model (`piezolab.tune-report/1`);
 //! - [`table`]: comparison tables of several runs in the papers' Table 2/3 form, with
 //!   their Markdown and CSV renderings.
 //!
@@ -31,3 +32,4 @@ pub mod live;
 pub mod reproduce;
 pub mod run;
 pub mod table;
+pub mod tune;

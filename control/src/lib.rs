@@ -6,8 +6,10 @@
 //! [`controller::Controller`] trait, the reference signals, the papers' metrics
 //! and a deterministic closed-loop scenario runner.
 //!
-//! It does no I/O, starts no threads, has no async and no logging, and builds for
-//! `wasm32-unknown-unknown`.
+//! It does no I/O, has no async and no logging, and builds for
+//! `wasm32-unknown-unknown`. Its only threads are scoped ones that run independent
+//! fits and simulations on all cores (the mismatch finder's candidates, the tuner's
+//! closed-loop runs); on WebAssembly those run in order.
 //!
 //! ```
 //! use control::linear::DiscreteSs;
@@ -25,9 +27,11 @@ pub mod linear;
 pub mod metrics;
 pub mod model;
 pub mod papers;
+mod par;
 pub mod plants;
 pub mod qp;
 pub mod reference;
 pub mod scenario;
 pub mod stage;
 mod tree;
+pub mod tune;

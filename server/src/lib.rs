@@ -6,7 +6,8 @@
 //! [`run_metrics`] (the papers' metrics of a run), [`run_setup`] (one run set-up for the
 //! command line and the lab server: backend, limits, engine configuration), [`diagnosis`] (the mismatch finder
 //! on a model and a recording, and its report), [`machine_check`] (whether the
-//! machine can hold a loop rate) and [`serve`] (the lab server).
+//! machine can hold a loop rate), [`tuning`] (gain tuning on a model and its report)
+//! and [`serve`] (the lab server).
 //!
 //! ```
 //! use server::recording::{Column, Recording, csv};
@@ -35,3 +36,4 @@ pub mod run_metrics;
 pub mod run_plot;
 pub mod run_setup;
 pub mod serve;
+pub mod tuning;

@@ -5,8 +5,9 @@
 //! and writes `piezolab.model/1` files; `simulate` runs a model on a recorded input;
 //! `bode` plots a model (and a measurement); `emulate` plays a stage over the UDP DAQ
 //! protocol (docs/daq-udp.md); `run` runs a controller headless; `check-machine` says
-//! whether the machine can hold a loop rate; `serve` is the lab server; `token`
-//! manages its API tokens.
+//! whether the machine can hold a loop rate; `diagnose` finds the physics a
+//! model lacks; `tune` and `retune` search a controller's gains on a model; `serve` is
+//! the lab server; `token` manages its API tokens.
 
 /// Prints a progress or result line to stdout; a closed stdout (e.g. `| head`) is not
 /// an error: the command's work (the files it writes) goes on.
@@ -28,6 +29,7 @@ mod run_cmd;
 mod serve_cmd;
 mod simulate_cmd;
 mod stage_cmd;
+mod tune_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -65,6 +67,10 @@ enum Command {
     /// API tokens for a server bound to a non-loopback address.
     #[command(subcommand)]
     Token(serve_cmd::TokenCommand),
+    /// Search a controller's gains on a model's closed-loop simulation, within margins.
+    Tune(tune_cmd::TuneArgs),
+    /// Retune a controller on the augmented model `diagnose` wrote.
+    Retune(tune_cmd::RetuneArgs),
     /// A stage's hard limits, set on the lab machine only.
     #[command(subcommand)]
     Stage(stage_cmd::StageCommand),
@@ -84,5 +90,7 @@ fn main() -> Result<()> {
         Command::Serve(args) => serve_cmd::run(&args),
         Command::Token(cmd) => serve_cmd::token(&cmd),
         Command::Stage(cmd) => stage_cmd::run(&cmd),
+        Command::Tune(args) => tune_cmd::run(&args),
+        Command::Retune(args) => tune_cmd::retune(&args),
     }
 }

@@ -24,7 +24,6 @@ mod bounds;
 mod candidates;
 mod data;
 mod explain;
-mod par;
 mod refine;
 pub mod residual;
 mod search;
@@ -384,7 +383,7 @@ fn select(
         let Some(base) = data.simulate(&current) else {
             break;
         };
-        let tried = par::par_map(&remaining, |&c| {
+        let tried = crate::par::par_map(&remaining, |&c| {
             let f = candidates::fit_with_base(c, &current, data, &base)?;
             let (_, judged) = data.judged(&current, &f.extension)?;
             Some((f, judged))

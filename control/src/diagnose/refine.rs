@@ -7,8 +7,8 @@
 use super::bounds::verdict;
 use super::candidates::{Fitted, extended, fit, fit_with_base};
 use super::data::Data;
-use super::par::par_map;
 use crate::model::Model;
+use crate::par::par_map;
 
 /// `base` with every kept effect but `skip` added.
 pub(crate) fn assemble(base: &Model, kept: &[Fitted], skip: Option<usize>) -> Option<Model> {

@@ -22,4 +22,5 @@ mod qp;
 mod reference;
 mod scenario;
 mod stage;
+mod tune;
 mod whole_model;

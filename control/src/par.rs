@@ -1,7 +1,7 @@
-//! The finder's one concession to threads: independent fits (the candidates of a
-//! round, the jackknife's refits) run on scoped threads, one per core, and their
-//! results come back in order. Each fit is pure numerics on shared, read-only data,
-//! so the answer is the same as the sequential one. On WebAssembly, which has no
+//! The crate's one concession to threads: independent pieces of work (the mismatch
+//! finder's candidates and jackknife refits, the tuner's closed-loop simulations) run
+//! on scoped threads, one per core, and their results come back in order. Each is pure
+//! numerics on shared, read-only data, so the answer is the same as the sequential one. On WebAssembly, which has no
 //! threads here, the map runs in order on the caller's thread.
 
 /// `items.iter().map(f).collect()`, on up to one thread per core.
