@@ -1,14 +1,17 @@
 //! A stage's hard limits: set with `piezolab stage limits` (the binary, on the same
 //! data directory as the running server), read by the API and never written by it,
 //! and obeyed by every run: over random models, gains and references started through
-//! the API, no command the backend is sent leaves the stage's range or moves faster
-//! than its slew limit.
+//! the API, and the same controllers with their gains retuned on the model, no command
+//! the backend is sent leaves the stage's range or moves faster than its slew limit.
 
 mod common;
 
 use std::process::Command;
 
 use common::{Lab, example};
+use control::controller_config::ControllerConfig;
+use control::model::Model;
+use control::tune::{TuneOptions, TuneReference, Tuner};
 use proptest::prelude::*;
 use serde_json::{Value, json};
 
@@ -225,6 +228,28 @@ fn case() -> impl Strategy<Value = Case> {
     )
 }
 
+/// `config` with its gains tuned on `model` (`piezolab tune`'s search, on a 0.2 s
+/// sine over the middle of the input range; margins 6 dB and 45°), or `None` when it
+/// has no gains or no candidate meets the margins. The tuner knows only the model's
+/// range, never the stage's: the limits must hold whatever it picks.
+fn tuned(model: &Value, config: &Value) -> Option<Value> {
+    let model = Model::from_json(&model.to_string()).ok()?;
+    let base = ControllerConfig::from_json(&config.to_string()).ok()?;
+    let fs = model.sample_rate_hz();
+    let (lo, hi) = model.input_range();
+    let r: Vec<f64> = (0..(0.2 * fs) as usize)
+        .map(|k| 0.5 * (lo + hi) + 0.3 * (hi - lo) * (60.0 * k as f64 / fs).sin())
+        .collect();
+    let options = TuneOptions {
+        max_rounds: 3,
+        ..TuneOptions::default()
+    };
+    let refs = vec![TuneReference::new(r, (0.05 * fs) as usize)];
+    let tuner = Tuner::new(&model, &base, refs, options).ok()?;
+    let best = tuner.run(&mut |_| {}).best?;
+    serde_json::to_value(tuner.file_of(&best.gains)).ok()
+}
+
 /// The stage's hard limits in this test.
 const U_MIN: f64 = -0.5;
 const U_MAX: f64 = 4.0;
@@ -256,6 +281,7 @@ fn no_run_leaves_the_stage_limits_whatever_model_gains_and_reference() {
     stage_limits(&lab, stage, &args).expect("limits set");
     let step = SLEW / 5000.0;
     let ran = std::cell::Cell::new(0u32);
+    let tuned_runs = std::cell::Cell::new(0u32);
     let config = ProptestConfig {
         cases: 24,
         failure_persistence: None,
@@ -265,10 +291,15 @@ fn no_run_leaves_the_stage_limits_whatever_model_gains_and_reference() {
         let mut model = example("ming2018-stage");
         model["input"]["min"] = json!(c.model_min);
         model["input"]["max"] = json!(c.model_max);
-        let outcome = rt.block_on(async {
+        let retuned = tuned(&model, &c.config);
+        if retuned.is_some() {
+            tuned_runs.set(tuned_runs.get() + 1);
+        }
+        let configs = std::iter::once(c.config.clone()).chain(retuned);
+        let outcomes: Vec<Vec<f64>> = configs.filter_map(|config| rt.block_on(async {
             let (s, m) = lab.post("/api/models", &json!({"name": "m", "model": model})).await;
             if s != 201 { return None; }
-            let (s, k) = lab.post("/api/configs", &json!({"name": "c", "config": c.config})).await;
+            let (s, k) = lab.post("/api/configs", &json!({"name": "c", "config": config})).await;
             if s != 201 { return None; }
             let (s, run) = lab.post("/api/runs", &json!({
                 "stage_id": stage, "model_id": m["id"], "config_id": k["id"],
@@ -277,8 +308,8 @@ fn no_run_leaves_the_stage_limits_whatever_model_gains_and_reference() {
             let id = run["id"].as_i64().unwrap();
             lab.wait_run(id).await;
             Some(lab.commands(id).await)
-        });
-        if let Some(u) = outcome {
+        })).collect();
+        for u in outcomes {
             ran.set(ran.get() + 1);
             for (k, v) in u.iter().enumerate() {
                 prop_assert!((U_MIN..=U_MAX).contains(v), "sample {k}: {v} V outside [{U_MIN}, {U_MAX}]");
@@ -291,6 +322,11 @@ fn no_run_leaves_the_stage_limits_whatever_model_gains_and_reference() {
         }
     });
     let ran = ran.get();
-    assert!(ran >= 12, "only {ran} of 24 random runs were accepted");
+    assert!(ran >= 12, "only {ran} of the random runs were accepted");
+    let tuned_runs = tuned_runs.get();
+    assert!(
+        tuned_runs >= 4,
+        "only {tuned_runs} of 24 random controllers were retuned"
+    );
     drop(lab);
 }
