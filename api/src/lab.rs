@@ -470,6 +470,39 @@ pub enum JobIn {
         #[serde(default)]
         other_inputs: Vec<String>,
     },
+    /// Gain tuning (`piezolab tune`): a stored controller's gains searched on the
+    /// closed-loop simulation of a stored model (grid, then pattern search, on all
+    /// cores) within margins on its linear chain. The pick is stored as a new
+    /// configuration; the job's result holds its id and the report
+    /// (`piezolab.tune-report/1`).
+    Tune {
+        /// The model the gains are tuned on (e.g. one accepted from a diagnosis).
+        model_id: i64,
+        /// The controller whose gains are searched; its parts and bounds are kept.
+        config_id: i64,
+        /// References in their text form, in the model's output unit (default:
+        /// sines at 1, 10 and 20 Hz over the middle 60 % of the model's output).
+        #[serde(default)]
+        references: Vec<String>,
+        /// Length of each reference's run, s (default: per reference).
+        #[serde(default)]
+        duration_s: Option<f64>,
+        /// Settling left out of the metric, s.
+        #[serde(default)]
+        settle_s: Option<f64>,
+        /// What is minimised (default `rmse`).
+        #[serde(default)]
+        metric: crate::tune::TuneMetric,
+        /// Smallest gain margin, dB (default 6).
+        #[serde(default)]
+        min_gm_db: Option<f64>,
+        /// Smallest phase margin, degrees (default 45).
+        #[serde(default)]
+        min_pm_deg: Option<f64>,
+        /// Name of the stored configuration (default: the controller's name + " (tuned)").
+        #[serde(default)]
+        name: Option<String>,
+    },
     /// Whether this machine can hold a loop rate (`piezolab check-machine`): a thread
     /// with the loops' priority, CPU and memory lock spins half of each second and
     /// counts the times its CPU was taken; the other half it sleeps to deadlines one

@@ -163,6 +163,34 @@ fn references(
         .collect()
 }
 
+/// The references searched: the request's, else [`default_references`].
+fn given(model: &Model, req: &TuneRequest) -> Vec<Reference> {
+    if req.references.is_empty() {
+        default_references(model)
+    } else {
+        req.references.clone()
+    }
+}
+
+fn options(req: &TuneRequest) -> TuneOptions {
+    TuneOptions {
+        metric: match req.metric {
+            TuneMetric::Rmse => Metric::Rmse,
+            TuneMetric::Maxe => Metric::Maxe,
+        },
+        min_gm_db: req.min_gm_db,
+        min_pm_deg: req.min_pm_deg,
+        ..TuneOptions::default()
+    }
+}
+
+/// What [`run`] would refuse, without searching.
+pub fn check(model: &Model, base: &ControllerConfig, req: &TuneRequest) -> Result<(), TuningError> {
+    let refs = references(model, &given(model, req), req)?;
+    Tuner::new(model, base, refs, options(req))?;
+    Ok(())
+}
+
 /// Searches `base`'s gains on `model`; returns the report and, when a candidate met
 /// the margins, the controller file with its gains. `progress` is told the fraction done.
 pub fn run(
@@ -171,22 +199,9 @@ pub fn run(
     req: &TuneRequest,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(TuneReport, Option<ControllerFile>), TuningError> {
-    let given = if req.references.is_empty() {
-        default_references(model)
-    } else {
-        req.references.clone()
-    };
+    let given = given(model, req);
     let refs = references(model, &given, req)?;
-    let options = TuneOptions {
-        metric: match req.metric {
-            TuneMetric::Rmse => Metric::Rmse,
-            TuneMetric::Maxe => Metric::Maxe,
-        },
-        min_gm_db: req.min_gm_db,
-        min_pm_deg: req.min_pm_deg,
-        ..TuneOptions::default()
-    };
-    let tuner = Tuner::new(model, base, refs, options)?;
+    let tuner = Tuner::new(model, base, refs, options(req))?;
     let found = tuner.run(progress);
     let file = found.best.as_ref().map(|b| tuner.file_of(&b.gains));
     let report = TuneReport {

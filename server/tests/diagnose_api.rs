@@ -474,3 +474,75 @@ async fn a_finished_runs_recording_can_be_diagnosed() {
     let (s, ct, _) = image(&lab, &format!("/api/diagnoses/{did}/plot/overlay.svg")).await;
     assert_eq!((s, ct.as_str()), (200, "image/svg+xml"));
 }
+
+/// A tune job on a model with a found 3-sample delay (as "Accept and retune" starts
+/// it): 000's MPC+I is retuned there, the pick is stored as a new configuration with a
+/// longer horizon, and the report says it tracks better within the margins. Bad
+/// requests are refused up front naming the field, and store nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tune_job_stores_the_retuned_controller_and_its_report() {
+    let lab = Lab::start(false).await;
+    let delayed = Model::from_json(&example("ming2018-stage").to_string())
+        .unwrap()
+        .with_extra(&[control::model::ExtensionSpec::InputDelay { samples: 3 }])
+        .unwrap();
+    let model = store_model(
+        &lab,
+        "delayed",
+        serde_json::from_str(&delayed.to_json()).unwrap(),
+    )
+    .await;
+    let open = json!({"name": "ol", "config": example("open-loop")});
+    let (_, open) = lab.post("/api/configs", &open).await;
+    let (s, config) = lab
+        .post(
+            "/api/configs",
+            &json!({"name": "mpc-i", "config": example("mpc-i")}),
+        )
+        .await;
+    assert_eq!(s, 201, "{config}");
+    let request = |over: Value| {
+        let mut r = json!({"kind": "tune", "model_id": model, "config_id": config["id"],
+                           "references": ["sine:amp_um=2,freq_hz=10,offset_um=5",
+                                          "sine:amp_um=2,freq_hz=20,offset_um=5"]});
+        for (k, v) in over.as_object().unwrap() {
+            r[k] = v.clone();
+        }
+        r
+    };
+    let before = lab.totals().await;
+    for (over, named) in [
+        (json!({"config_id": 999}), "config_id"),
+        (json!({"config_id": open["id"]}), "config_id"),
+        (json!({"model_id": 999}), "model_id"),
+        (json!({"min_gm_db": 200}), "min_gm_db"),
+        (json!({"references": ["bogus:x=1"]}), "references"),
+        (json!({"duration_s": -1}), "config_id"),
+    ] {
+        let (s, v) = lab.post("/api/jobs", &request(over.clone())).await;
+        assert_eq!((s, field(&v)), (422, named), "{over}: {v}");
+    }
+    assert_eq!(lab.totals().await, before);
+
+    let (s, job) = lab.post("/api/jobs", &request(json!({}))).await;
+    assert_eq!(s, 202, "{job}");
+    let job = wait_job(&lab, job["id"].as_i64().unwrap()).await;
+    assert_eq!(job["status"], "done", "{job}");
+    let result = &job["result"];
+    let report: api::tune::TuneReport = serde_json::from_value(result["report"].clone()).unwrap();
+    let best = report.best.clone().unwrap();
+    assert!(
+        best.cost.unwrap() < 0.5 * report.base.cost.unwrap(),
+        "{report:?}"
+    );
+    assert!(best.gm_db.unwrap() >= 6.0 && best.pm_deg.unwrap() >= 45.0);
+    let id = result["config_id"].as_i64().unwrap();
+    let (s, stored) = lab.get(&format!("/api/configs/{id}")).await;
+    assert_eq!(s, 200, "{stored}");
+    assert_eq!(stored["name"], "mpc-i (tuned)");
+    let api::tune::TunedGains::Mpc { np, .. } = best.gains else {
+        panic!("{best:?}")
+    };
+    assert_eq!(stored["config"]["controller"]["np"], np);
+    assert!(np > 4);
+}

@@ -107,7 +107,7 @@ fn column(rec: &Recording, field: &str, name: &str) -> ApiResult<Vec<f64>> {
 }
 
 /// A stored model, or a 422 naming `model_id`.
-async fn stored_model(s: &AppState, id: i64) -> ApiResult<Model> {
+pub(crate) async fn stored_model(s: &AppState, id: i64) -> ApiResult<Model> {
     let json: String = sqlx::query_scalar("SELECT model_json FROM models WHERE id = ?")
         .bind(id)
         .fetch_optional(&s.db)
@@ -178,36 +178,14 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
     let (pool, id) = (s.db.clone(), job.id);
     tokio::spawn(async move {
         let _worker = ticket.start().await;
-        jobs::set_progress(&pool, id, 0.02).await;
-        // The finder reports its progress from the blocking thread; a writer task
-        // stores the latest value at most ten times a second.
-        let (tx, mut rx) = tokio::sync::watch::channel(0.0f64);
-        let writer = {
-            let pool = pool.clone();
-            tokio::spawn(async move {
-                while rx.changed().await.is_ok() {
-                    let p = *rx.borrow_and_update();
-                    jobs::set_progress(&pool, id, 0.02 + 0.93 * p).await;
-                    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
-                }
-            })
-        };
-        let outcome = tokio::task::spawn_blocking(move || {
-            let mut last = 0.0;
-            let mut progress = |p: f64| {
-                if p - last >= 0.01 {
-                    last = p;
-                    let _ = tx.send(p);
-                }
-            };
+        let outcome = jobs::blocking_with_progress(&pool, id, move |progress| {
             let others: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
-            let d = crate::diagnosis::run(&model, rec_fs, &u, &y, &others, &mut progress)
+            let d = crate::diagnosis::run(&model, rec_fs, &u, &y, &others, progress)
                 .map_err(|e| e.to_string())?;
             let report = crate::diagnosis::report(&d, &model, y.len());
             Ok::<_, String>((report, model.to_json(), d.model.to_json()))
         })
         .await;
-        let _ = writer.await;
         let result = match outcome {
             Ok(Ok((report, model_json, augmented))) => {
                 store(
@@ -221,8 +199,7 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
                 )
                 .await
             }
-            Ok(Err(e)) => Err(e),
-            Err(e) => Err(format!("the diagnosis stopped unexpectedly: {e}")),
+            Ok(Err(e)) | Err(e) => Err(e),
         };
         jobs::finish(&pool, id, result).await;
     });

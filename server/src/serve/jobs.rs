@@ -1,5 +1,6 @@
-//! Background jobs: identification of a model from a stored recording, and the
-//! mismatch finder ([`crate::serve::diagnoses`]). A job is checked when it is asked
+//! Background jobs: identification of a model from a stored recording, the
+//! mismatch finder ([`crate::serve::diagnoses`]) and gain tuning
+//! ([`crate::serve::tunes`]). A job is checked when it is asked
 //! for (a bad request is refused at once and stores nothing), then runs off the async
 //! workers, reporting its progress in the `jobs` table; its result names the model
 //! (or the diagnosis) it stored.
@@ -89,6 +90,41 @@ pub(crate) async fn finish(pool: &sqlx::SqlitePool, id: i64, result: Result<Valu
     if let Err(e) = sqlx::query(&q).bind(value).bind(id).execute(pool).await {
         eprintln!("piezolab serve: ending job {id}: {e}");
     }
+}
+
+/// Runs `work` on a blocking thread; the fraction it reports (0 to 1) is stored as
+/// the job's progress between 0.02 and 0.95, at most ten times a second, by a writer
+/// task. `Err` when the thread panicked.
+pub(crate) async fn blocking_with_progress<T: Send + 'static>(
+    pool: &sqlx::SqlitePool,
+    id: i64,
+    work: impl FnOnce(&mut dyn FnMut(f64)) -> T + Send + 'static,
+) -> Result<T, String> {
+    set_progress(pool, id, 0.02).await;
+    let (tx, mut rx) = tokio::sync::watch::channel(0.0f64);
+    let writer = {
+        let pool = pool.clone();
+        tokio::spawn(async move {
+            while rx.changed().await.is_ok() {
+                let p = *rx.borrow_and_update();
+                set_progress(&pool, id, 0.02 + 0.93 * p).await;
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+            }
+        })
+    };
+    let outcome = tokio::task::spawn_blocking(move || {
+        let mut last = 0.0;
+        let mut progress = |p: f64| {
+            if p - last >= 0.01 {
+                last = p;
+                let _ = tx.send(p);
+            }
+        };
+        work(&mut progress)
+    })
+    .await;
+    let _ = writer.await;
+    outcome.map_err(|e| format!("the job stopped unexpectedly: {e}"))
 }
 
 /// The fields both identification jobs share.
@@ -189,6 +225,7 @@ pub async fn create_job(
     let Some((kind, common)) = identification_of(&input) else {
         return match input {
             JobIn::CheckMachine { .. } => crate::serve::machine::start_job(&s, input).await,
+            JobIn::Tune { .. } => crate::serve::tunes::start_job(&s, input).await,
             _ => crate::serve::diagnoses::start_job(&s, input).await,
         };
     };
@@ -281,7 +318,7 @@ pub async fn create_job(
                 },
             )
         }
-        JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } => {
+        JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } | JobIn::Tune { .. } => {
             return Err(ApiError::internal(
                 "starting a job",
                 &"a diagnosis reached the identification path",
@@ -344,7 +381,7 @@ fn identification_of(input: &JobIn) -> Option<(&'static str, Common)> {
                 stage_id,
             },
         ),
-        JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } => return None,
+        JobIn::Diagnose { .. } | JobIn::CheckMachine { .. } | JobIn::Tune { .. } => return None,
     })
 }
 

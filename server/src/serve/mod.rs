@@ -32,6 +32,7 @@ pub mod resources;
 pub mod runs;
 pub mod share;
 pub mod stream;
+pub mod tunes;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
