@@ -430,6 +430,17 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
         .await
         .unwrap();
     let (rid, mid) = (rec["id"].as_i64().unwrap(), model["id"].as_i64().unwrap());
+    // The controller in use, for "Accept and retune" below.
+    let in_use: Value = http
+        .post(format!("{base}/api/configs"))
+        .json(&json!({"name": "mpc-i in use", "config": serve_process::example("mpc-i")}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let in_use = in_use["id"].as_i64().unwrap();
     c.goto(&format!("{base}/#/diagnose")).await.unwrap();
     wait_text(
         &c,
@@ -490,6 +501,79 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
         "the accepted model",
     )
     .await;
+    // Accept and retune: 000's MPC+I, the controller in use, is retuned on the
+    // augmented model; both run on the stage and land in one comparison table.
+    wait_text(
+        &c,
+        "select[name='retune_config']",
+        |t| t.contains("mpc-i in use"),
+        "the controllers to retune",
+    )
+    .await;
+    pick("retune_config", in_use).await;
+    set(&c, "accept_name", "000 stage with creep, retuned on").await;
+    click_when_enabled(&c, "accept-retune").await;
+    wait_text(
+        &c,
+        "#retune-message",
+        |t| {
+            assert!(!t.contains("failed"), "{t}");
+            t.contains("stored as configuration")
+        },
+        "the retune job",
+    )
+    .await;
+    let table = text_of(&c, "#tune-table").await;
+    assert!(
+        table.contains("own gains") && table.contains("Np"),
+        "{table}"
+    );
+    click_when_enabled(&c, "run-both").await;
+    let compared = wait_text(
+        &c,
+        "#comparison",
+        |t| t.contains("retuned") && t.contains("gains in use"),
+        "the comparison of both controllers",
+    )
+    .await;
+    assert!(compared.contains("RMSE"), "{compared}");
+    shot(&c, "accept-and-retune").await;
+
+    // The tune page: the same job on any stored model and controller.
+    c.goto(&format!("{base}/#/tune")).await.unwrap();
+    wait_text(
+        &c,
+        "select[name='tune_config']",
+        |t| t.contains("mpc-i in use"),
+        "the controllers to tune",
+    )
+    .await;
+    pick("tune_model", mid).await;
+    pick("tune_config", in_use).await;
+    set(
+        &c,
+        "tune_references",
+        "sine:amp_um=2,freq_hz=10,offset_um=5",
+    )
+    .await;
+    click_when_enabled(&c, "tune").await;
+    wait_text(
+        &c,
+        "#tune-message",
+        |t| {
+            assert!(!t.contains("failed"), "{t}");
+            t.contains("done")
+        },
+        "the tune job",
+    )
+    .await;
+    let table = text_of(&c, "#tune-table").await;
+    assert!(
+        table.contains("freq_hz=10") && table.contains("GM"),
+        "{table}"
+    );
+    shot(&c, "tune").await;
+
     c.goto(&format!("{base}/#/models")).await.unwrap();
     wait_text(
         &c,

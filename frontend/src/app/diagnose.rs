@@ -3,12 +3,14 @@
 //! report: the verdict in plain words, the held-out RMSE before and after with the
 //! sensor noise, the ranked findings, the residual tests, the residual and
 //! before/after plots (and the Bode plot when a finding has a band); accept the
-//! augmented model as a new model. Past diagnoses are listed and can be opened.
+//! augmented model as a new model, or accept it and retune a controller on it, then
+//! run both controllers and compare them. Past diagnoses are listed and can be opened.
 
 use leptos::prelude::*;
 use serde_json::{Value, json};
 
 use super::net;
+use super::tune::{RunBoth, TuneTable, items, picker, tune_job};
 use super::widgets::text_field;
 
 /// A number with four significant decimals, or a dash.
@@ -100,6 +102,7 @@ fn Report(d: Value) -> impl IntoView {
             }
         });
     };
+    let retune = retune_panel(id, accept_name, acceptable);
     let before = r["residual_before"].clone();
     let after = r["residual_after"].clone();
     let (b, a) = (before.clone(), after.clone());
@@ -195,6 +198,7 @@ fn Report(d: Value) -> impl IntoView {
                 <button id="accept" disabled={!acceptable} on:click=accept>"Accept: save the augmented model"</button>
                 <span id="accept-message">{move || accepted.get()}</span>
             </div>
+            {retune}
             <h2>"Residual tests"</h2>
             <table id="residual-tests">
                 <tr><th></th><th>"model as given"</th><th>"with the findings"</th></tr>
@@ -208,6 +212,56 @@ fn Report(d: Value) -> impl IntoView {
             <img id="overlay-plot" class="plot" alt="measured, model and augmented model" src=plot("overlay")/>
             {has_band.then(|| view! { <img id="bode-plot" class="plot" alt="Bode: model and augmented model, the findings' bands shaded" src=plot("bode")/> })}
         </section>
+    }
+}
+
+/// "Accept and retune": stores the augmented model (named `name`), tunes the chosen
+/// controller on it as a job, shows the table, and offers to run both controllers.
+fn retune_panel(id: i64, name: RwSignal<String>, acceptable: bool) -> impl IntoView {
+    let configs = RwSignal::new(Vec::<Value>::new());
+    let config_id = RwSignal::new(None::<i64>);
+    let progress = RwSignal::new(None::<f64>);
+    let message = RwSignal::new(String::new());
+    // (accepted model, old configuration, the job's result)
+    let done = RwSignal::new(None::<(i64, i64, Value)>);
+    leptos::task::spawn_local(async move {
+        let c = items("/api/configs?limit=500").await;
+        config_id.set(c.last().and_then(|v| v["id"].as_i64()));
+        configs.set(c);
+    });
+    let go = move |_| {
+        let Some(cid) = config_id.get_untracked() else {
+            message.set("choose the controller in use first".into());
+            return;
+        };
+        let body = json!({"name": name.get_untracked()});
+        done.set(None);
+        leptos::task::spawn_local(async move {
+            let model = match net::post(&format!("/api/diagnoses/{id}/accept"), &body).await {
+                Ok(a) if a.ok() => a.body["id"].as_i64().unwrap_or(0),
+                Ok(a) => return message.set(a.error()),
+                Err(e) => return message.set(e),
+            };
+            let job = json!({"kind": "tune", "model_id": model, "config_id": cid});
+            if let Some(r) = tune_job(job, progress, message).await {
+                done.set(Some((model, cid, r)));
+            }
+        });
+    };
+    view! {
+        <div class="buttons">
+            {picker("retune_config", "controller in use", configs, config_id)}
+            <button id="accept-retune" disabled={!acceptable} on:click=go>"Accept and retune"</button>
+            {move || progress.get().map(|p| view! { <progress id="retune-progress" max="1" value=p.to_string()></progress> })}
+            <span id="retune-message">{move || message.get()}</span>
+        </div>
+        {move || done.get().map(|(model, old, r)| {
+            let reference = r["report"]["references"][0].as_str().unwrap_or("").to_owned();
+            view! {
+                <TuneTable report=r["report"].clone()/>
+                {r["config_id"].as_i64().map(|new| view! { <RunBoth model=model old=old new=new reference=reference/> })}
+            }
+        })}
     }
 }
 

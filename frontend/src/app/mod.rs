@@ -1,7 +1,8 @@
 //! The dashboard app (browser only): a hash-routed single page with the control page
 //! (`#/`, with the machine check), the runs list and comparison (`#/runs`), a run's page (`#/run/ID`), the
-//! models page (`#/models`: upload, identify, Bode measured versus model) and the
-//! diagnose page (`#/diagnose`, one diagnosis at `#/diagnosis/ID`).
+//! models page (`#/models`: upload, identify, Bode measured versus model), the
+//! diagnose page (`#/diagnose`, one diagnosis at `#/diagnosis/ID`) and the tune page
+//! (`#/tune`).
 
 mod control;
 mod diagnose;
@@ -10,6 +11,7 @@ mod machine;
 mod models;
 mod net;
 mod runs;
+mod tune;
 mod widgets;
 
 use leptos::prelude::*;
@@ -29,6 +31,8 @@ pub enum Route {
     Models,
     /// The mismatch finder, with a diagnosis opened.
     Diagnose(Option<i64>),
+    /// Gain tuning on a model.
+    Tune,
 }
 
 impl Route {
@@ -48,6 +52,9 @@ impl Route {
         }
         if h.starts_with("/diagnose") {
             return Route::Diagnose(None);
+        }
+        if h.starts_with("/tune") {
+            return Route::Tune;
         }
         Route::Control
     }
@@ -92,6 +99,7 @@ fn App() -> impl IntoView {
                 <a href="#/runs" class:active=move || route.get() == Route::Runs>"Runs"</a>
                 <a href="#/models" class:active=move || route.get() == Route::Models>"Models"</a>
                 <a href="#/diagnose" class:active=move || matches!(route.get(), Route::Diagnose(_))>"Diagnose"</a>
+                <a href="#/tune" class:active=move || route.get() == Route::Tune>"Tune"</a>
             </nav>
             <label class="token">"API token (off loopback) "
                 <input name="token" type="password" prop:value=net::token().unwrap_or_default()
@@ -104,6 +112,7 @@ fn App() -> impl IntoView {
                 Route::Run(id) => view! { <runs::RunPage id=id/> }.into_any(),
                 Route::Models => view! { <models::ModelsPage/> }.into_any(),
                 Route::Diagnose(open) => view! { <diagnose::DiagnosePage open=open/> }.into_any(),
+                Route::Tune => view! { <tune::TunePage/> }.into_any(),
             }}
         </main>
     }
