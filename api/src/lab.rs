@@ -499,6 +499,14 @@ pub enum JobIn {
         /// Smallest phase margin, degrees (default 45).
         #[serde(default)]
         min_pm_deg: Option<f64>,
+        /// The sensor's noise, output unit RMS, added to the simulated readings (default
+        /// 0; "Accept and retune" passes the diagnosis's estimate).
+        #[serde(default)]
+        sensor_noise_rms: Option<f64>,
+        /// Keep the controller's own gains eligible below the margins: they are kept
+        /// unless a candidate within the margins does better (a retune; default false).
+        #[serde(default)]
+        keep_own: bool,
         /// Name of the stored configuration (default: the controller's name + " (tuned)").
         #[serde(default)]
         name: Option<String>,

@@ -49,6 +49,11 @@ pub struct RunArgs {
     /// `creep:tau_s=2,gain=0.05;sensor_noise:rms=0.01,seed=1`, or a JSON file.
     #[arg(long)]
     extra_physics: Option<String>,
+    /// The model the simulated stage plays (sim only; default: `--model`): a
+    /// controller built on one model (e.g. `diagnose`'s augmented model) against
+    /// another stage (the nominal one, plus `--extra-physics`).
+    #[arg(long)]
+    stage_model: Option<PathBuf>,
     /// Slew limit of the output, V/s (default: the input range per millisecond; never
     /// above the stage's hard limit).
     #[arg(long)]
@@ -194,7 +199,9 @@ fn plan(
     controller: &ConfiguredController,
 ) -> Result<run_setup::RunSetup> {
     let stage = stage_limits(a)?;
+    let stage_model = a.stage_model.as_deref().map(read_model).transpose()?;
     let setup = run_setup::plan(RunPlan {
+        stage_model: stage_model.as_ref(),
         backend: &a.backend,
         offered: &[
             BackendKind::Sim,

@@ -108,6 +108,9 @@ pub struct RunPlan<'a> {
     pub controller: &'a ConfiguredController,
     /// Physics the simulated stage has beyond the model (sim only).
     pub extra_physics: Option<Vec<ExtensionSpec>>,
+    /// The model the simulated stage plays, when it is not the controller's (sim only;
+    /// e.g. the nominal stage, for a controller built on an augmented model).
+    pub stage_model: Option<&'a Model>,
     /// The stage's hard limits, if it has any.
     pub stage: Option<StageLimits>,
     /// Whether a device backend is refused on a stage without hard limits.
@@ -215,6 +218,26 @@ pub fn plan(p: RunPlan<'_>) -> Result<RunSetup, SetupError> {
                 offered.clone(),
             )
         })?;
+    if p.stage_model.is_some() && kind != BackendKind::Sim {
+        return Err(refuse(
+            "stage_model",
+            "a stage model applies to the `sim` backend only".to_owned(),
+            "absent, or backend `sim`",
+        ));
+    }
+    if let Some(m) = p.stage_model
+        && (m.sample_rate_hz() - p.model.sample_rate_hz()).abs() > 1e-9 * m.sample_rate_hz()
+    {
+        return Err(refuse(
+            "stage_model",
+            format!(
+                "the stage model runs at {} Hz and the controller's at {} Hz",
+                m.sample_rate_hz(),
+                p.model.sample_rate_hz()
+            ),
+            "a stage model at the controller model's sample rate",
+        ));
+    }
     if p.extra_physics.is_some() && kind != BackendKind::Sim {
         return Err(refuse(
             "extra_physics",
@@ -303,15 +326,16 @@ fn backend_spec(
     let text = p.backend.trim();
     Ok(match kind {
         BackendKind::Sim => {
+            let plays = p.stage_model.unwrap_or(p.model);
             let stage = match &p.extra_physics {
-                Some(spec) => p.model.with_extra(spec).map_err(|e| {
+                Some(spec) => plays.with_extra(spec).map_err(|e| {
                     refuse(
                         "extra_physics",
                         e.to_string(),
                         "extensions the model can take",
                     )
                 })?,
-                None => p.model.clone(),
+                None => plays.clone(),
             };
             BackendSpec::Sim { stage }
         }
@@ -470,6 +494,7 @@ mod tests {
         stage: Option<StageLimits>,
     ) -> RunPlan<'a> {
         RunPlan {
+            stage_model: None,
             backend: "sim",
             offered: &[BackendKind::Sim, BackendKind::Udp],
             model: m,

@@ -38,6 +38,11 @@ pub struct SearchArgs {
     /// Smallest phase margin on the model's linear chain, degrees.
     #[arg(long, default_value_t = 45.0)]
     min_pm_deg: f64,
+    /// The sensor's noise, output unit RMS, added to the simulated readings so that a
+    /// candidate that amplifies it pays for it (default 0; `retune` takes it from
+    /// `--diagnosis`).
+    #[arg(long)]
+    sensor_noise_rms: Option<f64>,
     /// Where to write the controller file with the tuned gains.
     #[arg(long)]
     out: PathBuf,
@@ -69,19 +74,36 @@ pub struct RetuneArgs {
     /// The controller in use, designed on the model before the diagnosis.
     #[arg(long)]
     controller: PathBuf,
+    /// The diagnosis report (`diagnose --report`): its estimate of the sensor's noise
+    /// is added to the simulations unless `--sensor-noise-rms` is given.
+    #[arg(long)]
+    diagnosis: Option<PathBuf>,
     #[command(flatten)]
     search: SearchArgs,
 }
 
 /// Runs `tune`.
 pub fn run(a: &TuneArgs) -> Result<()> {
-    search(&a.model, &a.controller, &a.search).map(|_| ())
+    let noise = a.search.sensor_noise_rms.unwrap_or(0.0);
+    search(&a.model, &a.controller, &a.search, noise, false).map(|_| ())
 }
 
 /// Runs `retune`: the controller built on the augmented model (its internal model
-/// takes every linear finding in), then its gains tuned there.
+/// takes every linear finding in), then its gains tuned there; the gains in use stay
+/// eligible below the margins, so a retune changes them only for better.
 pub fn retune(a: &RetuneArgs) -> Result<()> {
-    let report = search(&a.model, &a.controller, &a.search)?;
+    let noise = match (a.search.sensor_noise_rms, &a.diagnosis) {
+        (Some(v), _) => v,
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading the diagnosis {}", path.display()))?;
+            let d: api::diagnosis::DiagnosisReport = serde_json::from_str(&text)
+                .with_context(|| format!("in the diagnosis {}", path.display()))?;
+            d.noise_rms_um
+        }
+        (None, None) => 0.0,
+    };
+    let report = search(&a.model, &a.controller, &a.search, noise, true)?;
     if let (Some(own), Some(best)) = (report.base.cost, report.best.and_then(|b| b.cost)) {
         say!(
             "on the augmented model: {own:.5} {u} with the gains in use, {best:.5} {u} retuned ({:.0} % lower)",
@@ -92,7 +114,15 @@ pub fn retune(a: &RetuneArgs) -> Result<()> {
     Ok(())
 }
 
-fn search(model: &Path, controller: &Path, a: &SearchArgs) -> Result<TuneReport> {
+/// The search of both commands; `keep_own`: the controller's gains stay eligible
+/// below the margins (a retune keeps the gains in use unless others do better).
+fn search(
+    model: &Path,
+    controller: &Path,
+    a: &SearchArgs,
+    noise: f64,
+    keep_own: bool,
+) -> Result<TuneReport> {
     let model = read_model(model)?;
     let text = std::fs::read_to_string(controller)
         .with_context(|| format!("reading the controller file {}", controller.display()))?;
@@ -113,6 +143,8 @@ fn search(model: &Path, controller: &Path, a: &SearchArgs) -> Result<TuneReport>
         metric: a.metric,
         min_gm_db: a.min_gm_db,
         min_pm_deg: a.min_pm_deg,
+        sensor_noise_rms: noise,
+        keep_own,
     };
     let pb = ProgressBar::new(100);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} {percent:>3} % {msg} {elapsed}") {

@@ -55,6 +55,11 @@ pub struct TuneRequest {
     pub min_gm_db: f64,
     /// Smallest phase margin, degrees.
     pub min_pm_deg: f64,
+    /// The sensor's noise, output unit RMS, added to the simulations (0: none; a
+    /// diagnosis estimates it).
+    pub sensor_noise_rms: f64,
+    /// Whether the controller's own gains stay eligible below the margins (a retune).
+    pub keep_own: bool,
 }
 
 impl Default for TuneRequest {
@@ -68,6 +73,8 @@ impl Default for TuneRequest {
             metric: TuneMetric::Rmse,
             min_gm_db: o.min_gm_db,
             min_pm_deg: o.min_pm_deg,
+            sensor_noise_rms: 0.0,
+            keep_own: false,
         }
     }
 }
@@ -180,6 +187,8 @@ fn options(req: &TuneRequest) -> TuneOptions {
         },
         min_gm_db: req.min_gm_db,
         min_pm_deg: req.min_pm_deg,
+        sensor_noise_rms: req.sensor_noise_rms,
+        keep_own: req.keep_own,
         ..TuneOptions::default()
     }
 }
@@ -225,6 +234,10 @@ fn candidate(e: &Evaluation) -> TuneCandidate {
         Verdict::Feasible if e.cost.is_finite() => None,
         Verdict::Feasible => Some("its closed loop did not stay finite".to_owned()),
         Verdict::LowMargins => Some("its margins are below the minimum".to_owned()),
+        Verdict::InUse => Some(
+            "the gains in use: below the margins, kept unless a candidate within them does better"
+                .to_owned(),
+        ),
         Verdict::Invalid(err) => Some(err.to_string()),
         Verdict::NotBuilt(err) => Some(err.to_string()),
         Verdict::NoMargins(err) => Some(err.to_string()),

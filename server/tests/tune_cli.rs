@@ -1,10 +1,14 @@
 //! `piezolab tune` and `piezolab retune` as processes: the table, the controller file
 //! with the pick and the report, the margins every listed candidate meets, and the
-//! refusals that name what is wrong.
+//! refusals that name what is wrong; and a short version of docs/retune.md's proof,
+//! one process per step: diagnose a closed-loop run on a stage with a concealed
+//! delay, retune, and track better on the same stage.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use api::diagnosis::DiagnosisReport;
+use api::run::RunReport;
 use api::tune::{TuneReport, TunedGains};
 use control::controller_config::ControllerConfig;
 use control::model::{ExtensionSpec, Model};
@@ -140,4 +144,106 @@ fn tune_refuses_what_it_cannot_tune() {
         assert!(!o.status.success() && stderr.contains(says), "{stderr}");
         assert!(!out.exists());
     }
+}
+
+/// `piezolab run` of `controller` (built on `model`) on the simulated 000 stage with
+/// `physics` (`--stage-model`: the stage is the nominal one whatever the controller's
+/// model), recording to `out`; its report. The simulator reads its stage at every
+/// tick however late the machine is, so a loaded machine changes no sample.
+fn sim_run(
+    model: &Path,
+    controller: &Path,
+    physics: &str,
+    reference: &str,
+    seconds: &str,
+    out: &Path,
+) -> RunReport {
+    let stage = examples().join("ming2018-stage.json");
+    let o = piezolab(&[
+        "run",
+        "--model",
+        text(model),
+        "--stage-model",
+        text(&stage),
+        "--extra-physics",
+        physics,
+        "--controller",
+        text(controller),
+        "--reference",
+        reference,
+        "--duration-s",
+        seconds,
+        "--out",
+        text(out),
+        "--json",
+        "--max-overruns",
+        "1000000000",
+    ]);
+    serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)))
+}
+
+/// The proof's sequence, short (docs/retune.md has the whole table, over UDP): 000's
+/// FF+MPC+I designed on the nominal model runs a stage that hides a 3-sample input delay; the finder names the delay from the
+/// closed-loop run (the recording carries r); `retune` builds the controller on the
+/// augmented model and tunes it there; on the same stage the 10 Hz sine's RMSE falls
+/// by more than half. Observed: 0.0408 -> 0.0127 V.
+#[test]
+fn a_delay_found_in_a_closed_loop_run_is_retuned_away() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let physics = "input_delay:samples=3;sensor_noise:rms=0.001,seed=1";
+    let nominal = examples().join("ming2018-stage.json");
+    let ff_mpc_i = examples().join("ff-mpc-i.json");
+    let sine = "sine:amp_um=2.5,offset_um=2.5,freq_hz=10,phase_rad=-1.5707963267948966";
+    let cs = d.join("cs.csv");
+    sim_run(
+        &nominal,
+        &ff_mpc_i,
+        physics,
+        "cs:f_max_hz=0.9,scale=1",
+        "4",
+        &cs,
+    );
+    let before = sim_run(&nominal, &ff_mpc_i, physics, sine, "1", &d.join("b.csv"));
+    let (augmented, report) = (d.join("augmented.json"), d.join("diagnosis.json"));
+    let o = piezolab(&[
+        "diagnose",
+        "--model",
+        text(&nominal),
+        "--recording",
+        text(&cs),
+        "--output-unit",
+        "V",
+        "--report",
+        text(&report),
+        "--out-model",
+        text(&augmented),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let found: DiagnosisReport =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert!(
+        found.findings.iter().any(|f| f.effect == "time_delay"),
+        "{:?}",
+        found.findings
+    );
+    let retuned = d.join("retuned.json");
+    let o = piezolab(&[
+        "retune",
+        "--model",
+        text(&augmented),
+        "--controller",
+        text(&ff_mpc_i),
+        "--diagnosis",
+        text(&report),
+        "--reference",
+        sine,
+        "--out",
+        text(&retuned),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let after = sim_run(&augmented, &retuned, physics, sine, "1", &d.join("a.csv"));
+    let (b, a) = (before.tracking.unwrap().rmse, after.tracking.unwrap().rmse);
+    assert!(a < 0.5 * b, "RMSE {b} -> {a}");
 }

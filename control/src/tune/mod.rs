@@ -38,7 +38,7 @@ use thiserror::Error;
 
 use crate::controller_config::{BuildError, ConfigError, ControllerConfig, ControllerFile};
 use crate::linear::Margins;
-use crate::model::Model;
+use crate::model::{ExtensionSpec, Model, ModelError};
 use crate::par::par_map;
 use crate::scenario::{InputRange, ScenarioError, Tracking, run_closed_loop};
 use crate::stage::SimulatedStage;
@@ -79,10 +79,17 @@ pub struct TuneOptions {
     pub max_rounds: usize,
     /// How many of the best candidates the report keeps.
     pub keep: usize,
+    /// Whether the controller's own gains stay eligible below the margins (`retune`:
+    /// the gains in use are kept unless a candidate within the margins does better).
+    pub keep_own: bool,
+    /// White noise added to the simulated sensor, output unit RMS (0: none): a
+    /// candidate that amplifies the sensor's noise pays for it, as on the stage.
+    pub sensor_noise_rms: f64,
 }
 
 impl Default for TuneOptions {
-    /// RMSE, GM ≥ 6 dB, PM ≥ 45°, 12 rounds, 10 kept.
+    /// RMSE, GM ≥ 6 dB, PM ≥ 45°, 12 rounds, 10 kept, the own gains held to the
+    /// margins, no sensor noise.
     fn default() -> Self {
         Self {
             metric: Metric::Rmse,
@@ -90,6 +97,8 @@ impl Default for TuneOptions {
             min_pm_deg: 45.0,
             max_rounds: 12,
             keep: 10,
+            keep_own: false,
+            sensor_noise_rms: 0.0,
         }
     }
 }
@@ -141,6 +150,9 @@ pub enum TuneError {
         /// The allowed range.
         allowed: &'static str,
     },
+    /// The sensor noise cannot be added to the model (it has its own).
+    #[error("option `sensor_noise_rms`: {0}")]
+    SensorNoise(ModelError),
     /// The controller's own gains do not build on the model.
     #[error("the controller does not build on the model: {0}")]
     Base(#[from] BuildError),
@@ -153,6 +165,8 @@ pub enum Verdict {
     Feasible,
     /// Its margins on the linear chain are below the options'.
     LowMargins,
+    /// The controller's own gains, below the margins but eligible ([`TuneOptions::keep_own`]).
+    InUse,
     /// Its gains are refused by the controller file's validation.
     Invalid(ConfigError),
     /// It does not build on the model.
@@ -179,7 +193,7 @@ pub struct Evaluation {
 impl Evaluation {
     /// Whether it is eligible and its cost finite.
     pub fn is_feasible(&self) -> bool {
-        self.verdict == Verdict::Feasible && self.cost.is_finite()
+        matches!(self.verdict, Verdict::Feasible | Verdict::InUse) && self.cost.is_finite()
     }
 }
 
@@ -201,6 +215,8 @@ pub struct TuneReport {
 #[derive(Debug, Clone)]
 pub struct Tuner<'a> {
     model: &'a Model,
+    /// The stage the candidates are simulated on: the model, with the sensor noise.
+    stage: Model,
     base: ControllerConfig,
     base_gains: Gains,
     references: Vec<TuneReference>,
@@ -239,6 +255,13 @@ impl<'a> Tuner<'a> {
                 return Err(TuneError::Reference { index, reason });
             }
         }
+        if !(options.sensor_noise_rms.is_finite() && options.sensor_noise_rms >= 0.0) {
+            return Err(TuneError::Option {
+                field: "sensor_noise_rms",
+                value: options.sensor_noise_rms,
+                allowed: "finite and >= 0",
+            });
+        }
         for (field, value) in [
             ("min_gm_db", options.min_gm_db),
             ("min_pm_deg", options.min_pm_deg),
@@ -252,8 +275,18 @@ impl<'a> Tuner<'a> {
             }
         }
         let (lo, hi) = model.input_range();
+        let stage = if options.sensor_noise_rms > 0.0 {
+            let noise = ExtensionSpec::SensorNoise {
+                rms: options.sensor_noise_rms,
+                seed: 1,
+            };
+            model.with_extra(&[noise]).map_err(TuneError::SensorNoise)?
+        } else {
+            model.clone()
+        };
         Ok(Self {
             model,
+            stage,
             base: base.clone(),
             base_gains,
             references,
@@ -312,7 +345,7 @@ impl<'a> Tuner<'a> {
         }
         let ts_s = 1.0 / self.model.sample_rate_hz();
         for r in &self.references {
-            let mut stage = SimulatedStage::new(self.model);
+            let mut stage = SimulatedStage::new(&self.stage);
             let mut c = controller.clone();
             match run_closed_loop(&mut stage, &mut c, &r.samples, self.range, ts_s) {
                 Ok(trace) => e.tracking.push(trace.tracking(r.settle)),
@@ -340,7 +373,10 @@ impl<'a> Tuner<'a> {
             .max(1);
         let budget = (grid.len() + starts * self.options.max_rounds * per_round) as f64;
         let mut seen: Vec<Evaluation> = Vec::new();
-        let base = self.evaluate(&self.base_gains, true);
+        let mut base = self.evaluate(&self.base_gains, true);
+        if self.options.keep_own && base.verdict == Verdict::LowMargins {
+            base.verdict = Verdict::InUse;
+        }
         seen.push(base.clone());
         for chunk in grid[1..].chunks(16) {
             seen.extend(par_map(chunk, |g| self.evaluate(g, false)));

@@ -102,7 +102,7 @@ fn Report(d: Value) -> impl IntoView {
             }
         });
     };
-    let retune = retune_panel(id, accept_name, acceptable);
+    let retune = retune_panel(id, accept_name, acceptable, r["noise_rms_um"].as_f64());
     let before = r["residual_before"].clone();
     let after = r["residual_after"].clone();
     let (b, a) = (before.clone(), after.clone());
@@ -216,8 +216,14 @@ fn Report(d: Value) -> impl IntoView {
 }
 
 /// "Accept and retune": stores the augmented model (named `name`), tunes the chosen
-/// controller on it as a job, shows the table, and offers to run both controllers.
-fn retune_panel(id: i64, name: RwSignal<String>, acceptable: bool) -> impl IntoView {
+/// controller on it as a job (with the diagnosis's estimate of the sensor's `noise` in
+/// the simulations), shows the table, and offers to run both controllers.
+fn retune_panel(
+    id: i64,
+    name: RwSignal<String>,
+    acceptable: bool,
+    noise: Option<f64>,
+) -> impl IntoView {
     let configs = RwSignal::new(Vec::<Value>::new());
     let config_id = RwSignal::new(None::<i64>);
     let progress = RwSignal::new(None::<f64>);
@@ -242,7 +248,8 @@ fn retune_panel(id: i64, name: RwSignal<String>, acceptable: bool) -> impl IntoV
                 Ok(a) => return message.set(a.error()),
                 Err(e) => return message.set(e),
             };
-            let job = json!({"kind": "tune", "model_id": model, "config_id": cid});
+            let job = json!({"kind": "tune", "model_id": model, "config_id": cid,
+                             "sensor_noise_rms": noise, "keep_own": true});
             if let Some(r) = tune_job(job, progress, message).await {
                 done.set(Some((model, cid, r)));
             }

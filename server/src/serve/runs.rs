@@ -472,6 +472,7 @@ fn prepare(
         .transpose()
         .map_err(setup_error)?;
     let setup = run_setup::plan(RunPlan {
+        stage_model: None,
         backend: backend_text,
         offered: &[BackendKind::Sim, BackendKind::Udp],
         model,

@@ -47,6 +47,8 @@ fn request(input: &JobIn) -> ApiResult<TuneRequest> {
         metric,
         min_gm_db,
         min_pm_deg,
+        sensor_noise_rms,
+        keep_own,
         ..
     } = input
     else {
@@ -72,6 +74,15 @@ fn request(input: &JobIn) -> ApiResult<TuneRequest> {
         ("min_gm_db", min_gm_db.unwrap_or(d.min_gm_db)),
         ("min_pm_deg", min_pm_deg.unwrap_or(d.min_pm_deg)),
     ];
+    if let Some(v) = sensor_noise_rms
+        && !(v.is_finite() && *v >= 0.0)
+    {
+        return Err(unprocessable(
+            "sensor_noise_rms",
+            format!("field `sensor_noise_rms`: {v} is not allowed"),
+            "finite and >= 0 (output unit RMS)",
+        ));
+    }
     for (field, value) in &mut margins {
         if !(value.is_finite() && (0.0..=90.0).contains(value)) {
             return Err(unprocessable(
@@ -88,6 +99,8 @@ fn request(input: &JobIn) -> ApiResult<TuneRequest> {
         metric: *metric,
         min_gm_db: margins[0].1,
         min_pm_deg: margins[1].1,
+        sensor_noise_rms: sensor_noise_rms.unwrap_or(0.0),
+        keep_own: *keep_own,
     })
 }
 
