@@ -42,7 +42,7 @@ STAGES = [
      "asymmetric hysteresis"),
     ("mode", "structural_mode:freq_hz=1000,zeta=0.03,zero_freq_hz=1300,zero_zeta=0.05",
      "structural mode at 1 kHz"),
-    ("saturation", "input_saturation:min=0,max=5.5", "input saturation at 5.5 V"),
+    ("saturation", "input_saturation:min=0,max=4.5", "input saturation at 4.5 V"),
     ("delay+creep+gain", "input_delay:samples=3;creep:tau_s=2,gain=0.04;gain_error:factor=1.05",
      "delay, creep and gain error"),
     ("rate+mode", "rate_dependent_hysteresis:rate_s=0.0005;"

@@ -43,7 +43,7 @@
 mod chain;
 mod frequency;
 
-pub use chain::{linear_chain_ss, linear_chain_ss_without_delay};
+pub use chain::{linear_chain_ss, linear_chain_ss_without_delay, linear_chain_ss_without_modes};
 pub use frequency::linear_chain_response;
 
 use rand::SeedableRng;

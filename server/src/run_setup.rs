@@ -150,12 +150,19 @@ pub fn internal_model(
         return None;
     }
     let x = model.extensions();
+    // The MPC predicts without the found modes; the Smith predictor runs the whole chain.
+    let mpc = controller.kind() == "mpc";
+    let chain = if mpc {
+        control::stage::linear_chain_ss_without_modes(model)
+    } else {
+        control::stage::linear_chain_ss(model)
+    };
     Some(api::run::InternalModel {
-        order: control::stage::linear_chain_ss(model).ok()?.order(),
+        order: chain.ok()?.order(),
         dynamics_order: model.dynamics().order(),
         delay_samples: x.input_delay,
-        structural_modes: x.structural_modes.len(),
-        extra_modes: x.resonances.len(),
+        structural_modes: if mpc { 0 } else { x.structural_modes.len() },
+        extra_modes: if mpc { 0 } else { x.resonances.len() },
         creep_lags: x.creep.len() + x.log_creep.as_ref().map_or(0, |l| l.gains.len()),
         gain: x.gain,
     })

@@ -234,6 +234,9 @@ fn candidate(e: &Evaluation) -> TuneCandidate {
         Verdict::Feasible if e.cost.is_finite() => None,
         Verdict::Feasible => Some("its closed loop did not stay finite".to_owned()),
         Verdict::LowMargins => Some("its margins are below the minimum".to_owned()),
+        Verdict::Unstable => {
+            Some("its closed loop on the model's linear chain is unstable".to_owned())
+        }
         Verdict::InUse => Some(
             "the gains in use: below the margins, kept unless a candidate within them does better"
                 .to_owned(),

@@ -631,7 +631,9 @@ impl ControllerConfig {
                 ki,
                 comp,
             } => {
-                let mpc = Mpc::new(dynamics, *cfg, *constraints)?;
+                let predicts = crate::stage::linear_chain_ss_without_modes(model)
+                    .map_err(BuildError::Chain)?;
+                let mpc = Mpc::new(&predicts, *cfg, *constraints)?;
                 let integral = match ki {
                     None => None,
                     Some(ki) => Some(IntegralCompensator::new(IntegralConfig::new(*ki, ts_s)?)),

@@ -113,19 +113,30 @@ impl Block {
 
 /// The linear chain of `model` as one discrete state space at its sample time.
 pub fn linear_chain_ss(model: &Model) -> Result<DiscreteSs, SsError> {
-    chain(model, true)
+    chain(model, true, true)
 }
 
 /// [`linear_chain_ss`] without the input delay (`P_0` of `P = z⁻ᵈ P_0`).
 pub fn linear_chain_ss_without_delay(model: &Model) -> Result<DiscreteSs, SsError> {
-    chain(model, false)
+    chain(model, false, true)
 }
 
-fn chain(model: &Model, with_delay: bool) -> Result<DiscreteSs, SsError> {
+/// [`linear_chain_ss`] without the found modes (`structural_mode`,
+/// `unmodeled_resonance`): the MPC's prediction model. A short-horizon MPC that
+/// predicts a lightly damped mode acts on it with its few moves, and on 000's stage
+/// with a 1 kHz mode that loop is unstable at 000's gains (a closed-loop pole outside
+/// the unit circle) where the same MPC without the mode is stable; the tuner still
+/// simulates the mode, so gains are chosen with it.
+pub fn linear_chain_ss_without_modes(model: &Model) -> Result<DiscreteSs, SsError> {
+    chain(model, true, false)
+}
+
+fn chain(model: &Model, with_delay: bool, with_modes: bool) -> Result<DiscreteSs, SsError> {
     let ts_s = 1.0 / model.sample_rate_hz();
     let x = model.extensions();
     let mut parallel = Block::of(model.dynamics());
-    for m in x.resonances.iter().filter_map(|r| mode_zoh(r, ts_s)) {
+    let resonances = x.resonances.iter().filter(|_| with_modes);
+    for m in resonances.filter_map(|r| mode_zoh(r, ts_s)) {
         parallel = parallel.beside(Block::two(m.a, m.b, m.c, 0.0));
     }
     for c in &x.creep {
@@ -139,6 +150,7 @@ fn chain(model: &Model, with_delay: bool) -> Result<DiscreteSs, SsError> {
     for m in x
         .structural_modes
         .iter()
+        .filter(|_| with_modes)
         .filter_map(|m| structural_zoh(m, ts_s))
     {
         let s = Block::two(m.a, m.b, m.c, m.d);

@@ -7,23 +7,24 @@
 //! ([`DiscreteSs::eval_z_sensor`]) and negative feedback `u = −C y` (reference at 0):
 //!
 //! - 000's MPC (eq 26) with the integral of eq 29: `Δv(k) = −(Ψ F_2 + K_i T_s) y(k)
-//!   − Ψ F_1 Δx̂(k)`, with the model copy `Δx̂(k+1) = A_d Δx̂(k) + B_d Δv(k)`. With
+//!   − Ψ F_1 Δx̂(k)`, with the model copy `Δx̂(k+1) = A_d Δx̂(k) + B_d Δv(k)` (the
+//!   MPC's prediction model, [`linear_chain_ss_without_modes`]). With
 //!   `G_1(z) = Ψ F_1 (zI − A_d)⁻¹ B_d`, `C(z) = (Ψ F_2 + K_i T_s) / ((1 − z⁻¹)(1 + G_1(z)))`.
 //! - 001's PI loop (Fig. 8): `u_c = C_PI (r − y − y_sp)`, `u_s = IS u_c`,
 //!   `y_sp = P_0 u_c − P u_s` with the Smith predictor (`P_0` the chain without its
 //!   input delay), 0 without; so `L = IS C_PI P / (1 + C_PI (P_0 − P IS))` with the
 //!   predictor and `IS C_PI P` without (`IS = 1` without a shaper).
 
-use nalgebra::Complex;
+use nalgebra::{Complex, DMatrix};
 use thiserror::Error;
 
 use crate::controller_config::ConfiguredController;
 use crate::linear::{
-    DiscretePiTf, DiscreteSs, FreqGrid, LoopPartError, MarginError, Margins, SsError,
-    discrete_loop_margins,
+    DiscretePiTf, DiscreteSs, EigError, FreqGrid, LoopPartError, MarginError, Margins, SsError,
+    discrete_loop_margins, eigenvalues,
 };
 use crate::model::Model;
-use crate::stage::{linear_chain_ss, linear_chain_ss_without_delay};
+use crate::stage::{linear_chain_ss, linear_chain_ss_without_delay, linear_chain_ss_without_modes};
 
 /// Why the margins of a loop could not be computed.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -34,6 +35,9 @@ pub enum LoopError {
     /// A loop element was refused.
     #[error("in the loop: {0}")]
     Part(#[from] LoopPartError),
+    /// The closed loop's poles could not be computed.
+    #[error("closed-loop poles: {0}")]
+    Poles(#[from] EigError),
     /// The margin search was refused.
     #[error("margins: {0}")]
     Margins(#[from] MarginError),
@@ -59,7 +63,7 @@ pub fn loop_margins(c: &ConfiguredController, model: &Model) -> Result<Option<Ma
             let mpc = m.mpc();
             let psi_f = mpc.psi_f();
             let (psi_f1, psi_f2) = psi_f.split_at(psi_f.len() - 1);
-            let g1 = copy_output(&p, psi_f1)?;
+            let g1 = copy_output(&linear_chain_ss_without_modes(model)?, psi_f1)?;
             let k = psi_f2[0] + m.integral().map_or(0.0, |i| i.ki_ts());
             let l = |z: Complex<f64>| {
                 let c = k / ((one - one / z) * (one + g1.eval_z(z)));
@@ -100,4 +104,68 @@ fn copy_output(p: &DiscreteSs, psi_f1: &[f64]) -> Result<DiscreteSs, SsError> {
     let n = p.order();
     let rows = p.a_flat().chunks_exact(n).map(<[f64]>::to_vec).collect();
     DiscreteSs::new(rows, p.b_flat().to_vec(), psi_f1.to_vec(), 0.0, p.ts_s())
+}
+
+/// Whether the MPC loop on `model`'s linear chain is stable: every pole of the closed
+/// loop strictly inside the unit circle; `None` for the other loops (their margins
+/// stand alone). Margins do not see a loop that is unstable with positive margins
+/// (a Nyquist plot that encircles −1), which an MPC whose internal model holds a
+/// lightly damped mode can give.
+///
+/// With `w = u(k−1) + u_i(k−1)` (the MPC's last output and the integral), the state
+/// `[x_p; Δx̂; w]` of plant (the whole chain), model copy (the MPC's prediction model,
+/// the chain without its found modes) and command evolves as
+/// `Δv = −Ψ F_1 Δx̂ − (Ψ F_2 + K_i T_s) C_p x_p`, `v = w + Δv`,
+/// `x_p' = A_p x_p + B_p v`, `Δx̂' = A_d Δx̂ + B_d Δv`, `w' = v`.
+pub fn mpc_loop_is_stable(
+    c: &ConfiguredController,
+    model: &Model,
+) -> Result<Option<bool>, LoopError> {
+    let ConfiguredController::Mpc(m) = c else {
+        return Ok(None);
+    };
+    let p = linear_chain_ss(model)?;
+    let d = linear_chain_ss_without_modes(model)?;
+    let (np, nd) = (p.order(), d.order());
+    let psi_f = m.mpc().psi_f();
+    let (psi_f1, psi_f2) = psi_f.split_at(psi_f.len() - 1);
+    let k = psi_f2[0] + m.integral().map_or(0.0, |i| i.ki_ts());
+    let (ap, bp, cp) = (p.a(), p.b_flat(), p.c_flat());
+    let (ad, bd) = (d.a(), d.b_flat());
+    let size = np + nd + 1;
+    // Δv as a row over the state [x_p; Δx̂; w] (its w entry is 0).
+    let mut dv = vec![0.0; size];
+    for j in 0..np {
+        dv[j] = -k * cp[j];
+    }
+    for j in 0..nd {
+        dv[np + j] = -psi_f1[j];
+    }
+    let mut a = DMatrix::zeros(size, size);
+    for i in 0..np {
+        for j in 0..np {
+            a[(i, j)] = ap[(i, j)];
+        }
+        for (j, v) in dv.iter().enumerate() {
+            a[(i, j)] += bp[i] * v;
+        }
+        a[(i, size - 1)] += bp[i];
+    }
+    for i in 0..nd {
+        for j in 0..nd {
+            a[(np + i, np + j)] = ad[(i, j)];
+        }
+        for (j, v) in dv.iter().enumerate() {
+            a[(np + i, j)] += bd[i] * v;
+        }
+    }
+    for (j, v) in dv.iter().enumerate() {
+        a[(size - 1, j)] = *v;
+    }
+    a[(size - 1, size - 1)] += 1.0;
+    let radius = eigenvalues(&a)?
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max);
+    Ok(Some(radius < 1.0 - 1e-9))
 }

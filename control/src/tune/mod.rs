@@ -31,7 +31,7 @@
 mod margins;
 mod space;
 
-pub use margins::{LoopError, loop_margins};
+pub use margins::{LoopError, loop_margins, mpc_loop_is_stable};
 pub use space::Gains;
 
 use thiserror::Error;
@@ -167,6 +167,8 @@ pub enum Verdict {
     LowMargins,
     /// The controller's own gains, below the margins but eligible ([`TuneOptions::keep_own`]).
     InUse,
+    /// Its closed loop on the linear chain has a pole on or outside the unit circle.
+    Unstable,
     /// Its gains are refused by the controller file's validation.
     Invalid(ConfigError),
     /// It does not build on the model.
@@ -339,6 +341,11 @@ impl<'a> Tuner<'a> {
             && !(m.gm_db >= self.options.min_gm_db && m.pm_deg >= self.options.min_pm_deg)
         {
             e.verdict = Verdict::LowMargins;
+        }
+        match mpc_loop_is_stable(&controller, self.model) {
+            Ok(Some(false)) => e.verdict = Verdict::Unstable,
+            Ok(_) => {}
+            Err(err) => e.verdict = Verdict::NoMargins(err),
         }
         if e.verdict != Verdict::Feasible && !always {
             return e;

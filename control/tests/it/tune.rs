@@ -160,3 +160,38 @@ fn a_problem_without_gains_or_samples_is_refused() {
     let e = Tuner::new(&model, &base, short, TuneOptions::default()).unwrap_err();
     assert!(e.to_string().contains("reference 0"), "{e}");
 }
+
+/// The MPC loop's closed-loop poles against a second method: for horizons and weights
+/// from sluggish to violent, the eigenvalue verdict (every pole inside the unit
+/// circle) agrees with whether the simulated linear loop holds a unit step. Both
+/// kinds of verdict occur.
+#[test]
+fn the_mpc_loop_is_stable_exactly_when_the_simulated_loop_holds() {
+    let model = linear_stage("ming2018-stage.json");
+    let mut seen = [false, false];
+    for (np, nc, r0, ki) in [
+        (4, 3, 0.1, 595.0),
+        (1, 1, 1e-6, 5000.0),
+        (2, 1, 1e-4, 20_000.0),
+        (7, 3, 1.0, 100.0),
+        (1, 1, 1e-6, 50_000.0),
+        (12, 2, 10.0, 2000.0),
+    ] {
+        let text = format!(
+            r#"{{"format": "piezolab.controller/1", "controller": {{"kind": "mpc",
+                "np": {np}, "nc": {nc}, "q0": 1.0, "r0": {r0}, "integral": {{"ki": {ki}}}}}}}"#
+        );
+        let config = ControllerConfig::from_json(&text).unwrap();
+        let built = config.build(&model).unwrap();
+        let stable = control::tune::mpc_loop_is_stable(&built, &model)
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            stable,
+            holds(&model, &config, 1.0),
+            "np {np} nc {nc} r0 {r0} ki {ki}"
+        );
+        seen[stable as usize] = true;
+    }
+    assert_eq!(seen, [true, true], "both verdicts occur");
+}
