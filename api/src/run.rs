@@ -66,6 +66,9 @@ pub struct InternalModel {
     pub creep_lags: usize,
     /// The gain error folded in (1 without).
     pub gain: f64,
+    /// Creep lags inverted in the command path instead (the MPC's creep compensator).
+    #[serde(default)]
+    pub creep_inverted: usize,
 }
 
 impl std::fmt::Display for InternalModel {
@@ -89,6 +92,13 @@ impl std::fmt::Display for InternalModel {
         }
         if self.gain != 1.0 {
             write!(f, ", gain error x{}", self.gain)?;
+        }
+        if self.creep_inverted > 0 {
+            write!(
+                f,
+                "; {} creep lag(s) inverted in the command path",
+                self.creep_inverted
+            )?;
         }
         Ok(())
     }

@@ -43,7 +43,10 @@
 mod chain;
 mod frequency;
 
-pub use chain::{linear_chain_ss, linear_chain_ss_without_delay, linear_chain_ss_without_modes};
+pub use chain::{
+    creep_lags, linear_chain_ss, linear_chain_ss_without_delay, linear_chain_ss_without_modes,
+    linear_chain_ss_without_modes_or_creep,
+};
 pub use frequency::linear_chain_response;
 
 use rand::SeedableRng;

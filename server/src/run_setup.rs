@@ -150,12 +150,17 @@ pub fn internal_model(
         return None;
     }
     let x = model.extensions();
-    // The MPC predicts without the found modes; the Smith predictor runs the whole chain.
+    // The MPC predicts without the found modes, and without the creep it inverts; the
+    // Smith predictor runs the whole chain.
     let mpc = controller.kind() == "mpc";
-    let chain = if mpc {
-        control::stage::linear_chain_ss_without_modes(model)
-    } else {
-        control::stage::linear_chain_ss(model)
+    let inverted = match controller {
+        ConfiguredController::Mpc(m) => m.creep().map_or(0, |c| c.lags()),
+        _ => 0,
+    };
+    let chain = match (mpc, inverted > 0) {
+        (true, true) => control::stage::linear_chain_ss_without_modes_or_creep(model),
+        (true, false) => control::stage::linear_chain_ss_without_modes(model),
+        _ => control::stage::linear_chain_ss(model),
     };
     Some(api::run::InternalModel {
         order: chain.ok()?.order(),
@@ -163,8 +168,13 @@ pub fn internal_model(
         delay_samples: x.input_delay,
         structural_modes: if mpc { 0 } else { x.structural_modes.len() },
         extra_modes: if mpc { 0 } else { x.resonances.len() },
-        creep_lags: x.creep.len() + x.log_creep.as_ref().map_or(0, |l| l.gains.len()),
+        creep_lags: if inverted > 0 {
+            0
+        } else {
+            x.creep.len() + x.log_creep.as_ref().map_or(0, |l| l.gains.len())
+        },
         gain: x.gain,
+        creep_inverted: inverted,
     })
 }
 

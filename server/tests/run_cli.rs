@@ -134,8 +134,9 @@ fn a_simulated_run_reports_the_metrics_of_its_recording() {
     assert_eq!((m.order, m.dynamics_order, m.delay_samples), (6, 6, 0));
 }
 
-/// A model with a found delay, mode and gain error: the report says what the MPC's
-/// internal model holds, in words and in the JSON.
+/// A model with a found delay, creep and gain error: the report says what the MPC's
+/// internal model holds (the delay and the gain; the creep it inverts in the command
+/// path instead), in words.
 #[test]
 fn a_run_says_what_of_the_model_its_controller_uses() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -166,7 +167,7 @@ fn a_run_says_what_of_the_model_its_controller_uses() {
     );
     assert!(
         stdout.contains(
-            "controller's internal model: order 10: the dynamics (6), a 3-sample input delay, 1 creep lag(s), gain error x1.05"
+            "controller's internal model: order 9: the dynamics (6), a 3-sample input delay, gain error x1.05; 1 creep lag(s) inverted in the command path"
         ),
         "{stdout}"
     );

@@ -25,6 +25,7 @@
 use thiserror::Error;
 
 use super::Controller;
+use super::creep::CreepCompensator;
 use super::feedforward::HysteresisCompensator;
 use super::integral::IntegralCompensator;
 use super::mpc::Mpc;
@@ -234,6 +235,8 @@ pub struct MpcLoop {
     mpc: Mpc,
     integral: Option<IntegralCompensator>,
     comp: Option<HysteresisCompensator>,
+    /// The found creep, inverted between `v` and the compensator ([`MpcLoop::with_creep`]).
+    creep: Option<CreepCompensator>,
     /// `Ψ F_2 + K_i·Ts`: without constraints, `v(k) = v_0(k) − y_gain·y(k)` (see [`MpcLoop::step`]).
     y_gain: f64,
     v: f64,
@@ -259,9 +262,22 @@ impl MpcLoop {
             mpc,
             integral,
             comp,
+            creep: None,
             y_gain,
             v: 0.0,
         })
+    }
+
+    /// The loop with `creep` inverting the stage's creep on the command `v`, before
+    /// the hysteresis compensator; the MPC's model is then the chain without creep.
+    pub fn with_creep(mut self, creep: CreepCompensator) -> Self {
+        self.creep = Some(creep);
+        self
+    }
+
+    /// The creep compensator, if any.
+    pub fn creep(&self) -> Option<&CreepCompensator> {
+        self.creep.as_ref()
     }
 
     /// The MPC (its counters, last QP status, gains).
@@ -334,6 +350,13 @@ impl MpcLoop {
         if let (Some(c), Some(o)) = (&mut self.comp, &old.comp) {
             a.compensator = c.adopt_state(o);
         }
+        match (&mut self.creep, &old.creep) {
+            (Some(c), Some(o)) => {
+                c.adopt_state(o);
+            }
+            (Some(c), None) => c.reset(),
+            _ => {}
+        }
         self.v = old.v;
         Ok(a)
     }
@@ -351,14 +374,19 @@ impl MpcLoop {
         let v0 = (self.mpc.previous_output() + free) + (ui + ki_ts * r0);
         let gy = self.y_gain * y;
         let v = v0 - gy;
-        let u = match &mut self.comp {
-            Some(HysteresisCompensator::InverseMultiplicative(ff)) => {
+        let u = match (&mut self.comp, &mut self.creep) {
+            (Some(HysteresisCompensator::InverseMultiplicative(ff)), None) => {
                 let u = (v0 + ff.offset()) - gy;
                 ff.advance(u);
                 u
             }
-            Some(c) => c.apply(v),
-            None => v,
+            (comp, creep) => {
+                let w = creep.as_mut().map_or(v, |c| c.apply(v));
+                match comp {
+                    Some(c) => c.apply(w),
+                    None => w,
+                }
+            }
         };
         self.mpc.commit_increment(free - self.mpc.psi_f2() * y);
         if let Some(i) = &mut self.integral {
@@ -400,14 +428,18 @@ impl Controller for MpcLoop {
         let v = self.mpc.compute(rs, y, bias) + bias;
         self.mpc.apply_input(v);
         self.v = v;
+        let w = self.creep.as_mut().map_or(v, |c| c.apply(v));
         match &mut self.comp {
-            Some(c) => c.apply(v),
-            None => v,
+            Some(c) => c.apply(w),
+            None => w,
         }
     }
 
     fn reset(&mut self) {
         self.mpc.reset();
+        if let Some(c) = &mut self.creep {
+            c.reset();
+        }
         if let Some(i) = &mut self.integral {
             i.reset();
         }

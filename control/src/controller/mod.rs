@@ -9,10 +9,12 @@
 //! at sample `k` the sensor reads `y(k) = C x(k) + D u(k−1)`, the controller then
 //! computes `u(k)`, and the plant advances `x(k+1) = A x(k) + B u(k)`.
 //!
-//! Building blocks: [`feedforward`] (000 eq 6, 001 eq 3), [`mpc`] (000 eqs 17-25),
+//! Building blocks: [`feedforward`] (000 eq 6, 001 eq 3), [`creep`] (the found creep
+//! inverted in the command path), [`mpc`] (000 eqs 17-25),
 //! [`integral`] (000 eqs 28-29), [`pi`] (001 Table 1), [`shaper`] (001 eqs 4-6),
 //! [`smith`] (001 eq 10); compositions in [`loops`].
 
+pub mod creep;
 pub mod feedforward;
 pub mod integral;
 pub mod loops;
@@ -22,6 +24,7 @@ pub mod pi;
 pub mod shaper;
 pub mod smith;
 
+pub use creep::CreepCompensator;
 pub use feedforward::{
     DirectInverse, HysteresisCompensator, InverseMultiplicativeFf, InverseMultiplicativeFfError,
 };

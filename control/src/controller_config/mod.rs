@@ -631,15 +631,23 @@ impl ControllerConfig {
                 ki,
                 comp,
             } => {
-                let predicts = crate::stage::linear_chain_ss_without_modes(model)
-                    .map_err(BuildError::Chain)?;
+                let creep = mpc_creep_compensator(model)?;
+                let predicts = match creep {
+                    Some(_) => crate::stage::linear_chain_ss_without_modes_or_creep(model),
+                    None => crate::stage::linear_chain_ss_without_modes(model),
+                }
+                .map_err(BuildError::Chain)?;
                 let mpc = Mpc::new(&predicts, *cfg, *constraints)?;
                 let integral = match ki {
                     None => None,
                     Some(ki) => Some(IntegralCompensator::new(IntegralConfig::new(*ki, ts_s)?)),
                 };
                 let comp = build_compensator(comp.as_ref(), model)?;
-                ConfiguredController::Mpc(MpcLoop::new(mpc, integral, comp)?)
+                let mut l = MpcLoop::new(mpc, integral, comp)?;
+                if let Some(c) = creep {
+                    l = l.with_creep(c);
+                }
+                ConfiguredController::Mpc(l)
             }
             Parts::Pi {
                 kp,
@@ -679,6 +687,25 @@ impl ControllerConfig {
             }
         })
     }
+}
+
+/// The creep compensator of an MPC on `model`: its creep lags inverted against the DC
+/// gain of the chain without them; `None` for a model without creep.
+fn mpc_creep_compensator(
+    model: &Model,
+) -> Result<Option<crate::controller::CreepCompensator>, BuildError> {
+    let lags = crate::stage::creep_lags(model);
+    if lags.is_empty() {
+        return Ok(None);
+    }
+    let rest =
+        crate::stage::linear_chain_ss_without_modes_or_creep(model).map_err(BuildError::Chain)?;
+    let ts_s = 1.0 / model.sample_rate_hz();
+    Ok(crate::controller::CreepCompensator::new(
+        &lags,
+        ts_s,
+        rest.dc_gain()?,
+    ))
 }
 
 /// The model's linear chain without its input delay (the Smith predictor's `P_0`).

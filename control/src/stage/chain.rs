@@ -113,12 +113,12 @@ impl Block {
 
 /// The linear chain of `model` as one discrete state space at its sample time.
 pub fn linear_chain_ss(model: &Model) -> Result<DiscreteSs, SsError> {
-    chain(model, true, true)
+    chain(model, true, true, true)
 }
 
 /// [`linear_chain_ss`] without the input delay (`P_0` of `P = z⁻ᵈ P_0`).
 pub fn linear_chain_ss_without_delay(model: &Model) -> Result<DiscreteSs, SsError> {
-    chain(model, false, true)
+    chain(model, false, true, true)
 }
 
 /// [`linear_chain_ss`] without the found modes (`structural_mode`,
@@ -128,10 +128,33 @@ pub fn linear_chain_ss_without_delay(model: &Model) -> Result<DiscreteSs, SsErro
 /// the unit circle) where the same MPC without the mode is stable; the tuner still
 /// simulates the mode, so gains are chosen with it.
 pub fn linear_chain_ss_without_modes(model: &Model) -> Result<DiscreteSs, SsError> {
-    chain(model, true, false)
+    chain(model, true, false, true)
 }
 
-fn chain(model: &Model, with_delay: bool, with_modes: bool) -> Result<DiscreteSs, SsError> {
+/// [`linear_chain_ss_without_modes`] without the creep lags either: the MPC's
+/// prediction model when a creep compensator takes the creep out of the command path.
+pub fn linear_chain_ss_without_modes_or_creep(model: &Model) -> Result<DiscreteSs, SsError> {
+    chain(model, true, false, false)
+}
+
+/// The creep lags of `model` (`creep` and `log_creep`) as `(τ_s, gain)`.
+pub fn creep_lags(model: &Model) -> Vec<(f64, f64)> {
+    let x = model.extensions();
+    let single = x.creep.iter().map(|c| (c.tau_s, c.gain));
+    let log = x
+        .log_creep
+        .iter()
+        .flat_map(|l| l.terms())
+        .map(|t| (t.tau_s, t.gain));
+    single.chain(log).collect()
+}
+
+fn chain(
+    model: &Model,
+    with_delay: bool,
+    with_modes: bool,
+    with_creep: bool,
+) -> Result<DiscreteSs, SsError> {
     let ts_s = 1.0 / model.sample_rate_hz();
     let x = model.extensions();
     let mut parallel = Block::of(model.dynamics());
@@ -139,11 +162,8 @@ fn chain(model: &Model, with_delay: bool, with_modes: bool) -> Result<DiscreteSs
     for m in resonances.filter_map(|r| mode_zoh(r, ts_s)) {
         parallel = parallel.beside(Block::two(m.a, m.b, m.c, 0.0));
     }
-    for c in &x.creep {
-        parallel = parallel.beside(Block::lag(ts_s, c.tau_s, c.gain));
-    }
-    for t in x.log_creep.iter().flat_map(|l| l.terms()) {
-        parallel = parallel.beside(Block::lag(ts_s, t.tau_s, t.gain));
+    for (tau_s, gain) in creep_lags(model).into_iter().filter(|_| with_creep) {
+        parallel = parallel.beside(Block::lag(ts_s, tau_s, gain));
     }
     let mut chain: Option<Block> =
         (with_delay && x.input_delay > 0).then(|| Block::delay(x.input_delay));

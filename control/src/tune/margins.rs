@@ -24,7 +24,10 @@ use crate::linear::{
     discrete_loop_margins, eigenvalues,
 };
 use crate::model::Model;
-use crate::stage::{linear_chain_ss, linear_chain_ss_without_delay, linear_chain_ss_without_modes};
+use crate::stage::{
+    creep_lags, linear_chain_ss, linear_chain_ss_without_delay, linear_chain_ss_without_modes,
+    linear_chain_ss_without_modes_or_creep,
+};
 
 /// Why the margins of a loop could not be computed.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -63,11 +66,12 @@ pub fn loop_margins(c: &ConfiguredController, model: &Model) -> Result<Option<Ma
             let mpc = m.mpc();
             let psi_f = mpc.psi_f();
             let (psi_f1, psi_f2) = psi_f.split_at(psi_f.len() - 1);
-            let g1 = copy_output(&linear_chain_ss_without_modes(model)?, psi_f1)?;
+            let (d, creep) = mpc_model(model, m.creep().is_some())?;
+            let g1 = copy_output(&d, psi_f1)?;
             let k = psi_f2[0] + m.integral().map_or(0.0, |i| i.ki_ts());
             let l = |z: Complex<f64>| {
                 let c = k / ((one - one / z) * (one + g1.eval_z(z)));
-                c * p.eval_z_sensor(z)
+                c * creep.eval(z) * p.eval_z_sensor(z)
             };
             Ok(Some(discrete_loop_margins(l, ts_s, &grid)?))
         }
@@ -113,10 +117,12 @@ fn copy_output(p: &DiscreteSs, psi_f1: &[f64]) -> Result<DiscreteSs, SsError> {
 /// lightly damped mode can give.
 ///
 /// With `w = u(k−1) + u_i(k−1)` (the MPC's last output and the integral), the state
-/// `[x_p; Δx̂; w]` of plant (the whole chain), model copy (the MPC's prediction model,
-/// the chain without its found modes) and command evolves as
+/// `[x_p; Δx̂; w; x_c]` of plant (the whole chain), model copy (the MPC's prediction
+/// model, the chain without its found modes, and without its creep when the loop
+/// inverts it), command and creep compensator evolves as
 /// `Δv = −Ψ F_1 Δx̂ − (Ψ F_2 + K_i T_s) C_p x_p`, `v = w + Δv`,
-/// `x_p' = A_p x_p + B_p v`, `Δx̂' = A_d Δx̂ + B_d Δv`, `w' = v`.
+/// `w_c = v − Σ x_c/G(1)`, `x_p' = A_p x_p + B_p w_c`, `Δx̂' = A_d Δx̂ + B_d Δv`,
+/// `w' = v`, `x_c' = a x_c + (1 − a) g w_c`.
 pub fn mpc_loop_is_stable(
     c: &ConfiguredController,
     model: &Model,
@@ -125,15 +131,17 @@ pub fn mpc_loop_is_stable(
         return Ok(None);
     };
     let p = linear_chain_ss(model)?;
-    let d = linear_chain_ss_without_modes(model)?;
-    let (np, nd) = (p.order(), d.order());
+    let (d, creep) = mpc_model(model, m.creep().is_some())?;
+    let (np, nd, ncr) = (p.order(), d.order(), creep.lags.len());
     let psi_f = m.mpc().psi_f();
     let (psi_f1, psi_f2) = psi_f.split_at(psi_f.len() - 1);
     let k = psi_f2[0] + m.integral().map_or(0.0, |i| i.ki_ts());
     let (ap, bp, cp) = (p.a(), p.b_flat(), p.c_flat());
     let (ad, bd) = (d.a(), d.b_flat());
-    let size = np + nd + 1;
-    // Δv as a row over the state [x_p; Δx̂; w] (its w entry is 0).
+    let size = np + nd + 1 + ncr;
+    let iw = np + nd;
+    // Rows over the state [x_p; Δx̂; w; x_c]: Δv, v = w + Δv, and the creep
+    // compensator's output w_c = v − Σ x_c/G(1), which drives the plant.
     let mut dv = vec![0.0; size];
     for j in 0..np {
         dv[j] = -k * cp[j];
@@ -141,31 +149,82 @@ pub fn mpc_loop_is_stable(
     for j in 0..nd {
         dv[np + j] = -psi_f1[j];
     }
+    let mut v = dv.clone();
+    v[iw] += 1.0;
+    let mut wc = v.clone();
+    for i in 0..ncr {
+        wc[iw + 1 + i] -= creep.inv_dc_gain;
+    }
     let mut a = DMatrix::zeros(size, size);
     for i in 0..np {
         for j in 0..np {
             a[(i, j)] = ap[(i, j)];
         }
-        for (j, v) in dv.iter().enumerate() {
-            a[(i, j)] += bp[i] * v;
+        for (j, x) in wc.iter().enumerate() {
+            a[(i, j)] += bp[i] * x;
         }
-        a[(i, size - 1)] += bp[i];
     }
     for i in 0..nd {
         for j in 0..nd {
             a[(np + i, np + j)] = ad[(i, j)];
         }
-        for (j, v) in dv.iter().enumerate() {
-            a[(np + i, j)] += bd[i] * v;
+        for (j, x) in dv.iter().enumerate() {
+            a[(np + i, j)] += bd[i] * x;
         }
     }
-    for (j, v) in dv.iter().enumerate() {
-        a[(size - 1, j)] = *v;
+    for (j, x) in v.iter().enumerate() {
+        a[(iw, j)] = *x;
     }
-    a[(size - 1, size - 1)] += 1.0;
+    for (i, &(ai, gi)) in creep.lags.iter().enumerate() {
+        let r = iw + 1 + i;
+        for (j, x) in wc.iter().enumerate() {
+            a[(r, j)] += (1.0 - ai) * gi * x;
+        }
+        a[(r, r)] += ai;
+    }
     let radius = eigenvalues(&a)?
         .iter()
         .map(|z| z.norm())
         .fold(0.0, f64::max);
     Ok(Some(radius < 1.0 - 1e-9))
+}
+
+/// The creep lags an MPC loop inverts, as `(a_i, g_i)`, and `1/G(1)` (see
+/// [`crate::controller::CreepCompensator`]).
+struct CreepLags {
+    lags: Vec<(f64, f64)>,
+    inv_dc_gain: f64,
+}
+
+impl CreepLags {
+    /// `1/(1 + Σ C_i(z)/G(1))`, the compensator's transfer function.
+    fn eval(&self, z: Complex<f64>) -> Complex<f64> {
+        let one = Complex::new(1.0, 0.0);
+        let c: Complex<f64> = self
+            .lags
+            .iter()
+            .map(|&(a, g)| g * (1.0 - a) / (z - a))
+            .sum();
+        one / (one + c * self.inv_dc_gain)
+    }
+}
+
+/// The MPC's prediction model on `model` and the creep lags it inverts (none unless
+/// `with_creep`), as `ControllerConfig::build` makes them.
+fn mpc_model(model: &Model, with_creep: bool) -> Result<(DiscreteSs, CreepLags), LoopError> {
+    if !with_creep {
+        let none = CreepLags {
+            lags: Vec::new(),
+            inv_dc_gain: 0.0,
+        };
+        return Ok((linear_chain_ss_without_modes(model)?, none));
+    }
+    let d = linear_chain_ss_without_modes_or_creep(model)?;
+    let ts_s = d.ts_s();
+    let lags = creep_lags(model)
+        .into_iter()
+        .map(|(tau_s, g)| ((-ts_s / tau_s).exp(), g))
+        .collect();
+    let inv_dc_gain = 1.0 / d.dc_gain()?;
+    Ok((d, CreepLags { lags, inv_dc_gain }))
 }

@@ -97,3 +97,43 @@ fn a_smith_predictor_built_on_the_augmented_model_keeps_a_delayed_stage_stable()
     );
     assert!(after < 0.6, "{before} -> {after}");
 }
+
+/// The creep compensator of an MPC built on a model with creep: in open loop (the
+/// compensator alone in front of the stage), a step through it leaves the stage with
+/// creep where the stage without creep goes, within 1 % of the creep's swing at every
+/// sample (the lag runs at τ = 2 s, its 4 % swing would take seconds to settle), and
+/// the stage without the compensator 4 % above it at the end.
+#[test]
+fn the_creep_compensator_takes_the_creep_out_of_a_step() {
+    use control::controller::CreepCompensator;
+    use control::scenario::Plant;
+    let nominal = Model::from_json(&example("ming2018-stage.json")).unwrap();
+    let file = nominal.file().clone();
+    let linear = Model::new(control::model::ModelFile {
+        hysteresis: None,
+        ..file
+    })
+    .unwrap();
+    let creep = ExtensionSpec::Creep {
+        tau_s: 2.0,
+        gain: 0.04,
+    };
+    let truth = linear.with_extra(&[creep]).unwrap();
+    let g1 = linear.dynamics().dc_gain().unwrap();
+    let ts_s = 1.0 / truth.sample_rate_hz();
+    let mut comp = CreepCompensator::new(&[(2.0, 0.04)], ts_s, g1).unwrap();
+    let (mut with, mut without, mut ideal) = (
+        SimulatedStage::new(&truth),
+        SimulatedStage::new(&truth),
+        SimulatedStage::new(&linear),
+    );
+    let swing = 0.04 * 5.0;
+    for _ in 0..20_000 {
+        with.apply(comp.apply(5.0));
+        without.apply(5.0);
+        ideal.apply(5.0);
+        assert!((with.measure() - ideal.measure()).abs() < 0.01 * swing);
+    }
+    let creep_left = without.measure() - ideal.measure();
+    assert!(creep_left > 0.8 * swing, "{creep_left}");
+}
