@@ -14,7 +14,7 @@ For each stage (000's model plus one concealed effect, or two, or none) this run
 6. the two sets of runs side by side: RMSE and MAXE per signal (000 eqs 30-31), in
    the papers' Table 2 form.
 
-Usage: scripts/retune_proof.py [--piezolab BIN] [--only NAME ...] [--out FILE.md]
+Usage: scripts/retune_proof.py [--paper 000|001] [--sim] [--piezolab BIN] [--only NAME ...] [--out FILE.md]
 Prints the Markdown table; the run reports and recordings stay in a work directory.
 """
 
@@ -51,14 +51,41 @@ STAGES = [
 ]
 
 HALF_PI = "-1.5707963267948966"
-# label, reference, duration (s): 000's signals in sensor volts, starting at rest
-SIGNALS = [
-    ("1 Hz", f"sine:amp_um=2.5,offset_um=2.5,freq_hz=1,phase_rad={HALF_PI}", 2.0),
-    ("10 Hz", f"sine:amp_um=2.5,offset_um=2.5,freq_hz=10,phase_rad={HALF_PI}", 1.0),
-    ("20 Hz", f"sine:amp_um=2.5,offset_um=2.5,freq_hz=20,phase_rad={HALF_PI}", 1.0),
-    ("CS", "cs:f_max_hz=0.9,scale=1", 10.0),
-]
-TUNE_REFERENCES = [s[1] for s in SIGNALS[:3]]
+
+
+def sines(amp, freqs_durations):
+    """Sines of `amp` about `amp`, from rest (phase -pi/2)."""
+    return [(f"{f:g} Hz", f"sine:amp_um={amp},offset_um={amp},freq_hz={f:g},phase_rad={HALF_PI}", d)
+            for f, d in freqs_durations]
+
+
+# Per paper: the nominal stage, the controller designed on it, the sensor noise, the
+# signals (label, reference, duration s) and the stages (name, concealed physics, words).
+PAPERS = {
+    # 000: FF+MPC+I, sensor volts; its 1, 10, 20 Hz sines of 2.5 V and CS.
+    "000": {
+        "stage": "ming2018-stage.json",
+        "controller": "ff-mpc-i.json",
+        "noise": NOISE,
+        "signals": sines(2.5, [(1, 2.0), (10, 1.0), (20, 1.0)])
+        + [("CS", "cs:f_max_hz=0.9,scale=1", 10.0)],
+        "stages": STAGES,
+    },
+    # 001: PI+HC+IS+SP at 20 kHz, um; sines of 10 um and CS over 0-20 um.
+    "001": {
+        "stage": "yang2014-stage.json",
+        "controller": "pi-hc-is-sp.json",
+        "noise": "sensor_noise:rms=0.01,seed=1",
+        "signals": sines(10, [(1, 2.0), (10, 1.0), (20, 1.0)])
+        + [("CS", "cs:f_max_hz=0.9,scale=4", 10.0)],
+        "stages": [
+            ("none", "", "no concealed effect (sensor noise only)"),
+            ("delay", "input_delay:samples=20", "input delay, 20 samples (1 ms)"),
+            ("creep", "creep:tau_s=2,gain=0.02", "creep, tau 2 s"),
+            ("gain", "gain_error:factor=1.05", "gain error, 5 %"),
+        ],
+    },
+}
 
 
 class Emulator:
@@ -87,11 +114,10 @@ PATIENCE = ["--max-overruns", "1000000000", "--watchdog-ticks", "1000",
             "--device-watchdog-periods", "1000"]
 
 
-def run(piezolab, model, physics, controller, reference, duration, out, sim=False):
+def run(piezolab, nominal, model, physics, controller, reference, duration, out, sim=False):
     """One closed-loop run over UDP on a fresh emulated stage (000's model plus the
     concealed physics), or with `sim` on `piezolab run`'s simulator playing the same
     stage (`--stage-model`); its report. `model` is the controller's model only."""
-    nominal = os.path.join(EXAMPLES, "ming2018-stage.json")
     common = ["--model", model, "--controller", controller, "--reference", reference,
               "--duration-s", str(duration), "--out", out, "--json"]
     if sim:
@@ -120,28 +146,30 @@ def check(args):
     return p.stdout
 
 
-def stage(piezolab, work, name, concealed, controller, sim):
-    physics = ";".join(x for x in (concealed, NOISE) if x)
-    nominal = os.path.join(EXAMPLES, "ming2018-stage.json")
+def stage(piezolab, work, paper, name, concealed, controller, sim):
+    physics = ";".join(x for x in (concealed, paper["noise"]) if x)
+    nominal = os.path.join(EXAMPLES, paper["stage"])
+    signals = paper["signals"]
     d = os.path.join(work, name)
     os.makedirs(d, exist_ok=True)
     before = {}
-    for label, ref, dur in SIGNALS:
+    for label, ref, dur in signals:
         rec = os.path.join(d, f"nominal-{label.replace(' ', '')}.csv")
-        before[label] = run(piezolab, nominal, physics, controller, ref, dur, rec, sim)
+        before[label] = run(piezolab, nominal, nominal, physics, controller, ref, dur, rec, sim)
     cs = os.path.join(d, "nominal-CS.csv")
     augmented = os.path.join(d, "augmented.json")
+    unit = json.load(open(nominal))["output"]["unit"]
     said = check([piezolab, "diagnose", "--model", nominal, "--recording", cs,
-                  "--output-unit", "V", "--report", os.path.join(d, "diagnosis.json"),
+                  "--output-unit", unit, "--report", os.path.join(d, "diagnosis.json"),
                   "--out-model", augmented])
     retuned = os.path.join(d, "retuned.json")
-    refs = [a for r in TUNE_REFERENCES for a in ("--reference", r)]
+    refs = [a for r in signals[:3] for a in ("--reference", r[1])]
     check([piezolab, "retune", "--model", augmented, "--controller", controller,
            "--diagnosis", os.path.join(d, "diagnosis.json"), "--out", retuned, *refs])
     after = {}
-    for label, ref, dur in SIGNALS:
+    for label, ref, dur in signals:
         rec = os.path.join(d, f"retuned-{label.replace(' ', '')}.csv")
-        after[label] = run(piezolab, augmented, physics, retuned, ref, dur, rec, sim)
+        after[label] = run(piezolab, nominal, augmented, physics, retuned, ref, dur, rec, sim)
     findings = [line.split(":")[0].split(". ", 1)[-1] for line in said.splitlines()
                 if line[:1].isdigit()]
     return before, after, findings
@@ -152,12 +180,12 @@ def metric(report, key):
     return t.get(key)
 
 
-def table(rows):
-    out = ["| stage | found | signal | RMSE before (V) | RMSE after (V) | change | "
-           "MAXE before (V) | MAXE after (V) |",
+def table(rows, signals, unit):
+    out = [f"| stage | found | signal | RMSE before ({unit}) | RMSE after ({unit}) | change | "
+           f"MAXE before ({unit}) | MAXE after ({unit}) |",
            "|---|---|---|---|---|---|---|---|"]
     for (name, words), (before, after, findings) in rows:
-        for i, (label, _, _) in enumerate(SIGNALS):
+        for i, (label, _, _) in enumerate(signals):
             rb, ra = metric(before[label], "rmse"), metric(after[label], "rmse")
             mb, ma = metric(before[label], "maxe"), metric(after[label], "maxe")
             change = f"{100.0 * (ra - rb) / rb:+.0f} %" if rb and ra is not None else "—"
@@ -170,7 +198,8 @@ def table(rows):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--piezolab", default=os.path.join(ROOT, "target/release/piezolab"))
-    ap.add_argument("--controller", default=os.path.join(EXAMPLES, "ff-mpc-i.json"))
+    ap.add_argument("--paper", choices=sorted(PAPERS), default="000",
+                    help="000: FF+MPC+I on 000's stage; 001: PI+HC+IS+SP on 001's")
     ap.add_argument("--only", nargs="*", help="stage names to run (default: all)")
     ap.add_argument("--out", help="also write the table to this Markdown file")
     ap.add_argument("--sim", action="store_true",
@@ -180,12 +209,15 @@ def main():
     a = ap.parse_args()
     work = a.work or tempfile.mkdtemp(prefix="retune-proof-")
     rows = []
-    for name, concealed, words in STAGES:
+    paper = PAPERS[a.paper]
+    controller = os.path.join(EXAMPLES, paper["controller"])
+    for name, concealed, words in paper["stages"]:
         if a.only and name not in a.only:
             continue
         print(f"{name}: {words}", file=sys.stderr)
-        rows.append(((name, words), stage(a.piezolab, work, name, concealed, a.controller, a.sim)))
-    text = table(rows)
+        rows.append(((name, words), stage(a.piezolab, work, paper, name, concealed, controller, a.sim)))
+    unit = json.load(open(os.path.join(EXAMPLES, paper["stage"])))["output"]["unit"]
+    text = table(rows, paper["signals"], unit)
     print(text)
     if a.out:
         with open(a.out, "w") as f:
