@@ -46,6 +46,61 @@ pub struct RunReport {
     /// predictor; `None` for a controller without one).
     #[serde(default)]
     pub internal_model: Option<InternalModel>,
+    /// What of the stage's front the controller compensates besides the P-I (`None`
+    /// for a controller that compensates none of it).
+    #[serde(default)]
+    pub front: Option<FrontCompensation>,
+}
+
+/// What of the stage's front (docs/model-format.md: amplifier, rate-dependent and
+/// asymmetric hysteresis, output asymmetry) a controller compensates besides the P-I
+/// (docs/controller-config.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrontCompensation {
+    /// The feedforward widens its model's thresholds with the rate.
+    pub rate: bool,
+    /// The feedforward's model holds the asymmetry polynomial.
+    pub asymmetry: bool,
+    /// The feedforward's model holds the output asymmetry.
+    pub output_asymmetry: bool,
+    /// `c` of the feedforward's eq 6, `u(k) = v(k)/c + u(k−1) − H[u](k−1)/c` (1 as in
+    /// 000; more where the augmented model's slope reaches 2).
+    pub command_gain: f64,
+    /// The command is kept within the amplifier's rails `[min, max]`, input unit.
+    pub rails: Option<[f64; 2]>,
+    /// The command is kept within the amplifier's slew limit, input unit per second.
+    pub slew_per_s: Option<f64>,
+    /// Where the command is limited, the MPC's moves take what the stage got and its
+    /// integral holds (anti-windup).
+    pub anti_windup: bool,
+}
+
+impl std::fmt::Display for FrontCompensation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut parts = Vec::new();
+        for (on, what) in [
+            (self.rate, "rate-dependent hysteresis"),
+            (self.asymmetry, "asymmetric hysteresis"),
+            (self.output_asymmetry, "output asymmetry"),
+        ] {
+            if on {
+                parts.push(format!("inverts the {what}"));
+            }
+        }
+        if self.command_gain != 1.0 {
+            parts.push(format!("eq 6 with c = {:.3}", self.command_gain));
+        }
+        if let Some([lo, hi]) = self.rails {
+            parts.push(format!("keeps the command within the rails {lo}..{hi}"));
+        }
+        if let Some(s) = self.slew_per_s {
+            parts.push(format!("within the slew limit {s}/s"));
+        }
+        if self.anti_windup {
+            parts.push("holds the integral and the MPC's moves where it is limited".to_owned());
+        }
+        write!(f, "{}", parts.join("; "))
+    }
 }
 
 /// The model's linear chain as a controller's internal model holds it: the dynamics

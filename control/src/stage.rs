@@ -42,12 +42,14 @@
 
 mod chain;
 mod frequency;
+mod front;
 
 pub use chain::{
     creep_lags, linear_chain_ss, linear_chain_ss_without_delay, linear_chain_ss_without_modes,
     linear_chain_ss_without_modes_or_creep,
 };
 pub use frequency::linear_chain_response;
+pub use front::{Amplifier, Shapes};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -56,7 +58,7 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::hysteresis::PlayBank;
 use crate::linear::{ContinuousSs, DiscreteSs, PaddedSs, SsState, c2d_zoh};
 use crate::model::{
-    Asymmetry, ExtensionSpec, HysteresisModel, LogCreep, Model, Resonance, Shape, StructuralMode,
+    ExtensionSpec, HysteresisModel, LogCreep, Model, Resonance, Shape, StructuralMode,
 };
 use crate::scenario::Plant;
 
@@ -424,16 +426,13 @@ impl NoiseGen {
 #[derive(Debug, Clone)]
 pub struct SimulatedStage {
     ts_s: f64,
-    saturation: Option<(f64, f64)>,
-    /// Largest change of the amplifier output per sample, input unit.
-    slew_step: Option<f64>,
+    amplifier: Amplifier,
     /// `v(k−1)`, the amplifier's last output (0 before the first sample).
     v_last: f64,
     hysteresis: Option<StageHysteresis>,
     /// Threshold widening per unit of `|v(k) − v(k−1)|`: `rate_s / T_s`.
     widen_per_step: Option<f64>,
-    asymmetry: Option<Asymmetry>,
-    output_asymmetry: Option<Shape>,
+    shapes: Shapes,
     /// The last `d` hysteresis outputs, oldest at `pos`.
     ring: Vec<f64>,
     pos: usize,
@@ -498,13 +497,11 @@ impl SimulatedStage {
         let order = dynamics.order();
         let mut stage = Self {
             ts_s,
-            saturation: x.saturation,
-            slew_step: x.slew_v_per_s.map(|r| r * ts_s),
+            amplifier: Amplifier::of(x, ts_s),
             v_last: 0.0,
             hysteresis,
             widen_per_step: x.rate_s.map(|r| r / ts_s),
-            asymmetry: x.asymmetry,
-            output_asymmetry: x.output_asymmetry,
+            shapes: Shapes::of(x),
             ring: vec![0.0; x.input_delay],
             pos: 0,
             // Model::new checked that every structural mode discretises.
@@ -560,7 +557,7 @@ impl SimulatedStage {
 
     /// Sets `start` to the steady state of a long rest at `rest_v` (allocates).
     fn start_at_rest(&mut self, rest_v: f64) {
-        let v = match self.saturation {
+        let v = match self.amplifier.saturation {
             Some((lo, hi)) => rest_v.clamp(lo, hi),
             None => rest_v,
         };
@@ -571,7 +568,7 @@ impl SimulatedStage {
             }
             None => v,
         };
-        let w_hyst = self.shape(v, w);
+        let w_hyst = self.shapes.apply(v, w);
         // Each structural mode at its steady state passes its rest input on (unit DC
         // gain, to rounding: the next one gets what this one actually gives).
         let mut w = w_hyst;
@@ -728,18 +725,8 @@ impl SimulatedStage {
     /// linear part's input (`w_d(k)` without structural modes).
     #[inline]
     fn front(&mut self, u: f64) -> f64 {
-        let mut v = if u.is_finite() { u } else { self.v_last };
-        if let Some((lo, hi)) = self.saturation {
-            v = v.clamp(lo, hi);
-        }
-        if let Some(step) = self.slew_step {
-            // Compared rather than clamped, so an unlimited change keeps v's bits.
-            if v > self.v_last + step {
-                v = self.v_last + step;
-            } else if v < self.v_last - step {
-                v = self.v_last - step;
-            }
-        }
+        let u = if u.is_finite() { u } else { self.v_last };
+        let v = self.amplifier.output(u, self.v_last);
         let dv = v - self.v_last;
         self.v_last = v;
         let w = match (&mut self.hysteresis, self.widen_per_step) {
@@ -748,7 +735,7 @@ impl SimulatedStage {
             (Some(h), _) => h.step(v),
             (None, _) => v,
         };
-        let w = self.shape(v, w);
+        let w = self.shapes.apply(v, w);
         let mut w_d = if self.ring.is_empty() {
             w
         } else {
@@ -763,20 +750,6 @@ impl SimulatedStage {
             w_d = s.step(w_d);
         }
         w_d
-    }
-
-    /// The static shapes on the hysteresis output `w` for the amplifier output `v`:
-    /// the asymmetry polynomial in `v`, then the output asymmetry of `w`.
-    #[inline]
-    fn shape(&self, v: f64, mut w: f64) -> f64 {
-        if let Some(a) = &self.asymmetry {
-            let x = v - a.centre_v;
-            w += x * x * (a.quadratic + a.cubic * x);
-        }
-        if let Some(s) = &self.output_asymmetry {
-            w = s.apply(w);
-        }
-        w
     }
 
     /// `C x(k) + D w + Σ modes + Σ creep` at the current state.

@@ -150,6 +150,45 @@ fn a_tick_allocates_nothing_with_controllers_built_on_the_whole_model() {
     }
 }
 
+/// Controllers built on a model with every extension of the stage's front (the
+/// feedforward inverts the rate-dependent and asymmetric hysteresis and the output
+/// asymmetry within the amplifier's rails and slew limit; the MPC limits its command
+/// to them with anti-windup) tick without allocating.
+#[test]
+fn a_tick_allocates_nothing_with_controllers_built_on_the_front() {
+    let extra = [
+        ExtensionSpec::InputSaturation { min: 0.0, max: 4.5 },
+        ExtensionSpec::SlewRateLimit { v_per_s: 2000.0 },
+        ExtensionSpec::RateDependentHysteresis { rate_s: 0.0005 },
+        ExtensionSpec::AsymmetricHysteresis {
+            centre_v: 0.0,
+            quadratic: 0.02,
+            cubic: 0.0,
+        },
+        ExtensionSpec::OutputAsymmetry {
+            centre: 2.0,
+            quadratic: 0.01,
+            cubic: 0.0,
+        },
+        ExtensionSpec::Creep {
+            tau_s: 2.0,
+            gain: 0.02,
+        },
+    ];
+    for config in [
+        "ff.json",
+        "ff-mpc-i.json",
+        "ff-mpc-i-constrained.json",
+        "mpc-i.json",
+    ] {
+        assert_eq!(
+            ticks_allocate_with("ming2018-stage.json", config, &extra),
+            0,
+            "{config} on the front allocated in a tick"
+        );
+    }
+}
+
 /// An abort request from outside (storage failed): the ticks that see it and ramp the
 /// output to the safe value allocate nothing, and the run ends `Storage` at the safe
 /// output.

@@ -100,6 +100,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .with_context(|| format!("building the controller of {}", a.controller.display()))?;
     let label = controller.kind().to_owned();
     let internal_model = server::run_setup::internal_model(&model, &controller);
+    let front = server::run_setup::front_compensation(&model, &controller);
 
     let fs_hz = model.sample_rate_hz();
     let ts_s = 1.0 / fs_hz;
@@ -171,6 +172,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         },
         recording: a.out.as_ref().map(|p| p.display().to_string()),
         internal_model,
+        front,
     };
     if a.json {
         say!("{}", serde_json::to_string_pretty(&report)?);
@@ -342,6 +344,9 @@ fn print_text(r: &RunReport, unit: &str) {
     );
     if let Some(m) = &r.internal_model {
         say!("  controller's internal model: {m}");
+    }
+    if let Some(c) = &r.front {
+        say!("  controller's front: {c}");
     }
     say!(
         "  samples: {} tracked, {} recorded{}",

@@ -178,6 +178,38 @@ pub fn internal_model(
     })
 }
 
+/// What of `model`'s front the controller compensates besides the P-I, for the run's
+/// report; `None` for a controller that compensates none of it.
+pub fn front_compensation(
+    model: &Model,
+    controller: &ConfiguredController,
+) -> Option<api::run::FrontCompensation> {
+    let ff = match controller.compensator() {
+        Some(control::controller::HysteresisCompensator::InverseMultiplicative(ff)) => Some(ff),
+        _ => None,
+    };
+    let amplifier = controller
+        .amplifier()
+        .or(ff.map(|f| &f.front().amplifier))
+        .copied()
+        .unwrap_or_default();
+    let x = model.extensions();
+    let front = ff.map(|f| *f.front()).unwrap_or_default();
+    let c = api::run::FrontCompensation {
+        rate: front.widen_per_step.is_some(),
+        asymmetry: front.shapes.asymmetry.is_some(),
+        output_asymmetry: front.shapes.output_asymmetry.is_some(),
+        command_gain: ff.map_or(1.0, |f| f.command_gain()),
+        rails: amplifier.saturation.map(|(lo, hi)| [lo, hi]),
+        slew_per_s: amplifier.slew_step.and(x.slew_v_per_s),
+        anti_windup: !controller.amplifier().is_none_or(|a| a.is_ideal()),
+    };
+    let none = !(c.rate || c.asymmetry || c.output_asymmetry)
+        && c.rails.is_none()
+        && c.slew_per_s.is_none();
+    (!none).then_some(c)
+}
+
 /// The model's sample rate, checked against [`MAX_RATE_HZ`], and the number of
 /// samples of a run of `duration_s`, checked against [`MAX_RUN_SAMPLES`].
 pub fn samples_of(model: &Model, duration_s: f64) -> Result<usize, SetupError> {

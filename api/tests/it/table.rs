@@ -408,6 +408,7 @@ fn metrics_come_from_a_run_report() {
         },
         recording: None,
         internal_model: None,
+        front: None,
     };
     assert_eq!(
         RunMetrics::from_report(&report),

@@ -32,6 +32,7 @@ use super::mpc::Mpc;
 use super::pi::Pi;
 use super::shaper::ZvShaper;
 use super::smith::SmithPredictor;
+use crate::stage::Amplifier;
 
 /// What happened to one part of a loop in a parameter swap (`adopt_state`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -226,10 +227,18 @@ pub enum MpcLoopError {
 /// the input of the MPC's model (the integral's current value is held over the
 /// horizon; the move bounds apply to the MPC's own moves). With the feedforward the
 /// actuator voltage `u` differs from `v` by the hysteresis inversion, so bounds on
-/// the voltage itself belong to the actuator, not to eq 25. The integral has no
+/// the voltage itself belong to the actuator, not to eq 25.
+///
+/// Without an amplifier ([`MpcLoop::with_amplifier`]) the integral has no
 /// anti-windup (000 has none): while `v` sits on a bound it keeps integrating, and
 /// a jump of `K_i·Ts·e` larger than `Δu_max` can make the QP infeasible, which the
-/// MPC then counts as a fallback.
+/// MPC then counts as a fallback. With one (a model whose stage saturates or is slew
+/// limited), the command stays within the amplifier's rails and slew step; where
+/// it is limited, the command the stage got is carried back (`v_a = v − c·(u − u_a)`,
+/// `c` the feedforward's command gain, 1 without it: the creep compensator and
+/// eq 6 have slope 1 and `1/c` in `v` at the current sample), the
+/// MPC's `u(k)` and model copy take `v_a`, and the integral holds while the error
+/// pushes further into the limit (conditional integration).
 #[derive(Debug, Clone)]
 pub struct MpcLoop {
     mpc: Mpc,
@@ -237,9 +246,15 @@ pub struct MpcLoop {
     comp: Option<HysteresisCompensator>,
     /// The found creep, inverted between `v` and the compensator ([`MpcLoop::with_creep`]).
     creep: Option<CreepCompensator>,
+    /// The stage's amplifier the command is limited to ([`MpcLoop::with_amplifier`]).
+    amplifier: Amplifier,
     /// `Ψ F_2 + K_i·Ts`: without constraints, `v(k) = v_0(k) − y_gain·y(k)` (see [`MpcLoop::step`]).
     y_gain: f64,
     v: f64,
+    /// `u(k−1)`, the last command after the amplifier's limits.
+    u_last: f64,
+    /// Samples at which the amplifier limited the command.
+    limited: u64,
 }
 
 impl MpcLoop {
@@ -263,9 +278,29 @@ impl MpcLoop {
             integral,
             comp,
             creep: None,
+            amplifier: Amplifier::default(),
             y_gain,
             v: 0.0,
+            u_last: 0.0,
+            limited: 0,
         })
+    }
+
+    /// The loop limiting its command to `amplifier` (the stage's rails and slew
+    /// limit), with the anti-windup of the type's docs.
+    pub fn with_amplifier(mut self, amplifier: Amplifier) -> Self {
+        self.amplifier = amplifier;
+        self
+    }
+
+    /// The amplifier the command is limited to (ideal unless given).
+    pub fn amplifier(&self) -> &Amplifier {
+        &self.amplifier
+    }
+
+    /// Samples at which the amplifier limited the command since rest.
+    pub fn limited_samples(&self) -> u64 {
+        self.limited
     }
 
     /// The loop with `creep` inverting the stage's creep on the command `v`, before
@@ -358,6 +393,7 @@ impl MpcLoop {
             _ => {}
         }
         self.v = old.v;
+        self.u_last = old.u_last;
         Ok(a)
     }
 }
@@ -374,26 +410,70 @@ impl MpcLoop {
         let v0 = (self.mpc.previous_output() + free) + (ui + ki_ts * r0);
         let gy = self.y_gain * y;
         let v = v0 - gy;
-        let u = match (&mut self.comp, &mut self.creep) {
+        let (over, u) = match (&mut self.comp, &mut self.creep) {
             (Some(HysteresisCompensator::InverseMultiplicative(ff)), None) => {
-                let u = (v0 + ff.offset()) - gy;
+                let k = ff.inv_command_gain();
+                let u_raw = (v0 * k + ff.offset()) - gy * k;
+                let u = ff.limit(u_raw);
                 ff.advance(u);
-                u
+                ((u_raw - u) * ff.command_gain(), u)
             }
-            (comp, creep) => {
-                let w = creep.as_mut().map_or(v, |c| c.apply(v));
-                match comp {
-                    Some(c) => c.apply(w),
-                    None => w,
-                }
-            }
+            _ => self.command(v),
         };
         self.mpc.commit_increment(free - self.mpc.psi_f2() * y);
-        if let Some(i) = &mut self.integral {
-            i.update(r0, y);
+        self.finish(r0, y, v, over, u)
+    }
+
+    /// The actuator input `u_a` for `v`, through the creep compensator and the
+    /// hysteresis compensator and within the amplifier's limits, and by how much the
+    /// limits cut it, in units of `v`: `(over, u_a)`.
+    #[inline(always)]
+    fn command(&mut self, v: f64) -> (f64, f64) {
+        let w = self.creep.as_mut().map_or(v, |c| c.apply(v));
+        match &mut self.comp {
+            Some(HysteresisCompensator::InverseMultiplicative(ff)) => {
+                let u_raw = w * ff.inv_command_gain() + ff.offset();
+                let u = ff.limit(u_raw);
+                ff.advance(u);
+                ((u_raw - u) * ff.command_gain(), u)
+            }
+            Some(c) => {
+                let u_raw = c.apply(w);
+                let u = self.amplifier.output(u_raw, self.u_last);
+                (u_raw - u, u)
+            }
+            None => {
+                let u = self.amplifier.output(w, self.u_last);
+                (w - u, u)
+            }
         }
-        self.mpc.apply_input(v);
-        self.v = v;
+    }
+
+    /// After the MPC's move: the integral, the command carried back by `over` where
+    /// it was limited, the model copy; returns `u_a`.
+    #[inline(always)]
+    fn finish(&mut self, r0: f64, y: f64, v: f64, over: f64, u: f64) -> f64 {
+        let e = r0 - y;
+        let v_a = if over == 0.0 {
+            if let Some(i) = &mut self.integral {
+                i.update(r0, y);
+            }
+            v
+        } else {
+            self.limited += 1;
+            if let Some(i) = &mut self.integral
+                && over * e < 0.0
+            {
+                i.update(r0, y);
+            }
+            let v_a = v - over;
+            let ui = self.integral.as_ref().map_or(0.0, |i| i.value());
+            self.mpc.set_previous_output(v_a - ui);
+            v_a
+        };
+        self.mpc.apply_input(v_a);
+        self.v = v_a;
+        self.u_last = u;
         u
     }
 }
@@ -421,18 +501,14 @@ impl Controller for MpcLoop {
         if !self.mpc.is_constrained() {
             return self.step_affine(r0, rs, y);
         }
-        let bias = match &mut self.integral {
-            Some(i) => i.update(r0, y),
+        // u_i(k) as eq 28 would give it, committed by `finish` unless held.
+        let bias = match &self.integral {
+            Some(i) => i.value() + i.ki_ts() * (r0 - y),
             None => 0.0,
         };
         let v = self.mpc.compute(rs, y, bias) + bias;
-        self.mpc.apply_input(v);
-        self.v = v;
-        let w = self.creep.as_mut().map_or(v, |c| c.apply(v));
-        match &mut self.comp {
-            Some(c) => c.apply(w),
-            None => w,
-        }
+        let (u_raw, u) = self.command(v);
+        self.finish(r0, y, v, u_raw, u)
     }
 
     fn reset(&mut self) {
@@ -447,6 +523,8 @@ impl Controller for MpcLoop {
             c.reset();
         }
         self.v = 0.0;
+        self.u_last = 0.0;
+        self.limited = 0;
     }
 }
 

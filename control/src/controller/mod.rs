@@ -26,7 +26,8 @@ pub mod smith;
 
 pub use creep::CreepCompensator;
 pub use feedforward::{
-    DirectInverse, HysteresisCompensator, InverseMultiplicativeFf, InverseMultiplicativeFfError,
+    DirectInverse, FfFront, HysteresisCompensator, InverseMultiplicativeFf,
+    InverseMultiplicativeFfError,
 };
 pub use integral::{IntegralCompensator, IntegralConfig, IntegralConfigError};
 pub use loops::{

@@ -2,8 +2,11 @@
 //! per-sample call is a match and an inlined loop step, and a parameter swap can hand
 //! the running loop's state to its replacement.
 
-use crate::controller::{AdoptError, Adoption, Controller, Handover, MpcLoop, OpenLoop, PiLoop};
+use crate::controller::{
+    AdoptError, Adoption, Controller, Handover, HysteresisCompensator, MpcLoop, OpenLoop, PiLoop,
+};
 use crate::qp::QpStatus;
+use crate::stage::Amplifier;
 
 /// A runnable controller built by [`ControllerConfig::build`](super::ControllerConfig::build).
 ///
@@ -39,6 +42,24 @@ impl ConfiguredController {
             Self::OpenLoop(_) => false,
             Self::Mpc(_) => true,
             Self::Pi(c) => c.smith().is_some(),
+        }
+    }
+
+    /// The hysteresis compensator in front of the stage, if any.
+    pub fn compensator(&self) -> Option<&HysteresisCompensator> {
+        match self {
+            Self::OpenLoop(c) => c.compensator(),
+            Self::Mpc(c) => c.compensator(),
+            Self::Pi(c) => c.compensator(),
+        }
+    }
+
+    /// The amplifier the MPC limits its command to, with anti-windup (`None` for the
+    /// other loops).
+    pub fn amplifier(&self) -> Option<&Amplifier> {
+        match self {
+            Self::Mpc(c) => Some(c.amplifier()),
+            _ => None,
         }
     }
 

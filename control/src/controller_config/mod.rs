@@ -43,7 +43,7 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
 use crate::controller::{
-    DelayMode, DirectInverse, HysteresisCompensator, IntegralCompensator, IntegralConfig,
+    DelayMode, DirectInverse, FfFront, HysteresisCompensator, IntegralCompensator, IntegralConfig,
     IntegralConfigError, InverseMultiplicativeFf, InverseMultiplicativeFfError, Mpc, MpcConfig,
     MpcConfigError, MpcConstraints, MpcConstraintsError, MpcError, MpcLoop, MpcLoopError, OpenLoop,
     OpenLoopError, Pi, PiConfig, PiConfigError, PiLoop, PiLoopError, QpBackend, SmithPredictor,
@@ -52,6 +52,7 @@ use crate::controller::{
 use crate::hysteresis::{HysteresisError, ModifiedPrandtlIshlinskii};
 use crate::linear::{EigError, Mode, SsError, TfError, TransferFunction};
 use crate::model::{DynamicsSpec, HysteresisModel, Model};
+use crate::stage::{Amplifier, Shapes};
 
 /// The format tag every controller file carries.
 pub const CONTROLLER_FORMAT: &str = "piezolab.controller/1";
@@ -643,7 +644,8 @@ impl ControllerConfig {
                     Some(ki) => Some(IntegralCompensator::new(IntegralConfig::new(*ki, ts_s)?)),
                 };
                 let comp = build_compensator(comp.as_ref(), model)?;
-                let mut l = MpcLoop::new(mpc, integral, comp)?;
+                let amplifier = Amplifier::of(model.extensions(), ts_s);
+                let mut l = MpcLoop::new(mpc, integral, comp)?.with_amplifier(amplifier);
                 if let Some(c) = creep {
                     l = l.with_creep(c);
                 }
@@ -708,6 +710,18 @@ fn mpc_creep_compensator(
     ))
 }
 
+/// What of `model`'s front the inverse multiplicative FF inverts with its P-I: the
+/// amplifier's rails and slew limit, the rate's widening and the output's shapes.
+pub fn ff_front(model: &Model) -> FfFront {
+    let x = model.extensions();
+    let ts_s = 1.0 / model.sample_rate_hz();
+    FfFront {
+        amplifier: Amplifier::of(x, ts_s),
+        widen_per_step: x.rate_s.map(|r| r / ts_s),
+        shapes: Shapes::of(x),
+    }
+}
+
 /// The model's linear chain without its input delay (the Smith predictor's `P_0`).
 fn delay_free_chain(model: &Model) -> Result<crate::linear::DiscreteSs, BuildError> {
     crate::stage::linear_chain_ss_without_delay(model).map_err(BuildError::Chain)
@@ -721,9 +735,11 @@ fn build_compensator(
         None => None,
         Some(Compensator::DirectInverse(m)) => Some(DirectInverse::new(m.clone()).into()),
         Some(Compensator::InverseMultiplicative) => match model.hysteresis() {
-            Some(HysteresisModel::Classical(h)) => {
-                Some(InverseMultiplicativeFf::new(h.clone())?.into())
-            }
+            Some(HysteresisModel::Classical(h)) => Some(
+                InverseMultiplicativeFf::new(h.clone())?
+                    .with_front(ff_front(model), model.input_range())?
+                    .into(),
+            ),
             Some(HysteresisModel::Modified(_)) => {
                 return Err(BuildError::NeedsClassicalHysteresis {
                     found: "a `modified_prandtl_ishlinskii`",

@@ -137,3 +137,114 @@ fn the_creep_compensator_takes_the_creep_out_of_a_step() {
     let creep_left = without.measure() - ideal.measure();
     assert!(creep_left > 0.8 * swing, "{creep_left}");
 }
+
+/// RMS of `w_lin − v` (hysteresis output against the command, input unit) when the
+/// inverse multiplicative FF of `design` drives the front of the stage `truth` with a
+/// 10 Hz sine of 2.5 V about 2.5 V, and the largest voltage the FF sent.
+fn ff_error(truth: &Model, design: &Model) -> (f64, f64) {
+    use control::controller::InverseMultiplicativeFf;
+    use control::controller_config::ff_front;
+    use control::model::HysteresisModel;
+    let Some(HysteresisModel::Classical(h)) = design.hysteresis() else {
+        panic!("000's model has a classical P-I");
+    };
+    let mut ff = InverseMultiplicativeFf::new(h.clone())
+        .unwrap()
+        .with_front(ff_front(design), design.input_range())
+        .unwrap();
+    let mut stage = SimulatedStage::new(truth);
+    let fs = truth.sample_rate_hz();
+    let (mut sse, mut u_max) = (0.0, f64::NEG_INFINITY);
+    let n = (fs * 0.3) as usize;
+    for k in 0..n {
+        let t = k as f64 / fs;
+        let v = 2.5 - 2.5 * (2.0 * std::f64::consts::PI * 10.0 * t).cos();
+        let u = ff.apply(v);
+        u_max = u_max.max(u);
+        let w = stage.linear_input(u);
+        sse += (w - v).powi(2);
+    }
+    ((sse / n as f64).sqrt(), u_max)
+}
+
+/// The inverse multiplicative FF built on a model with rate-dependent and asymmetric
+/// hysteresis inverts them (000 §2.3: the feedback path of eq 6 holds the whole
+/// forward model). The stage's own front is the independent forward model. Observed
+/// (V): the bare P-I's FF 0.127 off the command on that stage, the augmented FF
+/// 0.0021, the bare FF on the bare stage 0.0019 (eq 6's one-sample lag). Bounds: a
+/// tenth of the bare FF's error, and within 2 × the bare FF on the bare stage.
+#[test]
+fn the_feedforward_inverts_rate_dependent_and_asymmetric_hysteresis() {
+    let nominal = Model::from_json(&example("ming2018-stage.json")).unwrap();
+    let truth = nominal
+        .with_extra(&[
+            ExtensionSpec::RateDependentHysteresis { rate_s: 0.0005 },
+            ExtensionSpec::AsymmetricHysteresis {
+                centre_v: 0.0,
+                quadratic: 0.03,
+                cubic: 0.0,
+            },
+        ])
+        .unwrap();
+    let (bare, _) = ff_error(&truth, &nominal);
+    let (augmented, _) = ff_error(&truth, &truth);
+    let (ideal, _) = ff_error(&nominal, &nominal);
+    assert!(augmented < 0.1 * bare, "{bare} -> {augmented}");
+    assert!(augmented < 2.0 * ideal, "{augmented} vs {ideal}");
+}
+
+/// On a stage whose amplifier saturates at 3.5 V, below the 4.2 V that the command's
+/// peak needs, the FF built on that model never asks for more; the bare FF's eq 6
+/// asks for 4.2 V.
+#[test]
+fn the_feedforward_on_a_saturating_stage_stays_within_its_rails() {
+    let nominal = Model::from_json(&example("ming2018-stage.json")).unwrap();
+    let truth = nominal
+        .with_extra(&[ExtensionSpec::InputSaturation { min: 0.0, max: 3.5 }])
+        .unwrap();
+    let (_, bare_max) = ff_error(&truth, &nominal);
+    let (_, max) = ff_error(&truth, &truth);
+    assert!(max <= 3.5, "{max}");
+    assert!(bare_max > 4.0, "{bare_max}");
+}
+
+/// 000's FF+MPC+I on a stage that saturates at 4.5 V below the command's peak:
+/// built on the nominal model its integral and its own moves wind up on the rail
+/// (the command goes to the 10 V limit and the stage stays clipped well after the
+/// reference has come down); built on the model with the saturation, the loop
+/// carries the command the stage got back into the MPC and holds the integral.
+///
+/// The independent value is the floor the saturation sets: the RMS of what the
+/// reference asks above the output that 4.5 V held gives (the stage without the
+/// saturation, ramped to 4.5 V and held for 1 s). Observed (V, 1 Hz, 10 Hz): floor
+/// 0.1521, 0.1521; nominal design 0.2703, 0.2725; augmented 0.1524, 0.1656 (at 10 Hz
+/// the loop leaves the rail a little late). Bounds: within 10 % of the floor, and
+/// below 0.7 of the nominal design.
+#[test]
+fn an_mpc_built_on_a_saturating_model_reaches_the_floor_the_saturation_sets() {
+    let nominal = Model::from_json(&example("ming2018-stage.json")).unwrap();
+    let truth = nominal
+        .with_extra(&[ExtensionSpec::InputSaturation { min: 0.0, max: 4.5 }])
+        .unwrap();
+    let fs = nominal.sample_rate_hz();
+    let held: Vec<f64> = (0..(1.5 * fs) as usize)
+        .map(|k| (k as f64 / (0.5 * fs)).min(1.0) * 4.5)
+        .collect();
+    let y_max = *nominal.simulate(&held).unwrap().last().unwrap();
+    let ff_mpc_i = example("ff-mpc-i.json");
+    for signal in [0, 1] {
+        let (s, _) = ming2018::signals()[signal];
+        let per = (s.period_s() / ming2018::TS_S).round() as usize;
+        let r = s.samples_v(per * s.periods()).unwrap();
+        let floor = (r[per..]
+            .iter()
+            .map(|r| (r - y_max).max(0.0).powi(2))
+            .sum::<f64>()
+            / (r.len() - per) as f64)
+            .sqrt();
+        let before = track(&truth, &nominal, &ff_mpc_i, &r, per);
+        let after = track(&truth, &truth, &ff_mpc_i, &r, per);
+        assert!(after < 1.1 * floor, "signal {signal}: {after} vs {floor}");
+        assert!(after < 0.7 * before, "signal {signal}: {before} -> {after}");
+    }
+}

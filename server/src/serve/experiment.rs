@@ -123,6 +123,8 @@ pub struct Prepared {
     pub label: String,
     /// What of the model the controller's internal model holds.
     pub internal_model: Option<api::run::InternalModel>,
+    /// What of the stage's front the controller compensates.
+    pub front: Option<api::run::FrontCompensation>,
     /// The backend in words.
     pub backend: String,
 }
@@ -359,6 +361,7 @@ impl RunManager {
             reference_text,
             label,
             internal_model,
+            front,
             backend,
         } = prepared;
         let ts_s = engine.config().ts_s;
@@ -403,6 +406,7 @@ impl RunManager {
             reference_text,
             label,
             internal_model,
+            front,
             backend,
         };
         std::thread::Builder::new()
@@ -428,6 +432,7 @@ struct Recorder {
     reference_text: String,
     label: String,
     internal_model: Option<api::run::InternalModel>,
+    front: Option<api::run::FrontCompensation>,
     backend: String,
 }
 
@@ -506,6 +511,7 @@ impl Recorder {
             backend: self.backend.clone(),
             controller: self.label.clone(),
             internal_model: self.internal_model,
+            front: self.front,
             reference: self.reference_text.clone(),
             sample_rate_hz: fs_hz,
             samples: all.len() as u64,

@@ -462,6 +462,7 @@ fn prepare(
         .map_err(|e| ApiError::invalid("config", &e))?;
     let label = controller.kind().to_owned();
     let internal_model = run_setup::internal_model(model, &controller);
+    let front = run_setup::front_compensation(model, &controller);
     let ts_s = 1.0 / model.sample_rate_hz();
     let (r, reference, reference_text) = reference_samples(reference, model, ts_s, n)?;
     let backend_text = input.backend.as_deref().unwrap_or("sim");
@@ -508,6 +509,7 @@ fn prepare(
         reference_text,
         label,
         internal_model,
+        front,
         backend: backend_name,
     })
 }
