@@ -43,6 +43,9 @@ pub struct DiagnosisReport {
     pub residual_before: ResidualReport,
     /// The residual tests of the model with the findings added.
     pub residual_after: ResidualReport,
+    /// Whether the recording was diagnosed as a closed loop's (it carries `r`).
+    #[serde(default)]
+    pub closed_loop: bool,
 }
 
 /// One named effect.
@@ -212,6 +215,7 @@ mod tests {
             rejected: vec![],
             residual_before: residual.clone(),
             residual_after: residual,
+            closed_loop: false,
         };
         let text = serde_json::to_string(&r).unwrap();
         assert_eq!(serde_json::from_str::<DiagnosisReport>(&text).unwrap(), r);

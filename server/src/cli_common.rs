@@ -80,6 +80,12 @@ impl MappingArgs {
             .collect()
     }
 
+    /// Whether the recording at `path` has a column `name` (read with this mapping's
+    /// time base).
+    pub fn has_column(&self, path: &Path, name: &str) -> bool {
+        self.read_others(path, &[name.to_owned()]).is_ok()
+    }
+
     /// Reads `path` with this mapping: `(recording, u, y)`.
     pub fn read(&self, path: &Path) -> Result<(Recording, Vec<f64>, Vec<f64>)> {
         let rec = read_recording(path, &self.mapping()?)

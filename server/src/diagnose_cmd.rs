@@ -32,6 +32,10 @@ pub struct DiagnoseArgs {
     /// the finder looks for the part of the output that follows it (`cross_coupling`).
     #[arg(long = "other-input")]
     other_inputs: Vec<String>,
+    /// The recording is a closed loop's (its command is the controller's answer to
+    /// the stage); assumed when the recording has a reference column `r`.
+    #[arg(long)]
+    closed_loop: bool,
 }
 
 /// Runs `diagnose`.
@@ -45,13 +49,24 @@ pub fn run(a: &DiagnoseArgs) -> Result<()> {
         pb.set_style(style);
     }
     pb.set_message("trying the candidate effects");
-    let d = diagnosis::run(&model, rec.sample_rate_hz(), &u, &y, &others, &mut |p| {
-        pb.set_position((p * 100.0) as u64)
-    });
+    // A run's recording carries its reference: the loop's own.
+    let has_reference = a.mapping.has_column(&a.recording, "r");
+    let closed_loop = a.closed_loop || has_reference;
+    if has_reference {
+        pb.println("closed-loop recording (it carries the reference `r`)");
+    }
+    let d = diagnosis::run(
+        &model,
+        rec.sample_rate_hz(),
+        (&u, &y),
+        &others,
+        closed_loop,
+        &mut |p| pb.set_position((p * 100.0) as u64),
+    );
     pb.finish_and_clear();
     let d = d.context("diagnosing the model against the recording")?;
     let unit = model.file().output.unit.clone();
-    let report = diagnosis::report(&d, &model, y.len());
+    let report = diagnosis::report(&d, &model, y.len(), closed_loop);
     std::fs::write(&a.report, serde_json::to_string_pretty(&report)? + "\n")
         .with_context(|| format!("writing the report {}", a.report.display()))?;
     if d.mismatch {

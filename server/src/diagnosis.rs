@@ -32,14 +32,15 @@ pub enum DiagnosisError {
 }
 
 /// Diagnoses `model` against the recording (`u`, `y`, and the other actuators'
-/// commands `others`, channel 1 first) sampled at `recording_hz`; `progress` is told
-/// the fraction done.
+/// commands `others`, channel 1 first) sampled at `recording_hz`, a closed loop's
+/// if `closed_loop` ([`DiagnoseOptions::closed_loop`]); `progress` is told the
+/// fraction done.
 pub fn run(
     model: &Model,
     recording_hz: f64,
-    u: &[f64],
-    y: &[f64],
+    (u, y): (&[f64], &[f64]),
     others: &[&[f64]],
+    closed_loop: bool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Diagnosis, DiagnosisError> {
     let fs = model.sample_rate_hz();
@@ -55,7 +56,10 @@ pub fn run(
         u,
         y,
         others,
-        DiagnoseOptions::default(),
+        DiagnoseOptions {
+            closed_loop,
+            ..DiagnoseOptions::default()
+        },
         progress,
     )?)
 }
@@ -108,7 +112,7 @@ fn named(p: &[(&str, f64)]) -> std::collections::BTreeMap<String, f64> {
 }
 
 /// The report of `d`, a diagnosis of `model` on a recording of `samples` samples.
-pub fn report(d: &Diagnosis, model: &Model, samples: usize) -> DiagnosisReport {
+pub fn report(d: &Diagnosis, model: &Model, samples: usize, closed_loop: bool) -> DiagnosisReport {
     let findings = d
         .findings
         .iter()
@@ -156,5 +160,6 @@ pub fn report(d: &Diagnosis, model: &Model, samples: usize) -> DiagnosisReport {
         rejected,
         residual_before: residual_report(&d.residual_before),
         residual_after: residual_report(&d.residual_after),
+        closed_loop,
     }
 }

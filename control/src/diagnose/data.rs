@@ -21,6 +21,8 @@ pub(crate) struct Data<'a> {
     pub fit: Vec<bool>,
     /// Samples that judge.
     pub judge: Vec<bool>,
+    /// Whether the recording is a closed loop's ([`super::DiagnoseOptions::closed_loop`]).
+    pub closed_loop: bool,
 }
 
 impl<'a> Data<'a> {
@@ -40,6 +42,7 @@ impl<'a> Data<'a> {
             ts_s,
             fit: judge.iter().map(|j| !j).collect(),
             judge,
+            closed_loop: false,
         }
     }
 
@@ -54,6 +57,7 @@ impl<'a> Data<'a> {
             ts_s: self.ts_s,
             fit: self.fit[..n].to_vec(),
             judge: self.judge[..n].to_vec(),
+            closed_loop: self.closed_loop,
         }
     }
 
@@ -70,6 +74,7 @@ impl<'a> Data<'a> {
             ts_s: self.ts_s,
             fit,
             judge: self.judge.clone(),
+            closed_loop: self.closed_loop,
         }
     }
 

@@ -61,6 +61,14 @@ pub struct DiagnoseOptions {
     pub window_s: f64,
     /// At most this many effects are named.
     pub max_effects: usize,
+    /// Whether the recording is a closed loop's (a run's recording carries its
+    /// reference `r`): the command is then the controller's answer to the stage, so
+    /// it winds past a rail that it cannot move the stage beyond (the rails are
+    /// searched over the whole commanded span, not only its outer 30 %), and the
+    /// sensor noise is estimated from the augmented model's residual as well (a loop
+    /// that rings on a stage the model lacks a part of leaves that ring in the model's
+    /// own residual).
+    pub closed_loop: bool,
 }
 
 impl Default for DiagnoseOptions {
@@ -72,6 +80,7 @@ impl Default for DiagnoseOptions {
             min_duration_s: 2.0,
             window_s: 0.25,
             max_effects: 3,
+            closed_loop: false,
         }
     }
 }
@@ -511,7 +520,8 @@ pub fn diagnose_with_inputs(
 ) -> Result<Diagnosis, DiagnoseError> {
     let (block, chunk) = check_recording(ts_s, u, y, others, &options)?;
     let unit = model.file().output.unit.clone();
-    let data = Data::new(u, y, others, ts_s, block);
+    let mut data = Data::new(u, y, others, ts_s, block);
+    data.closed_loop = options.closed_loop;
     // The model's own residual, its cross-coupling paths driven by the other inputs.
     let e0 = model
         .simulate_with_inputs(u, others)
@@ -553,10 +563,15 @@ pub fn diagnose_with_inputs(
         .ok_or_else(|| {
             DiagnoseError::Model("the augmented model does not run on the recording".to_owned())
         })?;
-    let spread_over = data
-        .residual(&current)
-        .map(|e| residual::largest_windows(&e, ts_s, chunk))
+    let e_now = data.residual(&current);
+    let spread_over = e_now
+        .as_ref()
+        .map(|e| residual::largest_windows(e, ts_s, chunk))
         .unwrap_or_default();
+    let noise = match (&e_now, options.closed_loop) {
+        (Some(e), true) => noise.min(noise_rms(e)),
+        _ => noise,
+    };
     if let Some(u) = unexplained(&tests_now, spread_over, rmse_now, noise, &unit) {
         findings.push(u);
     }

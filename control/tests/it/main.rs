@@ -4,6 +4,7 @@ mod arx;
 mod controller_config;
 mod controllers;
 mod diagnose;
+mod diagnose_closed_loop;
 mod diagnose_independent;
 mod dynamics;
 mod examples;

@@ -160,6 +160,7 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
         .iter()
         .map(|name| column(&rec, "other_inputs", name))
         .collect::<ApiResult<Vec<Vec<f64>>>>()?;
+    let closed_loop = rec.column("r").is_some();
     let (fs, rec_fs) = (model.sample_rate_hz(), rec.sample_rate_hz());
     if (rec_fs - fs).abs() > 1e-6 * fs {
         let field = source.field();
@@ -180,9 +181,9 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
         let _worker = ticket.start().await;
         let outcome = jobs::blocking_with_progress(&pool, id, move |progress| {
             let others: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
-            let d = crate::diagnosis::run(&model, rec_fs, &u, &y, &others, progress)
+            let d = crate::diagnosis::run(&model, rec_fs, (&u, &y), &others, closed_loop, progress)
                 .map_err(|e| e.to_string())?;
-            let report = crate::diagnosis::report(&d, &model, y.len());
+            let report = crate::diagnosis::report(&d, &model, y.len(), closed_loop);
             Ok::<_, String>((report, model.to_json(), d.model.to_json()))
         })
         .await;

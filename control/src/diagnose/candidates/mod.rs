@@ -653,14 +653,23 @@ fn asymmetric(x: &Ctx) -> Option<Fitted> {
     ))
 }
 
-/// A rail `f` of the commanded span inside either extreme, 0.2-30 %, or both.
+/// A rail `f` of the commanded span inside either extreme, 0.2-30 % (0.2-90 % in a
+/// closed loop, whose command winds past the rail), or both.
 fn saturation(x: &Ctx) -> Option<Fitted> {
     if x.model.extensions().saturation.is_some() || x.u_hi <= x.u_lo {
         return None;
     }
     let (in_lo, in_hi) = x.model.input_range();
     let span = x.u_hi - x.u_lo;
-    let (f_lo, f_hi) = (2e-3, 0.3);
+    let f_lo = 2e-3;
+    let (f_hi, allowed) = if x.data.closed_loop {
+        (
+            0.9,
+            "0 to 90 % of the commanded span (a closed loop's command winds past a rail)",
+        )
+    } else {
+        (0.3, "0 to 30 % of the commanded span")
+    };
     let upper = |f: f64| (x.u_hi - f * span).min(in_hi);
     let lower = |f: f64| (x.u_lo + f * span).max(in_lo);
     let rails = |min: f64, max: f64| ExtensionSpec::InputSaturation { min, max };
@@ -679,17 +688,7 @@ fn saturation(x: &Ctx) -> Option<Fitted> {
         .1;
     let checks = [("lower_rail_share", cl), ("upper_rail_share", cu)]
         .into_iter()
-        .filter_map(|(p, f)| {
-            f.map(|f| {
-                Check::searched(
-                    p,
-                    f,
-                    (0.0, 0.3),
-                    "0 to 30 % of the commanded span",
-                    (f_lo, f_hi),
-                )
-            })
-        })
+        .filter_map(|(p, f)| f.map(|f| Check::searched(p, f, (0.0, f_hi), allowed, (f_lo, f_hi))))
         .collect();
     Some(x.fitted(
         Candidate::InputSaturation,
