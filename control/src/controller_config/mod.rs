@@ -623,7 +623,7 @@ impl ControllerConfig {
                     GainSpec::Value(g) => *g,
                     GainSpec::ModelDcGain => dynamics.dc_gain()?,
                 };
-                let comp = build_compensator(comp.as_ref(), model)?;
+                let comp = build_compensator(comp.as_ref(), model, false)?;
                 ConfiguredController::OpenLoop(OpenLoop::new(gain, comp)?)
             }
             Parts::Mpc {
@@ -643,7 +643,7 @@ impl ControllerConfig {
                     None => None,
                     Some(ki) => Some(IntegralCompensator::new(IntegralConfig::new(*ki, ts_s)?)),
                 };
-                let comp = build_compensator(comp.as_ref(), model)?;
+                let comp = build_compensator(comp.as_ref(), model, true)?;
                 let amplifier = Amplifier::of(model.extensions(), ts_s);
                 let mut l = MpcLoop::new(mpc, integral, comp)?.with_amplifier(amplifier);
                 if let Some(c) = creep {
@@ -684,7 +684,7 @@ impl ControllerConfig {
                         delay_free_chain(model)?,
                     )),
                 };
-                let comp = build_compensator(comp.as_ref(), model)?;
+                let comp = build_compensator(comp.as_ref(), model, true)?;
                 ConfiguredController::Pi(PiLoop::new(pi, comp, shaper, smith)?)
             }
         })
@@ -713,11 +713,21 @@ fn mpc_creep_compensator(
 /// What of `model`'s front the inverse multiplicative FF inverts with its P-I: the
 /// amplifier's rails and slew limit, the rate's widening and the output's shapes.
 pub fn ff_front(model: &Model) -> FfFront {
+    ff_front_in(model, false)
+}
+
+/// [`ff_front`] for a FF in open loop or, `in_loop`, after a feedback controller. In a
+/// loop the rate's widening is left out: the command's rate there carries the loop's
+/// answer to the sensor noise, which widens every threshold, and the feedback corrects
+/// the rate-dependent part from the measurement. Measured with
+/// `scripts/retune_proof.py --sim --only rate`: with the widening, the retuned FF+MPC+I
+/// was 129 % worse at 1 Hz and 33 % worse on CS than before the retune.
+pub fn ff_front_in(model: &Model, in_loop: bool) -> FfFront {
     let x = model.extensions();
     let ts_s = 1.0 / model.sample_rate_hz();
     FfFront {
         amplifier: Amplifier::of(x, ts_s),
-        widen_per_step: x.rate_s.map(|r| r / ts_s),
+        widen_per_step: x.rate_s.filter(|_| !in_loop).map(|r| r / ts_s),
         shapes: Shapes::of(x),
     }
 }
@@ -727,9 +737,11 @@ fn delay_free_chain(model: &Model) -> Result<crate::linear::DiscreteSs, BuildErr
     crate::stage::linear_chain_ss_without_delay(model).map_err(BuildError::Chain)
 }
 
+/// The compensator of `comp` on `model`, after a feedback controller when `in_loop`.
 fn build_compensator(
     comp: Option<&Compensator>,
     model: &Model,
+    in_loop: bool,
 ) -> Result<Option<HysteresisCompensator>, BuildError> {
     Ok(match comp {
         None => None,
@@ -737,7 +749,7 @@ fn build_compensator(
         Some(Compensator::InverseMultiplicative) => match model.hysteresis() {
             Some(HysteresisModel::Classical(h)) => Some(
                 InverseMultiplicativeFf::new(h.clone())?
-                    .with_front(ff_front(model), model.input_range())?
+                    .with_front(ff_front_in(model, in_loop), model.input_range())?
                     .into(),
             ),
             Some(HysteresisModel::Modified(_)) => {
