@@ -253,24 +253,12 @@ impl InverseMultiplicativeFf {
         self.moved = old.moved;
         self.v_prev = old.v_prev;
         self.rate_ratio = old.rate_ratio;
-        if self.front != old.front {
-            // Another front shapes the same operator sums otherwise: keep the
-            // operators where they can be kept and form H[u](k−1) again.
-            let same = self.model.thresholds() == old.model.thresholds();
-            if same {
-                self.ops.set_outputs(old.ops.outputs());
-            } else {
-                self.ops.reset();
-                self.ops.step(self.u_prev);
-            }
-            self.h_prev = self.front.shapes.apply(self.u_prev, self.ops.output());
-            self.u_minus_h = self.u_prev - self.h_prev * self.inv_c;
-            return same;
-        }
         let same = self.model.thresholds() == old.model.thresholds();
         if same {
             self.ops.set_outputs(old.ops.outputs());
-            if self.model.weights() == old.model.weights() {
+            // Another front shapes the same operator sums otherwise: H[u](k−1) is
+            // formed again below.
+            if self.model.weights() == old.model.weights() && self.front == old.front {
                 self.h_prev = old.h_prev;
                 self.u_minus_h = old.u_minus_h;
                 return true;
