@@ -507,8 +507,8 @@ impl Controller for MpcLoop {
             None => 0.0,
         };
         let v = self.mpc.compute(rs, y, bias) + bias;
-        let (u_raw, u) = self.command(v);
-        self.finish(r0, y, v, u_raw, u)
+        let (over, u) = self.command(v);
+        self.finish(r0, y, v, over, u)
     }
 
     fn reset(&mut self) {
