@@ -103,13 +103,81 @@ fn Report(d: Value) -> impl IntoView {
         });
     };
     let retune = retune_panel(id, accept_name, acceptable, r["noise_rms_um"].as_f64());
+    let residual = residual_tables(&r, &unit);
+    let plot = |kind: &str| format!("/api/diagnoses/{id}/plot/{kind}.svg");
+    view! {
+        <section class="live" id="report">
+            <h2>{format!("Diagnosis {id}: model {} against {}", d["model_id"],
+                match (d["recording_id"].as_i64(), d["run_id"].as_i64()) {
+                    (Some(r), _) => format!("recording {r}"),
+                    (None, Some(run)) => format!("run {run}"),
+                    _ => "a deleted recording".to_owned(),
+                })}</h2>
+            <p id="verdict">{verdict(&r)}</p>
+            <table id="rmse">
+                <tr><th>"held-out RMSE, model as given"</th><td>{format!("{} {unit}", num(&r["rmse_before_um"]))}</td></tr>
+                <tr><th>"held-out RMSE, with the findings"</th><td>{format!("{} {unit}", num(&r["rmse_after_um"]))}</td></tr>
+                <tr><th>"sensor noise (estimated)"</th><td>{format!("{} {unit}", num(&r["noise_rms_um"]))}</td></tr>
+            </table>
+            <h2>"Findings, most important first"</h2>
+            {findings_list(findings)}
+            {(!rejected.is_empty()).then(|| view! {
+                <h2>"Fitted but not named"</h2>
+                <ul id="rejected">
+                    {rejected.into_iter().map(|r| view! {
+                        <li>{r["reason"].as_str().unwrap_or("").to_owned()}</li>
+                    }).collect_view()}
+                </ul>
+            })}
+            <div class="buttons">
+                <input name="accept_name" prop:value=move || accept_name.get() on:input=move |ev| accept_name.set(event_target_value(&ev))/>
+                <button id="accept" disabled={!acceptable} on:click=accept>"Accept: save the augmented model"</button>
+                <span id="accept-message">{move || accepted.get()}</span>
+            </div>
+            {retune}
+            {residual}
+            <img id="residual-plot" class="plot" alt="residual before and after, the findings' windows shaded" src=plot("residual")/>
+            <img id="overlay-plot" class="plot" alt="measured, model and augmented model" src=plot("overlay")/>
+            {has_band.then(|| view! { <img id="bode-plot" class="plot" alt="Bode: model and augmented model, the findings' bands shaded" src=plot("bode")/> })}
+        </section>
+    }
+}
+
+/// The list of findings with their parameters, windows, band and cut.
+fn findings_list(findings: Vec<Value>) -> impl IntoView {
+    view! {
+        <ol id="findings">
+            {findings.into_iter().map(|f| {
+                let spread = &f["uncertainty"];
+                let params: Vec<String> = f["parameters"].as_object().into_iter().flatten()
+                    .map(|(k, v)| match spread.get(k) {
+                        Some(s) if s.is_number() => format!("{k} = {} ± {}", num(v), num(s)),
+                        _ => format!("{k} = {}", num(v)),
+                    }).collect();
+                view! {
+                    <li>
+                        <b class="effect">{f["effect"].as_str().unwrap_or("").to_owned()}</b>": "
+                        {f["explanation"].as_str().unwrap_or("").to_owned()}
+                        <div class="hint">{format!("parameters: {}; windows: {}; band: {}; held-out RMSE {} → {}",
+                            if params.is_empty() { "—".to_owned() } else { params.join(", ") },
+                            intervals(&f["time_windows_s"], "s"),
+                            if f["band_hz"].is_null() { "—".to_owned() } else { format!("{}–{} Hz", num(&f["band_hz"][0]), num(&f["band_hz"][1])) },
+                            num(&f["rmse_before_um"]), num(&f["rmse_after_um"]))}</div>
+                    </li>
+                }
+            }).collect_view()}
+        </ol>
+    }
+}
+
+/// The residual tests and the motion phases of the model as given and with the findings.
+fn residual_tables(r: &Value, unit: &str) -> impl IntoView + use<> {
     let before = r["residual_before"].clone();
     let after = r["residual_after"].clone();
     let (b, a) = (before.clone(), after.clone());
     let tests_row = move |label: &'static str, f: fn(&Value) -> String| {
         view! { <tr><th>{label}</th><td>{f(&b)}</td><td>{f(&a)}</td></tr> }
     };
-    let u1 = unit.clone();
     let rows = vec![
         tests_row("RMSE, whole recording", |t| num(&t["rmse_um"])),
         tests_row("whiteness (lags 1-25)", |t| {
@@ -148,70 +216,16 @@ fn Report(d: Value) -> impl IntoView {
             )
         })
         .collect();
-    let plot = |kind: &str| format!("/api/diagnoses/{id}/plot/{kind}.svg");
     view! {
-        <section class="live" id="report">
-            <h2>{format!("Diagnosis {id}: model {} against {}", d["model_id"],
-                match (d["recording_id"].as_i64(), d["run_id"].as_i64()) {
-                    (Some(r), _) => format!("recording {r}"),
-                    (None, Some(run)) => format!("run {run}"),
-                    _ => "a deleted recording".to_owned(),
-                })}</h2>
-            <p id="verdict">{verdict(&r)}</p>
-            <table id="rmse">
-                <tr><th>"held-out RMSE, model as given"</th><td>{format!("{} {u1}", num(&r["rmse_before_um"]))}</td></tr>
-                <tr><th>"held-out RMSE, with the findings"</th><td>{format!("{} {u1}", num(&r["rmse_after_um"]))}</td></tr>
-                <tr><th>"sensor noise (estimated)"</th><td>{format!("{} {u1}", num(&r["noise_rms_um"]))}</td></tr>
-            </table>
-            <h2>"Findings, most important first"</h2>
-            <ol id="findings">
-                {findings.into_iter().map(|f| {
-                    let spread = &f["uncertainty"];
-                    let params: Vec<String> = f["parameters"].as_object().into_iter().flatten()
-                        .map(|(k, v)| match spread.get(k) {
-                            Some(s) if s.is_number() => format!("{k} = {} ± {}", num(v), num(s)),
-                            _ => format!("{k} = {}", num(v)),
-                        }).collect();
-                    view! {
-                        <li>
-                            <b class="effect">{f["effect"].as_str().unwrap_or("").to_owned()}</b>": "
-                            {f["explanation"].as_str().unwrap_or("").to_owned()}
-                            <div class="hint">{format!("parameters: {}; windows: {}; band: {}; held-out RMSE {} → {}",
-                                if params.is_empty() { "—".to_owned() } else { params.join(", ") },
-                                intervals(&f["time_windows_s"], "s"),
-                                if f["band_hz"].is_null() { "—".to_owned() } else { format!("{}–{} Hz", num(&f["band_hz"][0]), num(&f["band_hz"][1])) },
-                                num(&f["rmse_before_um"]), num(&f["rmse_after_um"]))}</div>
-                        </li>
-                    }
-                }).collect_view()}
-            </ol>
-            {(!rejected.is_empty()).then(|| view! {
-                <h2>"Fitted but not named"</h2>
-                <ul id="rejected">
-                    {rejected.into_iter().map(|r| view! {
-                        <li>{r["reason"].as_str().unwrap_or("").to_owned()}</li>
-                    }).collect_view()}
-                </ul>
-            })}
-            <div class="buttons">
-                <input name="accept_name" prop:value=move || accept_name.get() on:input=move |ev| accept_name.set(event_target_value(&ev))/>
-                <button id="accept" disabled={!acceptable} on:click=accept>"Accept: save the augmented model"</button>
-                <span id="accept-message">{move || accepted.get()}</span>
-            </div>
-            {retune}
-            <h2>"Residual tests"</h2>
-            <table id="residual-tests">
-                <tr><th></th><th>"model as given"</th><th>"with the findings"</th></tr>
-                {rows}
-            </table>
-            <table id="motion">
-                <tr><th>"motion phase"</th><th>"share"</th><th>{format!("RMS as given ({unit})")}</th><th>{format!("RMS with the findings ({unit})")}</th></tr>
-                {phases.into_iter().map(|(p, f, b, a)| view! { <tr><td>{p}</td><td>{f}</td><td>{b}</td><td>{a}</td></tr> }).collect_view()}
-            </table>
-            <img id="residual-plot" class="plot" alt="residual before and after, the findings' windows shaded" src=plot("residual")/>
-            <img id="overlay-plot" class="plot" alt="measured, model and augmented model" src=plot("overlay")/>
-            {has_band.then(|| view! { <img id="bode-plot" class="plot" alt="Bode: model and augmented model, the findings' bands shaded" src=plot("bode")/> })}
-        </section>
+        <h2>"Residual tests"</h2>
+        <table id="residual-tests">
+            <tr><th></th><th>"model as given"</th><th>"with the findings"</th></tr>
+            {rows}
+        </table>
+        <table id="motion">
+            <tr><th>"motion phase"</th><th>"share"</th><th>{format!("RMS as given ({unit})")}</th><th>{format!("RMS with the findings ({unit})")}</th></tr>
+            {phases.into_iter().map(|(p, f, b, a)| view! { <tr><td>{p}</td><td>{f}</td><td>{b}</td><td>{a}</td></tr> }).collect_view()}
+        </table>
     }
 }
 
