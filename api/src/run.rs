@@ -63,15 +63,16 @@ pub struct FrontCompensation {
     pub asymmetry: bool,
     /// The feedforward's model holds the output asymmetry.
     pub output_asymmetry: bool,
-    /// `c` of the feedforward's eq 6, `u(k) = v(k)/c + u(k−1) − H[u](k−1)/c` (1 as in
-    /// 000; more where the augmented model's slope reaches 2).
+    /// The largest `c` of the feedforward's eq 6, `u(k) = v(k)/c + u(k−1) − H[u](k−1)/c`,
+    /// over the input range (1 as in 000; more where the augmented model's slope
+    /// reaches 2, chosen at each sample from the slope there).
     pub command_gain: f64,
     /// The command is kept within the amplifier's rails `[min, max]`, input unit.
     pub rails: Option<[f64; 2]>,
     /// The command is kept within the amplifier's slew limit, input unit per second.
     pub slew_per_s: Option<f64>,
     /// Where the command is limited, the MPC's moves take what the stage got and its
-    /// integral holds (anti-windup).
+    /// integral holds, or the PI's integral holds (anti-windup).
     pub anti_windup: bool,
 }
 

@@ -152,8 +152,8 @@ fn a_tick_allocates_nothing_with_controllers_built_on_the_whole_model() {
 
 /// Controllers built on a model with every extension of the stage's front (the
 /// feedforward inverts the rate-dependent and asymmetric hysteresis and the output
-/// asymmetry within the amplifier's rails and slew limit; the MPC limits its command
-/// to them with anti-windup) tick without allocating.
+/// asymmetry within the amplifier's rails and slew limit; the MPC and the PI limit
+/// their command to them with anti-windup) tick without allocating.
 #[test]
 fn a_tick_allocates_nothing_with_controllers_built_on_the_front() {
     let extra = [
@@ -185,6 +185,21 @@ fn a_tick_allocates_nothing_with_controllers_built_on_the_front() {
             ticks_allocate_with("ming2018-stage.json", config, &extra),
             0,
             "{config} on the front allocated in a tick"
+        );
+    }
+    // 001's PI loop on its stage, limited to a rail and a slew step with anti-windup.
+    let rails = [
+        ExtensionSpec::InputSaturation {
+            min: 0.0,
+            max: 60.0,
+        },
+        ExtensionSpec::SlewRateLimit { v_per_s: 50_000.0 },
+    ];
+    for config in ["pi-hc-is.json", "pi-hc-is-sp.json"] {
+        assert_eq!(
+            ticks_allocate_with("yang2014-stage.json", config, &rails),
+            0,
+            "{config} on the rails allocated in a tick"
         );
     }
 }

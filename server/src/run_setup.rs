@@ -199,7 +199,7 @@ pub fn front_compensation(
         rate: front.widen_per_step.is_some(),
         asymmetry: front.shapes.asymmetry.is_some(),
         output_asymmetry: front.shapes.output_asymmetry.is_some(),
-        command_gain: ff.map_or(1.0, |f| f.command_gain()),
+        command_gain: ff.map_or(1.0, |f| f.largest_command_gain()),
         rails: amplifier.saturation.map(|(lo, hi)| [lo, hi]),
         slew_per_s: amplifier.slew_step.and(x.slew_v_per_s),
         anti_windup: !controller.amplifier().is_none_or(|a| a.is_ideal()),

@@ -81,9 +81,14 @@ pub struct InverseMultiplicativeFf {
     u_prev: f64,
     h_prev: f64,
     front: FfFront,
-    /// `1/c`: eq 6 is `u(k) = v(k)/c + u(k−1) − H[u](k−1)/c`, with `c = 1` (000)
-    /// unless the front's slope reaches 2 ([`InverseMultiplicativeFf::with_front`]).
+    /// `1/c` for the next sample: eq 6 is `u(k) = v(k)/c + u(k−1) − H[u](k−1)/c`,
+    /// with `c = 1` (000) unless the front's slope reaches 2 where the model is
+    /// ([`InverseMultiplicativeFf::with_front`]).
     inv_c: f64,
+    /// The largest `c` over the input range the front was built for (1 without a front).
+    c_max: f64,
+    /// The smallest and largest partial sum of the weights: the P-I's branch slopes.
+    branch_slopes: (f64, f64),
     /// Whether a sample has been applied since rest (the rate is 0 at the first).
     moved: bool,
     /// `v(k−1)`, the command the last input was formed for (the rate's widening).
@@ -104,11 +109,13 @@ impl InverseMultiplicativeFf {
     /// A compensator holding `model` (the plant's P-I of 000 eq 3) at rest.
     pub fn new(model: PrandtlIshlinskii) -> Result<Self, InverseMultiplicativeFfError> {
         let mut sum = 0.0;
+        let mut branch_slopes = (f64::INFINITY, f64::NEG_INFINITY);
         for (i, q) in model.weights().iter().enumerate() {
             sum += q;
             if !(0.0..2.0).contains(&sum) {
                 return Err(InverseMultiplicativeFfError::Slope { count: i + 1, sum });
             }
+            branch_slopes = (branch_slopes.0.min(sum), branch_slopes.1.max(sum));
         }
         let ops = PlayBank::new(model.thresholds(), model.weights());
         Ok(Self {
@@ -119,6 +126,8 @@ impl InverseMultiplicativeFf {
             h_prev: 0.0,
             front: FfFront::default(),
             inv_c: 1.0,
+            c_max: 1.0,
+            branch_slopes,
             moved: false,
             v_prev: 0.0,
             rate_ratio: 1.0,
@@ -129,33 +138,61 @@ impl InverseMultiplicativeFf {
     ///
     /// The slope `F'` of the forward model is bounded on a grid of inputs and of
     /// operator sums over the range, for every branch slope of the P-I (its partial
-    /// sums of weights), through [`Shapes::slope`] (the threshold widening only
-    /// delays where a branch bends, so it is left out). Eq 6's error contracts by
-    /// `1 − F'/c` per sample: `c = 1` as in 000 while `F' < 2`, else the middle of the
-    /// slope's range, which keeps `F'/c` within `(0, 2)`. Refused if the model falls
-    /// (`F' <= 0`) somewhere in the range.
+    /// sums of weights), through [`Shapes::slope_range`] (the threshold widening only
+    /// delays where a branch bends, so it is left out). Refused if the model falls
+    /// (`F' <= 0`) somewhere in the range. Eq 6's error contracts by `1 − F'/c` per
+    /// sample, and `c` is chosen at every sample where the model is
+    /// ([`local_inv_c`](Self::local_inv_c)).
     pub fn with_front(
         mut self,
         front: FfFront,
         (lo, hi): (f64, f64),
     ) -> Result<Self, InverseMultiplicativeFfError> {
-        self.inv_c = 1.0;
+        self.c_max = 1.0;
         if !front.shapes.is_identity() {
-            let (min, max) = front_slope_range(&self.model, &front.shapes, (lo, hi));
+            let (min, max) = front.shapes.slope_range(&self.model, (lo, hi));
             if !(min > 0.0 && max.is_finite()) {
                 return Err(InverseMultiplicativeFfError::FrontSlope { min, max, lo, hi });
             }
-            if max >= 20.0 {
-                self.inv_c = 2.0 / (min + max);
+            if max >= 2.0 {
+                self.c_max = 0.5 * (min + max);
             }
         }
         self.front = front;
+        self.inv_c = self.local_inv_c(0.0, 0.0);
         Ok(self)
     }
 
-    /// `c` of eq 6 as run here: the change of the command `v` per unit of `u` (1 in 000).
+    /// `1/c` for a step from the input `v` with the operators' sum `w`: 1 as in 000
+    /// while every branch's slope `F'` there is below 2, else `2/(min + max)` of the
+    /// branch slopes there, which keeps the contraction `1 − F'/c` within `(−1, 1)`.
+    /// A constant `c` for the whole range would slow the contraction where the slope
+    /// is small (the foot of a branch) to keep it where it is large.
+    #[inline]
+    fn local_inv_c(&self, v: f64, w: f64) -> f64 {
+        if self.front.shapes.is_identity() {
+            return 1.0;
+        }
+        let a = self.front.shapes.slope(v, w, self.branch_slopes.0);
+        let b = self.front.shapes.slope(v, w, self.branch_slopes.1);
+        let (lo, hi) = (a.min(b), a.max(b));
+        if hi < 2.0 {
+            1.0
+        } else {
+            2.0 / (lo.max(0.0) + hi)
+        }
+    }
+
+    /// `c` of eq 6 for the next sample: the change of the command `v` per unit of `u`
+    /// (1 in 000).
     pub fn command_gain(&self) -> f64 {
         1.0 / self.inv_c
+    }
+
+    /// The largest `c` over the input range the front was built for (1 where the
+    /// augmented model's slope stays below 2, and without a front).
+    pub fn largest_command_gain(&self) -> f64 {
+        self.c_max
     }
 
     /// `1/c`, the factor on `v(k)` in `u(k) = v(k)/c +` [`offset`](Self::offset).
@@ -234,10 +271,12 @@ impl InverseMultiplicativeFf {
             }
             None => self.ops.step(u),
         };
-        let h = self.front.shapes.apply(u, h);
+        let w = h;
+        let h = self.front.shapes.apply(u, w);
         self.moved = true;
         self.h_prev = h;
         self.u_prev = u;
+        self.inv_c = self.local_inv_c(u, w);
         self.u_minus_h = u - h * self.inv_c;
     }
 
@@ -260,6 +299,7 @@ impl InverseMultiplicativeFf {
             // formed again below.
             if self.model.weights() == old.model.weights() && self.front == old.front {
                 self.h_prev = old.h_prev;
+                self.inv_c = old.inv_c;
                 self.u_minus_h = old.u_minus_h;
                 return true;
             }
@@ -268,7 +308,9 @@ impl InverseMultiplicativeFf {
             self.ops.reset();
             self.ops.step(self.u_prev);
         }
-        self.h_prev = self.front.shapes.apply(self.u_prev, self.ops.output());
+        let w = self.ops.output();
+        self.h_prev = self.front.shapes.apply(self.u_prev, w);
+        self.inv_c = self.local_inv_c(self.u_prev, w);
         self.u_minus_h = self.u_prev - self.h_prev * self.inv_c;
         same
     }
@@ -282,50 +324,8 @@ impl InverseMultiplicativeFf {
         self.moved = false;
         self.v_prev = 0.0;
         self.rate_ratio = 1.0;
+        self.inv_c = self.local_inv_c(0.0, 0.0);
     }
-}
-
-/// Points per axis of the grid [`InverseMultiplicativeFf::with_front`] checks.
-const SLOPE_GRID: usize = 41;
-
-/// The smallest and largest slope of `shapes` on `model`'s branches over `(lo, hi)`.
-fn front_slope_range(
-    model: &PrandtlIshlinskii,
-    shapes: &Shapes,
-    (lo, hi): (f64, f64),
-) -> (f64, f64) {
-    let mut partial = 0.0;
-    let slopes: Vec<f64> = model
-        .weights()
-        .iter()
-        .map(|q| {
-            partial += q;
-            partial
-        })
-        .collect();
-    let total = partial;
-    // Operator sums over the range: from the loading curve's foot to its top.
-    let spread: f64 = model
-        .thresholds()
-        .iter()
-        .zip(model.weights())
-        .map(|(r, q)| r * q.abs())
-        .sum();
-    let (w_lo, w_hi) = (total * lo - spread, total * hi + spread);
-    let at = |a: f64, b: f64, i: usize| a + (b - a) * i as f64 / (SLOPE_GRID - 1) as f64;
-    let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
-    for i in 0..SLOPE_GRID {
-        let v = at(lo, hi, i);
-        for j in 0..SLOPE_GRID {
-            let w = at(w_lo, w_hi, j);
-            for &s in &slopes {
-                let d = shapes.slope(v, w, s);
-                min = min.min(d);
-                max = max.max(d);
-            }
-        }
-    }
-    (min, max)
 }
 
 /// Eq. (3) of 001: the modified P-I model evaluated on the desired displacement gives the voltage.

@@ -415,8 +415,10 @@ impl MpcLoop {
                 let k = ff.inv_command_gain();
                 let u_raw = (v0 * k + ff.offset()) - gy * k;
                 let u = ff.limit(u_raw);
+                // The cut in units of v, at the c that formed u (advance sets the next).
+                let over = (u_raw - u) * ff.command_gain();
                 ff.advance(u);
-                ((u_raw - u) * ff.command_gain(), u)
+                (over, u)
             }
             _ => self.command(v),
         };
@@ -434,8 +436,10 @@ impl MpcLoop {
             Some(HysteresisCompensator::InverseMultiplicative(ff)) => {
                 let u_raw = w * ff.inv_command_gain() + ff.offset();
                 let u = ff.limit(u_raw);
+                // The cut in units of v, at the c that formed u (advance sets the next).
+                let over = (u_raw - u) * ff.command_gain();
                 ff.advance(u);
-                ((u_raw - u) * ff.command_gain(), u)
+                (over, u)
             }
             Some(c) => {
                 let u_raw = c.apply(w);
@@ -551,12 +555,24 @@ pub enum PiLoopError {
 /// Smith predictor is fed `(u_c, u_s)`, and the compensator (001's direct inverse)
 /// turns `u_s` into the actuator voltage. Without a shaper, `u_s = u_c` and the
 /// predictor's correction stays zero.
+///
+/// With an amplifier ([`PiLoop::with_amplifier`], a model whose stage saturates or
+/// is slew limited) the voltage stays within its rails and slew step, and where it
+/// is limited the integral holds while the error pushes further into the limit
+/// (conditional integration; the compensator, the shaper and the PI all raise the
+/// voltage with `u_c`, so the error's sign says which way it pushes). 001 has none.
 #[derive(Debug, Clone)]
 pub struct PiLoop {
     pi: Pi,
     comp: Option<HysteresisCompensator>,
     shaper: Option<ZvShaper>,
     smith: Option<SmithPredictor>,
+    /// The stage's amplifier the voltage is limited to.
+    amplifier: Amplifier,
+    /// `u(k−1)`, the last voltage after the amplifier's limits.
+    u_last: f64,
+    /// Samples at which the amplifier limited the voltage.
+    limited: u64,
 }
 
 impl PiLoop {
@@ -591,7 +607,34 @@ impl PiLoop {
             comp,
             shaper,
             smith,
+            amplifier: Amplifier::default(),
+            u_last: 0.0,
+            limited: 0,
         })
+    }
+
+    /// The loop limiting its voltage to `amplifier` (the stage's rails and slew
+    /// limit), with the anti-windup of the type's docs.
+    pub fn with_amplifier(mut self, amplifier: Amplifier) -> Self {
+        self.amplifier = amplifier;
+        self
+    }
+
+    /// The amplifier the voltage is limited to (ideal unless given).
+    pub fn amplifier(&self) -> &Amplifier {
+        &self.amplifier
+    }
+
+    /// Samples at which the amplifier limited the voltage since rest.
+    pub fn limited_samples(&self) -> u64 {
+        self.limited
+    }
+
+    /// The stage got `old`'s last voltage, whatever the loop does with its parts:
+    /// the slew step is counted from it, and the limited samples go on.
+    fn carry_amplifier(&mut self, old: &PiLoop) {
+        self.u_last = old.u_last;
+        self.limited = old.limited;
     }
 
     /// The PI controller.
@@ -630,6 +673,7 @@ impl PiLoop {
         }
         if !same_compensator(&self.comp, &old.comp) {
             self.reset();
+            self.carry_amplifier(old);
             return Ok(Adoption {
                 pi: Handover::Reset,
                 shaper: present(self.shaper.is_some()),
@@ -639,6 +683,7 @@ impl PiLoop {
             });
         }
         self.pi.adopt_state(&old.pi);
+        self.carry_amplifier(old);
         let mut a = Adoption {
             pi: Handover::Adopted,
             ..Adoption::NONE
@@ -686,7 +731,8 @@ impl Controller for PiLoop {
     fn step(&mut self, r: &[f64], y: f64) -> f64 {
         let r0 = r.first().copied().unwrap_or(0.0);
         let y_sp = self.smith.as_ref().map_or(0.0, |s| s.correction());
-        let u_c = self.pi.update(r0 - y - y_sp);
+        let e = r0 - y - y_sp;
+        let u_c = self.pi.update(e);
         let u_s = match &mut self.shaper {
             Some(s) => s.apply(u_c),
             None => u_c,
@@ -694,14 +740,26 @@ impl Controller for PiLoop {
         if let Some(s) = &mut self.smith {
             s.advance(u_c, u_s);
         }
-        match &mut self.comp {
+        let u_raw = match &mut self.comp {
             Some(c) => c.apply(u_s),
             None => u_s,
+        };
+        let u = self.amplifier.output(u_raw, self.u_last);
+        let over = u_raw - u;
+        if over != 0.0 {
+            self.limited += 1;
+            if over * e > 0.0 {
+                self.pi.hold(e);
+            }
         }
+        self.u_last = u;
+        u
     }
 
     fn reset(&mut self) {
         self.pi.reset();
+        self.u_last = 0.0;
+        self.limited = 0;
         if let Some(c) = &mut self.comp {
             c.reset();
         }

@@ -94,6 +94,15 @@ impl Pi {
         self.cfg.kp * e + self.integral
     }
 
+    /// Takes back the last update's integration of `e(k)`: the integral holds at
+    /// `ki·Ts·Σ_{j<k} e(j)` (conditional integration, the anti-windup of
+    /// [`crate::controller::PiLoop::with_amplifier`]). Call it at most once after each
+    /// [`update`](Self::update), with the same `e`.
+    #[inline]
+    pub fn hold(&mut self, e: f64) {
+        self.integral -= self.ki_ts * e;
+    }
+
     /// The integral part `ki·Ts·Σ e` after the last update.
     pub fn integral(&self) -> f64 {
         self.integral

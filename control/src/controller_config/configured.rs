@@ -54,12 +54,13 @@ impl ConfiguredController {
         }
     }
 
-    /// The amplifier the MPC limits its command to, with anti-windup (`None` for the
-    /// other loops).
+    /// The amplifier the MPC or the PI loop limits its command to, with anti-windup
+    /// (`None` for the open loop, whose feedforward has its own limits).
     pub fn amplifier(&self) -> Option<&Amplifier> {
         match self {
             Self::Mpc(c) => Some(c.amplifier()),
-            _ => None,
+            Self::Pi(c) => Some(c.amplifier()),
+            Self::OpenLoop(_) => None,
         }
     }
 

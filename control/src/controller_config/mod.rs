@@ -685,7 +685,10 @@ impl ControllerConfig {
                     )),
                 };
                 let comp = build_compensator(comp.as_ref(), model, true)?;
-                ConfiguredController::Pi(PiLoop::new(pi, comp, shaper, smith)?)
+                let amplifier = Amplifier::of(model.extensions(), ts_s);
+                ConfiguredController::Pi(
+                    PiLoop::new(pi, comp, shaper, smith)?.with_amplifier(amplifier),
+                )
             }
         })
     }

@@ -6,6 +6,7 @@
 //! `docs/model-format.md` gives the order: `u → saturation → slew limit → v →
 //! hysteresis (widened by the rate) → asymmetry → output asymmetry → w`.
 
+use crate::hysteresis::PrandtlIshlinskii;
 use crate::model::{Asymmetry, Extensions, Shape};
 
 /// The amplifier's rails and slew limit: `u(k) → v(k)`.
@@ -105,7 +106,53 @@ impl Shapes {
             None => inner,
         }
     }
+
+    /// The smallest and largest slope `∂(shaped)/∂v` on `model`'s branches over the
+    /// input range `(lo, hi)`.
+    ///
+    /// Bounded on a grid of inputs and of operator sums over the range, for every
+    /// branch slope of the P-I (its partial sums of weights in threshold order): the
+    /// slope right after a reversal is the first weight's, on the loading curve the
+    /// whole sum. A real stage's output rises with its input, so a minimum at or below
+    /// 0 is a shape no stage has (and eq 6 of 000 cannot invert it).
+    pub fn slope_range(&self, model: &PrandtlIshlinskii, (lo, hi): (f64, f64)) -> (f64, f64) {
+        let mut partial = 0.0;
+        let slopes: Vec<f64> = model
+            .weights()
+            .iter()
+            .map(|q| {
+                partial += q;
+                partial
+            })
+            .collect();
+        let total = partial;
+        // Operator sums over the range: from the loading curve's foot to its top.
+        let spread: f64 = model
+            .thresholds()
+            .iter()
+            .zip(model.weights())
+            .map(|(r, q)| r * q.abs())
+            .sum();
+        let (w_lo, w_hi) = (total * lo - spread, total * hi + spread);
+        let at = |a: f64, b: f64, i: usize| a + (b - a) * i as f64 / (SLOPE_GRID - 1) as f64;
+        let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
+        for i in 0..SLOPE_GRID {
+            let v = at(lo, hi, i);
+            for j in 0..SLOPE_GRID {
+                let w = at(w_lo, w_hi, j);
+                for &s in &slopes {
+                    let d = self.slope(v, w, s);
+                    min = min.min(d);
+                    max = max.max(d);
+                }
+            }
+        }
+        (min, max)
+    }
 }
+
+/// Points per axis of the grid [`Shapes::slope_range`] checks.
+const SLOPE_GRID: usize = 41;
 
 #[cfg(test)]
 mod tests {

@@ -112,3 +112,45 @@ fn a_closed_loop_run_that_rings_names_the_delay_of_the_stage() {
     assert!(names(&d).contains(&"time_delay"), "{:?}", names(&d));
     assert_eq!(param(&d, "time_delay", "samples"), 3.0);
 }
+
+/// An asymmetry `0.03·(v − 5)²` under 000's complex signal, whose command spans about
+/// half the stage's 0-10 V. With the polynomial's centre fixed at the command's middle
+/// the fit was a cubic that turns the output over above the command (slope −2.95 V/V
+/// at 10 V, which the inverse feedforward refuses), and without the cubic the effect
+/// went unnamed. With the centre searched, observed: centre 4.999 V, quadratic
+/// 0.0300, cubic 4e-6, least slope 0.535 (the truth's: 0.835 − 0.3), held-out RMSE
+/// 0.284 → 0.0010 V (the noise). Bounds: the centre within 0.1 V and the quadratic
+/// within 5 %, the least slope above 0, and 000's FF+MPC+I builds on the augmented
+/// model.
+#[test]
+fn an_asymmetry_found_on_half_the_range_leaves_the_stage_rising() {
+    let nominal = Model::from_json(&example("ming2018-stage.json")).unwrap();
+    let hidden = [ExtensionSpec::AsymmetricHysteresis {
+        centre_v: 5.0,
+        quadratic: 0.03,
+        cubic: 0.0,
+    }];
+    let (s, _) = ming2018::signals()[3];
+    let per_period = (s.period_s() / ming2018::TS_S).round() as usize;
+    let r = s.samples_v(per_period).unwrap();
+    let (u, y) = record(&nominal, &hidden, &r);
+    let d = diagnosis(&nominal, &u, &y, true);
+    assert!(
+        names(&d).contains(&"asymmetric_hysteresis"),
+        "{:?}",
+        names(&d)
+    );
+    let least = param(&d, "asymmetric_hysteresis", "least_slope");
+    assert!(least > 0.0, "least slope {least}");
+    let centre = param(&d, "asymmetric_hysteresis", "centre_v");
+    let quadratic = param(&d, "asymmetric_hysteresis", "quadratic");
+    assert!((centre - 5.0).abs() < 0.1, "centre {centre}");
+    assert!(
+        (quadratic - 0.03).abs() < 0.05 * 0.03,
+        "quadratic {quadratic}"
+    );
+    ControllerConfig::from_json(&example("ff-mpc-i.json"))
+        .unwrap()
+        .build(&d.model)
+        .unwrap();
+}

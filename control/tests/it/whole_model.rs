@@ -138,10 +138,15 @@ fn the_creep_compensator_takes_the_creep_out_of_a_step() {
     assert!(creep_left > 0.8 * swing, "{creep_left}");
 }
 
+/// [`ff_error_to`] with 000's span: a sine from 0 to 5 V.
+fn ff_error(truth: &Model, design: &Model) -> (f64, f64) {
+    ff_error_to(truth, design, 5.0)
+}
+
 /// RMS of `w_lin − v` (hysteresis output against the command, input unit) when the
 /// inverse multiplicative FF of `design` drives the front of the stage `truth` with a
-/// 10 Hz sine of 2.5 V about 2.5 V, and the largest voltage the FF sent.
-fn ff_error(truth: &Model, design: &Model) -> (f64, f64) {
+/// 10 Hz sine from 0 to `peak` V, and the largest voltage the FF sent.
+fn ff_error_to(truth: &Model, design: &Model, peak: f64) -> (f64, f64) {
     use control::controller::InverseMultiplicativeFf;
     use control::controller_config::ff_front;
     use control::model::HysteresisModel;
@@ -158,7 +163,7 @@ fn ff_error(truth: &Model, design: &Model) -> (f64, f64) {
     let n = (fs * 0.3) as usize;
     for k in 0..n {
         let t = k as f64 / fs;
-        let v = 2.5 - 2.5 * (2.0 * std::f64::consts::PI * 10.0 * t).cos();
+        let v = 0.5 * peak * (1.0 - (2.0 * std::f64::consts::PI * 10.0 * t).cos());
         let u = ff.apply(v);
         u_max = u_max.max(u);
         let w = stage.linear_input(u);
@@ -191,6 +196,40 @@ fn the_feedforward_inverts_rate_dependent_and_asymmetric_hysteresis() {
     let (ideal, _) = ff_error(&nominal, &nominal);
     assert!(augmented < 0.1 * bare, "{bare} -> {augmented}");
     assert!(augmented < 2.0 * ideal, "{augmented} vs {ideal}");
+}
+
+/// An asymmetry `0.06·v²` on 000's P-I (branch slopes 0.84 to 1.67) makes the
+/// loading curve's slope 2.75 near 9 V, where eq 6 with `c = 1` stops contracting
+/// (`|1 − F'| > 1`). The FF chooses `c` from the slope where it is. Driven with a sine
+/// from 0 to 9 V, the stage's own front is the independent forward model; the bare
+/// P-I's FF on the bare stage is eq 6's one-sample lag at that speed. Observed (V):
+/// augmented 0.0099, bare on bare 0.0122, largest c 1.85; with `c = 1` throughout
+/// 0.0178. Bounds: within 1.2 × the bare on bare, and c above 1.
+#[test]
+fn the_feedforward_contracts_where_the_augmented_slope_passes_2() {
+    use control::controller::InverseMultiplicativeFf;
+    use control::controller_config::ff_front;
+    use control::model::HysteresisModel;
+    let nominal = Model::from_json(&example("ming2018-stage.json")).unwrap();
+    let truth = nominal
+        .with_extra(&[ExtensionSpec::AsymmetricHysteresis {
+            centre_v: 0.0,
+            quadratic: 0.06,
+            cubic: 0.0,
+        }])
+        .unwrap();
+    let (augmented, _) = ff_error_to(&truth, &truth, 9.0);
+    let (ideal, _) = ff_error_to(&nominal, &nominal, 9.0);
+    let Some(HysteresisModel::Classical(h)) = truth.hysteresis() else {
+        panic!("000's model has a classical P-I");
+    };
+    let c = InverseMultiplicativeFf::new(h.clone())
+        .unwrap()
+        .with_front(ff_front(&truth), truth.input_range())
+        .unwrap()
+        .largest_command_gain();
+    assert!(c > 1.0, "{c}");
+    assert!(augmented < 1.2 * ideal, "{augmented} vs {ideal}");
 }
 
 /// On a stage whose amplifier saturates at 3.5 V, below the 4.2 V that the command's
@@ -247,4 +286,47 @@ fn an_mpc_built_on_a_saturating_model_reaches_the_floor_the_saturation_sets() {
         assert!(after < 1.1 * floor, "signal {signal}: {after} vs {floor}");
         assert!(after < 0.7 * before, "signal {signal}: {before} -> {after}");
     }
+}
+
+/// 001's PI+HC+IS on its stage whose amplifier clips at 90 % of the peak voltage the
+/// loop asks for on a 10 Hz sine of 7.5 µm about 30 µm. Built on the nominal model the
+/// PI's integral winds up while the voltage sits on the rail and the loop leaves it
+/// late; built on the augmented model (the rail in the model) the voltage stays
+/// within the rail and the integral holds there. Observed: rail 101.9 V (the loop's
+/// peak 113.2 V); tracking 3.32 µm RMS built on the nominal model, 1.99 µm on the
+/// augmented one; without the integral's hold (the rail alone) 3.32 µm, as built on the nominal model. Bounds:
+/// below 0.8 of the nominal design, and the voltage never above the rail.
+#[test]
+fn a_pi_built_on_a_saturating_model_holds_its_integral_on_the_rail() {
+    let nominal = Model::from_json(&example("yang2014-stage.json")).unwrap();
+    let config = example("pi-hc-is.json");
+    let fs = nominal.sample_rate_hz();
+    let r: Vec<f64> = (0..(0.5 * fs) as usize)
+        .map(|k| 30.0 + 7.5 * (2.0 * std::f64::consts::PI * 10.0 * k as f64 / fs).sin())
+        .collect();
+    let skip = (0.1 * fs) as usize;
+    let run = |truth: &Model, design: &Model| {
+        let mut stage = SimulatedStage::new(truth);
+        let mut c = ControllerConfig::from_json(&config)
+            .unwrap()
+            .build(design)
+            .unwrap();
+        let range = InputRange::new(0.0, 150.0).unwrap();
+        run_closed_loop(&mut stage, &mut c, &r, range, 1.0 / fs).unwrap()
+    };
+    let free = run(&nominal, &nominal);
+    let u_peak = free.u[skip..].iter().copied().fold(f64::MIN, f64::max);
+    let rail = 0.9 * u_peak;
+    let truth = nominal
+        .with_extra(&[ExtensionSpec::InputSaturation {
+            min: 0.0,
+            max: rail,
+        }])
+        .unwrap();
+    let before = run(&truth, &nominal);
+    let after = run(&truth, &truth);
+    let (b, a) = (before.tracking(skip).rmse, after.tracking(skip).rmse);
+    let u_max = after.u.iter().copied().fold(f64::MIN, f64::max);
+    assert!(u_max <= rail + 1e-9, "{u_max} above the rail {rail}");
+    assert!(a < 0.8 * b, "{b} -> {a}");
 }

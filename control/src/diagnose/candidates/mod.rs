@@ -7,6 +7,7 @@
 //! unit size; the other parameters (a time constant, a frequency, a rail, a rate)
 //! come from a grid and a golden-section refinement of the fitting blocks' RMSE.
 
+mod asymmetry;
 mod coupling;
 mod richer;
 
@@ -268,6 +269,21 @@ impl Ctx<'_, '_, '_> {
             .unwrap_or(f64::INFINITY)
     }
 
+    /// The least slope of the model's hysteresis output with `ext` over the model's
+    /// input range ([`crate::stage::Shapes::slope_range`]); `None` unless the
+    /// hysteresis is a classical P-I.
+    fn least_slope(&self, ext: &ExtensionSpec) -> Option<f64> {
+        let m = extended(self.model, ext)?;
+        match m.hysteresis()? {
+            HysteresisModel::Classical(h) => Some(
+                crate::stage::Shapes::of(m.extensions())
+                    .slope_range(h, m.input_range())
+                    .0,
+            ),
+            HysteresisModel::Modified(_) => None,
+        }
+    }
+
     /// `gain / G(1)`: a branch's gain as a fraction of the dynamics' displacement.
     fn fraction(&self, gain: f64) -> f64 {
         self.g1.map_or(f64::NAN, |g| gain / g)
@@ -351,11 +367,11 @@ fn fit_on(c: Candidate, model: &Model, data: &Data, base: Vec<f64>) -> Option<Fi
         Candidate::Creep => creep(&ctx),
         Candidate::UnmodeledResonance => resonance(&ctx),
         Candidate::RateDependentHysteresis => rate_dependent(&ctx),
-        Candidate::AsymmetricHysteresis => asymmetric(&ctx),
+        Candidate::AsymmetricHysteresis => asymmetry::asymmetric(&ctx),
         Candidate::InputSaturation => saturation(&ctx),
         Candidate::SlewRateLimit => slew_limit(&ctx),
         Candidate::StructuralMode => richer::structural_mode(&ctx),
-        Candidate::OutputAsymmetry => richer::output_asymmetry(&ctx),
+        Candidate::OutputAsymmetry => asymmetry::output_asymmetry(&ctx),
         Candidate::LogCreep => richer::log_creep(&ctx),
         Candidate::InitialState => richer::initial_state(&ctx),
         Candidate::SensorNonlinearity => richer::sensor_nonlinearity(&ctx),
@@ -607,48 +623,6 @@ fn rate_dependent(x: &Ctx) -> Option<Fitted> {
             (0.0, 1.0),
             "0 to 1 s",
             (1e-3 * scale, scale.min(1.0)),
-        )],
-    ))
-}
-
-/// A polynomial in the command around the middle of its range, by least squares.
-fn asymmetric(x: &Ctx) -> Option<Fitted> {
-    if x.model.extensions().asymmetry.is_some() || x.u_hi <= x.u_lo {
-        return None;
-    }
-    let centre_v = 0.5 * (x.u_lo + x.u_hi);
-    let unit = |quadratic, cubic| ExtensionSpec::AsymmetricHysteresis {
-        centre_v,
-        quadratic,
-        cubic,
-    };
-    let q = x.basis(&unit(1.0, 0.0))?;
-    let c = x.basis(&unit(0.0, 1.0))?;
-    let k = x.data.ls(&x.e, &[&q, &c])?;
-    // The polynomial's swing over the command's range, through the dynamics, as a
-    // share of the output's range.
-    let half = 0.5 * (x.u_hi - x.u_lo);
-    let swing = (0..=20)
-        .map(|i| -half + half * i as f64 / 10.0)
-        .map(|d| k[0] * d * d + k[1] * d * d * d)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    let share = (swing.1 - swing.0) * x.g1.unwrap_or(1.0).abs() / x.y_range;
-    Some(x.fitted(
-        Candidate::AsymmetricHysteresis,
-        unit(k[0], k[1]),
-        vec![
-            ("centre_v", centre_v),
-            ("quadratic", k[0]),
-            ("cubic", k[1]),
-            ("share_of_range", share),
-        ],
-        vec![Check::solved(
-            "share_of_range",
-            share,
-            (0.0, 0.5),
-            "at most 50 % of the output's range",
         )],
     ))
 }

@@ -105,65 +105,67 @@ fn extremes(v: &[f64]) -> (f64, f64) {
         })
 }
 
+/// A polynomial shape fitted by [`polynomial`].
+pub(super) struct Polynomial {
+    pub quadratic: f64,
+    pub cubic: f64,
+    /// The polynomial's swing over ± `half`.
+    pub swing: f64,
+    /// The least slope of what it shapes (see [`polynomial`]'s `least`), if known.
+    pub least_slope: Option<f64>,
+}
+
 /// A quadratic and a cubic term about `centre`, scaled by `half` (so the regressors
 /// are of the signal's size), fitted by least squares; `make(q, c)` builds the
-/// extension. Returns the coefficients and the polynomial's swing over ± `half`.
-fn polynomial(
+/// extension and `least(q, c)` the least slope of what it shapes over the range it
+/// must rise on. Where the cubic turns that over (a slope at or below 0, which no
+/// stage has), the quadratic is fitted alone: a cubic fitted on part of the range
+/// extrapolates badly, a quadratic less so.
+pub(super) fn polynomial(
     x: &Ctx,
     half: f64,
     make: impl Fn(f64, f64) -> ExtensionSpec,
-) -> Option<(f64, f64, f64)> {
+    least: impl Fn(f64, f64) -> Option<f64>,
+) -> Option<Polynomial> {
     let q = x.basis(&make(1.0 / half, 0.0))?;
     let c = x.basis(&make(0.0, 1.0 / (half * half)))?;
     let k = x.data.ls(&x.e, &[&q, &c])?;
-    let (quadratic, cubic) = (k[0] / half, k[1] / (half * half));
+    let (mut quadratic, mut cubic) = (k[0] / half, k[1] / (half * half));
+    let mut least_slope = least(quadratic, cubic);
+    if least_slope.is_some_and(|s| s <= 0.0) {
+        let k = x.data.ls(&x.e, &[&q])?;
+        (quadratic, cubic) = (k[0] / half, 0.0);
+        least_slope = least(quadratic, cubic);
+    }
     let swing = extremes(
         &(0..=20)
             .map(|i| -half + half * i as f64 / 10.0)
             .map(|d| quadratic * d * d + cubic * d * d * d)
             .collect::<Vec<f64>>(),
     );
-    Some((quadratic, cubic, swing.1 - swing.0))
-}
-
-/// A shape on the hysteresis output, about the middle of its range (the model's
-/// output over `G(1)`).
-pub(super) fn output_asymmetry(x: &Ctx) -> Option<Fitted> {
-    if x.model.extensions().output_asymmetry.is_some() || x.model.hysteresis().is_none() {
-        return None;
-    }
-    let g1 = x.g1?;
-    let (lo, hi) = extremes(&x.base);
-    let off = x.model.output_offset();
-    let (w_lo, w_hi) = ((lo - off) / g1, (hi - off) / g1);
-    let (centre, half) = (0.5 * (w_lo + w_hi), 0.5 * (w_hi - w_lo).abs());
-    if half.is_nan() || half <= 0.0 {
-        return None;
-    }
-    let make = |quadratic, cubic| ExtensionSpec::OutputAsymmetry {
-        centre,
+    Some(Polynomial {
         quadratic,
         cubic,
-    };
-    let (quadratic, cubic, swing) = polynomial(x, half, make)?;
-    let share = swing * g1.abs() / x.y_range;
-    Some(x.fitted(
-        Candidate::OutputAsymmetry,
-        make(quadratic, cubic),
-        vec![
-            ("centre", centre),
-            ("quadratic", quadratic),
-            ("cubic", cubic),
-            ("share_of_range", share),
-        ],
-        vec![Check::solved(
-            "share_of_range",
-            share,
-            (0.0, 0.5),
-            "at most 50 % of the output's range",
-        )],
-    ))
+        swing: swing.1 - swing.0,
+        least_slope,
+    })
 }
+
+/// The check that a shape leaves the output rising with the input (see [`polynomial`]).
+pub(super) fn rises(least_slope: Option<f64>, allowed: &'static str) -> Option<Check> {
+    least_slope.map(|s| {
+        Check::solved(
+            "least_slope",
+            s,
+            (f64::MIN_POSITIVE, f64::INFINITY),
+            allowed,
+        )
+    })
+}
+
+/// What [`rises`] allows a shape of the hysteresis.
+pub(super) const HYSTERESIS_RISES: &str =
+    "above 0 over the stage's input range: a stage's output rises with its input";
 
 /// A static polynomial on the sensor about the middle of the model's output.
 pub(super) fn sensor_nonlinearity(x: &Ctx) -> Option<Fitted> {
@@ -181,24 +183,44 @@ pub(super) fn sensor_nonlinearity(x: &Ctx) -> Option<Fitted> {
         quadratic,
         cubic,
     };
-    let (quadratic, cubic, swing) = polynomial(x, half, make)?;
-    let share = swing / x.y_range;
-    Some(x.fitted(
-        Candidate::SensorNonlinearity,
-        make(quadratic, cubic),
-        vec![
-            ("centre", centre),
-            ("quadratic", quadratic),
-            ("cubic", cubic),
-            ("share_of_range", share),
-        ],
-        vec![Check::solved(
-            "share_of_range",
-            share,
-            (0.0, 0.1),
-            "at most 10 % of the output's range (a sensor's linearity error)",
-        )],
-    ))
+    // The reading's slope over the recorded output range.
+    let reading = |q: f64, c: f64| {
+        let slope = |d: f64| 1.0 + d * (2.0 * q + 3.0 * c * d);
+        Some(
+            (0..=20)
+                .map(|i| slope(-half + half * i as f64 / 10.0))
+                .fold(f64::INFINITY, f64::min),
+        )
+    };
+    let p = polynomial(x, half, make, reading)?;
+    let share = p.swing / x.y_range;
+    let checks = [Check::solved(
+        "share_of_range",
+        share,
+        (0.0, 0.1),
+        "at most 10 % of the output's range (a sensor's linearity error)",
+    )]
+    .into_iter()
+    .chain(rises(
+        p.least_slope,
+        "above 0 over the recorded output: a sensor's reading rises with the displacement",
+    ));
+    Some(
+        x.fitted(
+            Candidate::SensorNonlinearity,
+            make(p.quadratic, p.cubic),
+            [
+                ("centre", centre),
+                ("quadratic", p.quadratic),
+                ("cubic", p.cubic),
+                ("share_of_range", share),
+            ]
+            .into_iter()
+            .chain(p.least_slope.map(|s| ("least_slope", s)))
+            .collect(),
+            checks.collect(),
+        ),
+    )
 }
 
 /// Lags per decade of the log creep's bank.
