@@ -183,6 +183,28 @@ fn sim_run(
         .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)))
 }
 
+/// `diagnose` of `nominal` against the closed-loop recording `cs` in `d`: the
+/// augmented model's path, the report's path and the report.
+fn diagnose_cs(d: &Path, nominal: &Path, cs: &Path) -> (PathBuf, PathBuf, DiagnosisReport) {
+    let (augmented, report) = (d.join("augmented.json"), d.join("diagnosis.json"));
+    let o = piezolab(&[
+        "diagnose",
+        "--model",
+        text(nominal),
+        "--recording",
+        text(cs),
+        "--output-unit",
+        "V",
+        "--report",
+        text(&report),
+        "--out-model",
+        text(&augmented),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let found = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    (augmented, report, found)
+}
+
 /// The proof's sequence, short (docs/retune.md has the whole table, over UDP): 000's
 /// FF+MPC+I designed on the nominal model runs a stage that hides a 3-sample input delay; the finder names the delay from the
 /// closed-loop run (the recording carries r); `retune` builds the controller on the
@@ -206,23 +228,7 @@ fn a_delay_found_in_a_closed_loop_run_is_retuned_away() {
         &cs,
     );
     let before = sim_run(&nominal, &ff_mpc_i, physics, sine, "1", &d.join("b.csv"));
-    let (augmented, report) = (d.join("augmented.json"), d.join("diagnosis.json"));
-    let o = piezolab(&[
-        "diagnose",
-        "--model",
-        text(&nominal),
-        "--recording",
-        text(&cs),
-        "--output-unit",
-        "V",
-        "--report",
-        text(&report),
-        "--out-model",
-        text(&augmented),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let found: DiagnosisReport =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let (augmented, report, found) = diagnose_cs(d, &nominal, &cs);
     assert!(
         found.findings.iter().any(|f| f.effect == "time_delay"),
         "{:?}",
@@ -246,4 +252,51 @@ fn a_delay_found_in_a_closed_loop_run_is_retuned_away() {
     let after = sim_run(&augmented, &retuned, physics, sine, "1", &d.join("a.csv"));
     let (b, a) = (before.tracking.unwrap().rmse, after.tracking.unwrap().rmse);
     assert!(a < 0.5 * b, "RMSE {b} -> {a}");
+}
+
+/// A closed-loop run of 000's FF+MPC+I on its own stage with only sensor noise: the
+/// finder names nothing, and `retune` with that diagnosis writes the controller out
+/// as it is and says so (a gain search on the nominal model has nothing new to work
+/// from; docs/retune.md measured one 8-31 % worse on a stage with a hidden mode).
+#[test]
+fn a_retune_with_nothing_found_keeps_the_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let physics = "sensor_noise:rms=0.001,seed=1";
+    let nominal = examples().join("ming2018-stage.json");
+    let ff_mpc_i = examples().join("ff-mpc-i.json");
+    let cs = d.join("cs.csv");
+    sim_run(
+        &nominal,
+        &ff_mpc_i,
+        physics,
+        "cs:f_max_hz=0.9,scale=1",
+        "4",
+        &cs,
+    );
+    let (augmented, report, found) = diagnose_cs(d, &nominal, &cs);
+    assert!(
+        found.findings.iter().all(|f| f.extension.is_none()),
+        "{:?}",
+        found.findings
+    );
+    let kept = d.join("kept.json");
+    let o = piezolab(&[
+        "retune",
+        "--model",
+        text(&augmented),
+        "--controller",
+        text(&ff_mpc_i),
+        "--diagnosis",
+        text(&report),
+        "--out",
+        text(&kept),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("kept as it is"), "{stdout}");
+    assert_eq!(
+        std::fs::read_to_string(&kept).unwrap(),
+        std::fs::read_to_string(&ff_mpc_i).unwrap()
+    );
 }
