@@ -229,6 +229,17 @@ impl InverseMultiplicativeFf {
         self.u_minus_h
     }
 
+    /// Limits `u_raw`, formed by a loop as `v(k)/c +` [`offset`](Self::offset), to the
+    /// amplifier and steps the model with it: `(over, u)`, `over` the cut in units of
+    /// `v` at the `c` that formed `u_raw` (advancing sets the next sample's).
+    #[inline]
+    pub fn deliver(&mut self, u_raw: f64) -> (f64, f64) {
+        let u = self.limit(u_raw);
+        let over = (u_raw - u) * self.command_gain();
+        self.advance(u);
+        (over, u)
+    }
+
     /// Returns the actuator input `u(k)` for the desired hysteresis output `v(k)`.
     #[inline]
     pub fn apply(&mut self, v: f64) -> f64 {

@@ -247,14 +247,44 @@ pub struct MpcLoop {
     /// The found creep, inverted between `v` and the compensator ([`MpcLoop::with_creep`]).
     creep: Option<CreepCompensator>,
     /// The stage's amplifier the command is limited to ([`MpcLoop::with_amplifier`]).
-    amplifier: Amplifier,
+    limit: CommandLimit,
     /// `Ψ F_2 + K_i·Ts`: without constraints, `v(k) = v_0(k) − y_gain·y(k)` (see [`MpcLoop::step`]).
     y_gain: f64,
     v: f64,
+}
+
+/// The stage's amplifier a loop limits its command to, with the last command it
+/// passed and how many it cut ([`MpcLoop`], [`PiLoop`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct CommandLimit {
+    amplifier: Amplifier,
     /// `u(k−1)`, the last command after the amplifier's limits.
     u_last: f64,
     /// Samples at which the amplifier limited the command.
     limited: u64,
+}
+
+impl CommandLimit {
+    /// `u_raw` as the amplifier passes it after the last command.
+    #[inline]
+    fn output(&self, u_raw: f64) -> f64 {
+        self.amplifier.output(u_raw, self.u_last)
+    }
+
+    /// Records `u`, the command the stage got; `cut` when the limits changed it.
+    #[inline]
+    fn passed(&mut self, u: f64, cut: bool) {
+        if cut {
+            self.limited += 1;
+        }
+        self.u_last = u;
+    }
+
+    /// Back at rest.
+    fn reset(&mut self) {
+        self.u_last = 0.0;
+        self.limited = 0;
+    }
 }
 
 impl MpcLoop {
@@ -278,29 +308,27 @@ impl MpcLoop {
             integral,
             comp,
             creep: None,
-            amplifier: Amplifier::default(),
+            limit: CommandLimit::default(),
             y_gain,
             v: 0.0,
-            u_last: 0.0,
-            limited: 0,
         })
     }
 
     /// The loop limiting its command to `amplifier` (the stage's rails and slew
     /// limit), with the anti-windup of the type's docs.
     pub fn with_amplifier(mut self, amplifier: Amplifier) -> Self {
-        self.amplifier = amplifier;
+        self.limit.amplifier = amplifier;
         self
     }
 
     /// The amplifier the command is limited to (ideal unless given).
     pub fn amplifier(&self) -> &Amplifier {
-        &self.amplifier
+        &self.limit.amplifier
     }
 
     /// Samples at which the amplifier limited the command since rest.
     pub fn limited_samples(&self) -> u64 {
-        self.limited
+        self.limit.limited
     }
 
     /// The loop with `creep` inverting the stage's creep on the command `v`, before
@@ -393,7 +421,7 @@ impl MpcLoop {
             _ => {}
         }
         self.v = old.v;
-        self.u_last = old.u_last;
+        self.limit.u_last = old.limit.u_last;
         Ok(a)
     }
 }
@@ -413,12 +441,7 @@ impl MpcLoop {
         let (over, u) = match (&mut self.comp, &mut self.creep) {
             (Some(HysteresisCompensator::InverseMultiplicative(ff)), None) => {
                 let k = ff.inv_command_gain();
-                let u_raw = (v0 * k + ff.offset()) - gy * k;
-                let u = ff.limit(u_raw);
-                // The cut in units of v, at the c that formed u (advance sets the next).
-                let over = (u_raw - u) * ff.command_gain();
-                ff.advance(u);
-                (over, u)
+                ff.deliver((v0 * k + ff.offset()) - gy * k)
             }
             _ => self.command(v),
         };
@@ -434,20 +457,15 @@ impl MpcLoop {
         let w = self.creep.as_mut().map_or(v, |c| c.apply(v));
         match &mut self.comp {
             Some(HysteresisCompensator::InverseMultiplicative(ff)) => {
-                let u_raw = w * ff.inv_command_gain() + ff.offset();
-                let u = ff.limit(u_raw);
-                // The cut in units of v, at the c that formed u (advance sets the next).
-                let over = (u_raw - u) * ff.command_gain();
-                ff.advance(u);
-                (over, u)
+                ff.deliver(w * ff.inv_command_gain() + ff.offset())
             }
             Some(c) => {
                 let u_raw = c.apply(w);
-                let u = self.amplifier.output(u_raw, self.u_last);
+                let u = self.limit.output(u_raw);
                 (u_raw - u, u)
             }
             None => {
-                let u = self.amplifier.output(w, self.u_last);
+                let u = self.limit.output(w);
                 (w - u, u)
             }
         }
@@ -464,7 +482,6 @@ impl MpcLoop {
             }
             v
         } else {
-            self.limited += 1;
             if let Some(i) = &mut self.integral
                 && over * e < 0.0
             {
@@ -477,7 +494,7 @@ impl MpcLoop {
         };
         self.mpc.apply_input(v_a);
         self.v = v_a;
-        self.u_last = u;
+        self.limit.passed(u, over != 0.0);
         u
     }
 }
@@ -527,8 +544,7 @@ impl Controller for MpcLoop {
             c.reset();
         }
         self.v = 0.0;
-        self.u_last = 0.0;
-        self.limited = 0;
+        self.limit.reset();
     }
 }
 
@@ -567,12 +583,8 @@ pub struct PiLoop {
     comp: Option<HysteresisCompensator>,
     shaper: Option<ZvShaper>,
     smith: Option<SmithPredictor>,
-    /// The stage's amplifier the voltage is limited to.
-    amplifier: Amplifier,
-    /// `u(k−1)`, the last voltage after the amplifier's limits.
-    u_last: f64,
-    /// Samples at which the amplifier limited the voltage.
-    limited: u64,
+    /// The stage's amplifier the voltage is limited to ([`PiLoop::with_amplifier`]).
+    limit: CommandLimit,
 }
 
 impl PiLoop {
@@ -607,34 +619,32 @@ impl PiLoop {
             comp,
             shaper,
             smith,
-            amplifier: Amplifier::default(),
-            u_last: 0.0,
-            limited: 0,
+            limit: CommandLimit::default(),
         })
     }
 
     /// The loop limiting its voltage to `amplifier` (the stage's rails and slew
     /// limit), with the anti-windup of the type's docs.
     pub fn with_amplifier(mut self, amplifier: Amplifier) -> Self {
-        self.amplifier = amplifier;
+        self.limit.amplifier = amplifier;
         self
     }
 
     /// The amplifier the voltage is limited to (ideal unless given).
     pub fn amplifier(&self) -> &Amplifier {
-        &self.amplifier
+        &self.limit.amplifier
     }
 
     /// Samples at which the amplifier limited the voltage since rest.
     pub fn limited_samples(&self) -> u64 {
-        self.limited
+        self.limit.limited
     }
 
     /// The stage got `old`'s last voltage, whatever the loop does with its parts:
     /// the slew step is counted from it, and the limited samples go on.
     fn carry_amplifier(&mut self, old: &PiLoop) {
-        self.u_last = old.u_last;
-        self.limited = old.limited;
+        self.limit.u_last = old.limit.u_last;
+        self.limit.limited = old.limit.limited;
     }
 
     /// The PI controller.
@@ -744,22 +754,18 @@ impl Controller for PiLoop {
             Some(c) => c.apply(u_s),
             None => u_s,
         };
-        let u = self.amplifier.output(u_raw, self.u_last);
+        let u = self.limit.output(u_raw);
         let over = u_raw - u;
-        if over != 0.0 {
-            self.limited += 1;
-            if over * e > 0.0 {
-                self.pi.hold(e);
-            }
+        if over * e > 0.0 {
+            self.pi.hold(e);
         }
-        self.u_last = u;
+        self.limit.passed(u, over != 0.0);
         u
     }
 
     fn reset(&mut self) {
         self.pi.reset();
-        self.u_last = 0.0;
-        self.limited = 0;
+        self.limit.reset();
         if let Some(c) = &mut self.comp {
             c.reset();
         }

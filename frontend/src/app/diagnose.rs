@@ -286,6 +286,73 @@ fn retune_panel(
     }
 }
 
+/// Starts the diagnose job `body` and follows it; when it is done, opens the
+/// diagnosis at its own address, so that it can be reopened.
+async fn run_diagnosis(body: Value, message: RwSignal<String>, progress: RwSignal<Option<f64>>) {
+    let job = match net::post("/api/jobs", &body).await {
+        Ok(a) if a.ok() => a.body,
+        Ok(a) => return message.set(a.error()),
+        Err(e) => return message.set(e),
+    };
+    let id = job["id"].as_i64().unwrap_or(0);
+    message.set(format!("job {id}: trying the candidate effects"));
+    progress.set(Some(0.0));
+    match net::follow_job(id, 150, |p| progress.set(p)).await {
+        Ok(r) => {
+            let did = r["diagnosis_id"].as_i64().unwrap_or(0);
+            message.set(format!("job {id} done: diagnosis {did}"));
+            if let Some(w) = web_sys::window() {
+                let _ = w.location().set_hash(&format!("/diagnosis/{did}"));
+            }
+        }
+        Err(e) => {
+            progress.set(None);
+            message.set(e);
+        }
+    }
+}
+
+/// A `<select name=name>` over the stored `items`, choosing `chosen` by id; `label`
+/// names each.
+fn choice(
+    name: &'static str,
+    items: RwSignal<Vec<Value>>,
+    chosen: RwSignal<Option<i64>>,
+    label: fn(&Value) -> String,
+) -> impl IntoView {
+    view! {
+        <label class="field wide"><span>{name}</span>
+            <select name=name on:change=move |ev| chosen.set(event_target_value(&ev).parse().ok())>
+                {move || items.get().into_iter().map(|m| {
+                    let id = m["id"].as_i64().unwrap_or(0);
+                    view! { <option value=id.to_string() selected=move || chosen.get() == Some(id)>{label(&m)}</option> }
+                }).collect_view()}
+            </select></label>
+    }
+}
+
+/// One row of the past diagnoses' table.
+fn past_row(p: Value) -> impl IntoView {
+    let id = p["id"].as_i64().unwrap_or(0);
+    let effects: Vec<String> = p["effects"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.as_str().map(str::to_owned))
+        .collect();
+    let data = match (p["recording_id"].as_i64(), p["run_id"].as_i64()) {
+        (Some(r), _) => format!("recording {r}"),
+        (None, Some(run)) => format!("run {run}"),
+        _ => "deleted".to_owned(),
+    };
+    view! { <tr>
+        <td><a href=format!("#/diagnosis/{id}")>{id}</a></td>
+        <td>{p["model_id"].to_string()}</td><td>{data}</td>
+        <td>{if effects.is_empty() { "no mismatch".to_owned() } else { effects.join(", ") }}</td>
+        <td>{format!("{} → {} {}", num(&p["rmse_before_um"]), num(&p["rmse_after_um"]), p["unit"].as_str().unwrap_or(""))}</td>
+    </tr> }
+}
+
 /// The page; `open` is the diagnosis of `#/diagnosis/ID`.
 #[component]
 pub fn DiagnosePage(open: Option<i64>) -> impl IntoView {
@@ -343,52 +410,15 @@ pub fn DiagnosePage(open: Option<i64>) -> impl IntoView {
                           "input": input_col.get_untracked(), "output": output_col.get_untracked(),
                           "other_inputs": others});
         shown.set(None);
-        leptos::task::spawn_local(async move {
-            let job = match net::post("/api/jobs", &body).await {
-                Ok(a) if a.ok() => a.body,
-                Ok(a) => return message.set(a.error()),
-                Err(e) => return message.set(e),
-            };
-            let id = job["id"].as_i64().unwrap_or(0);
-            message.set(format!("job {id}: trying the candidate effects"));
-            progress.set(Some(0.0));
-            match net::follow_job(id, 150, |p| progress.set(p)).await {
-                Ok(r) => {
-                    let did = r["diagnosis_id"].as_i64().unwrap_or(0);
-                    message.set(format!("job {id} done: diagnosis {did}"));
-                    // The diagnosis's own address, so that it can be reopened.
-                    if let Some(w) = web_sys::window() {
-                        let _ = w.location().set_hash(&format!("/diagnosis/{did}"));
-                    }
-                }
-                Err(e) => {
-                    progress.set(None);
-                    message.set(e);
-                }
-            }
-        });
+        leptos::task::spawn_local(run_diagnosis(body, message, progress));
     };
 
     view! {
         <section class="panel">
             <h2>"Diagnose a model against a recording"</h2>
             <p class="hint">"Where do simulation and measurement differ, and which physics does the model lack? Effects are fitted on alternate 50 ms blocks and judged on the others."</p>
-            <label class="field wide"><span>"model"</span>
-                <select name="model" on:change=move |ev| model_id.set(event_target_value(&ev).parse().ok())>
-                    {move || models.get().into_iter().map(|m| {
-                        let id = m["id"].as_i64().unwrap_or(0);
-                        view! { <option value=id.to_string() selected=move || model_id.get() == Some(id)>
-                            {format!("{id}: {} ({} Hz)", m["name"].as_str().unwrap_or(""), m["sample_rate_hz"])}</option> }
-                    }).collect_view()}
-                </select></label>
-            <label class="field wide"><span>"recording"</span>
-                <select name="recording" on:change=move |ev| recording_id.set(event_target_value(&ev).parse().ok())>
-                    {move || recordings.get().into_iter().map(|r| {
-                        let id = r["id"].as_i64().unwrap_or(0);
-                        view! { <option value=id.to_string() selected=move || recording_id.get() == Some(id)>
-                            {format!("{id}: {} ({} samples, {} Hz)", r["name"].as_str().unwrap_or(""), r["n_samples"], r["sample_rate_hz"])}</option> }
-                    }).collect_view()}
-                </select></label>
+            {choice("model", models, model_id, |m| format!("{}: {} ({} Hz)", m["id"], m["name"].as_str().unwrap_or(""), m["sample_rate_hz"]))}
+            {choice("recording", recordings, recording_id, |r| format!("{}: {} ({} samples, {} Hz)", r["id"], r["name"].as_str().unwrap_or(""), r["n_samples"], r["sample_rate_hz"]))}
             {text_field("diag_input", "input column", input_col)}
             {text_field("diag_output", "output column", output_col)}
             {text_field("diag_others", "other actuators' command columns (comma-separated, optional)", other_cols)}
@@ -399,22 +429,7 @@ pub fn DiagnosePage(open: Option<i64>) -> impl IntoView {
             <h2>"Past diagnoses"</h2>
             <table id="diagnoses">
                 <tr><th>"id"</th><th>"model"</th><th>"data"</th><th>"verdict"</th><th>"RMSE before → after"</th></tr>
-                {move || past.get().into_iter().rev().map(|p| {
-                    let id = p["id"].as_i64().unwrap_or(0);
-                    let effects: Vec<String> = p["effects"].as_array().into_iter().flatten()
-                        .filter_map(|e| e.as_str().map(str::to_owned)).collect();
-                    let data = match (p["recording_id"].as_i64(), p["run_id"].as_i64()) {
-                        (Some(r), _) => format!("recording {r}"),
-                        (None, Some(run)) => format!("run {run}"),
-                        _ => "deleted".to_owned(),
-                    };
-                    view! { <tr>
-                        <td><a href=format!("#/diagnosis/{id}")>{id}</a></td>
-                        <td>{p["model_id"].to_string()}</td><td>{data}</td>
-                        <td>{if effects.is_empty() { "no mismatch".to_owned() } else { effects.join(", ") }}</td>
-                        <td>{format!("{} → {} {}", num(&p["rmse_before_um"]), num(&p["rmse_after_um"]), p["unit"].as_str().unwrap_or(""))}</td>
-                    </tr> }
-                }).collect_view()}
+                {move || past.get().into_iter().rev().map(past_row).collect_view()}
             </table>
         </section>
         {move || shown.get().map(|d| view! { <Report d=d/> })}

@@ -517,126 +517,167 @@ pub async fn diagnosis_plot(
     let base = row_model(&row, "model_json", id)?;
     let augmented = row_model(&row, "augmented_model_json", id)?;
     if kind == PlotKind::Bode {
-        let bands: Vec<Band> = findings(&d.report)
-            .iter()
-            .filter_map(|f| {
-                Some(Band {
-                    label: format!("{} band", f["effect"].as_str().unwrap_or("finding")),
-                    band_hz: interval(&f["band_hz"])?,
-                })
-            })
-            .collect();
-        let curve = |m: &Model, label: &str| {
-            // From 0.01 Hz: a creep's corner (1/(2π τ), τ up to 100 s) lies low.
-            linear_chain_curve(m, 0.01, f64::INFINITY, label)
-                .map_err(|e| ApiError::internal("a diagnosis's Bode curve", &e))
-        };
-        let curves = [
-            curve(&base, "model as given (linear part)")?,
-            curve(&augmented, "with the findings")?,
-        ];
-        let title = format!("diagnosis {id}: Bode, model and augmented model");
-        return image(
-            format,
-            || bode_bands_svg(&title, &curves, &bands),
-            || bode_bands_png(&title, &curves, &bands),
-        );
+        return bode_image(id, &d.report, &base, &augmented, format);
     }
-    let source = match (d.recording_id, d.run_id) {
-        (Some(rid), _) => Source::Recording(rid),
-        (None, Some(run)) => Source::Run(run),
-        (None, None) => {
-            return Err(ApiError::new(
-                StatusCode::CONFLICT,
-                format!("the recording diagnosis {id} was made on has been deleted"),
-            ));
-        }
-    };
-    let rec = match source {
-        Source::Recording(rid) => crate::serve::recordings::load(&s, rid).await?,
-        Source::Run(run) => crate::serve::runs::run_recording(&s, run).await?,
-    };
+    let rec = plotted_recording(&s, id, &d).await?;
     let u = column(&rec, "input", &d.input)?;
     let y = column(&rec, "output", &d.output)?;
-    let (ts_s, t0_s) = (rec.ts_s(), rec.t0_s());
-    let (w, h) = (q.width.unwrap_or(900), q.height.unwrap_or(420));
-    let windows: Vec<(f64, f64)> = findings(&d.report)
-        .iter()
-        .filter_map(|f| f["time_windows_s"].as_array())
-        .flatten()
-        .filter_map(interval)
-        .collect();
-    let unit = d.report["unit"].as_str().unwrap_or("").to_owned();
-    // Two simulations of the whole recording and the rendering: CPU work.
-    tokio::task::spawn_blocking(move || {
-        let simulate = |m: &Model| m.simulate(&u).map_err(|e| ApiError::invalid("input", &e));
-        let (y_base, y_aug) = (simulate(&base)?, simulate(&augmented)?);
-        let rms = |r: &[f64]| (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt();
-        let (r_base, r_aug): (Vec<f64>, Vec<f64>) = y
+    let view = TimeView {
+        kind,
+        id,
+        unit: d.report["unit"].as_str().unwrap_or("").to_owned(),
+        ts_s: rec.ts_s(),
+        t0_s: rec.t0_s(),
+        windows: findings(&d.report)
             .iter()
-            .zip(&y_base)
-            .zip(&y_aug)
-            .map(|((m, b), a)| (m - b, m - a))
-            .unzip();
-        let title = match kind {
-            PlotKind::Residual => format!("diagnosis {id}: residual, measured - simulated"),
-            _ => format!("diagnosis {id}: measured and simulated output"),
-        };
-        let plot = match kind {
-            PlotKind::Residual => TimePlot {
-                ts_s,
-                t0_s,
-                title: &title,
-                y_desc: format!("y - model ({unit})"),
-                series: vec![
-                    Series {
-                        label: format!("model as given, RMS {:.4} {unit}", rms(&r_base)),
-                        values: &r_base,
-                        color: ERROR_COLOR,
-                    },
-                    Series {
-                        label: format!("with the findings, RMS {:.4} {unit}", rms(&r_aug)),
-                        values: &r_aug,
-                        color: POSITION_COLOR,
-                    },
-                ],
-                shaded_s: &windows,
-                shade_label: "the findings' windows",
-                zero_line: true,
-            },
-            _ => TimePlot {
-                ts_s,
-                t0_s,
-                title: &title,
-                y_desc: format!("y ({unit})"),
-                series: vec![
-                    Series {
-                        label: "measured".to_owned(),
-                        values: &y,
-                        color: POSITION_COLOR,
-                    },
-                    Series {
-                        label: "model as given".to_owned(),
-                        values: &y_base,
-                        color: REFERENCE_COLOR,
-                    },
-                    Series {
-                        label: "with the findings".to_owned(),
-                        values: &y_aug,
-                        color: AUGMENTED_COLOR,
-                    },
-                ],
-                shaded_s: &windows,
-                shade_label: "the findings' windows",
-                zero_line: false,
-            },
-        };
-        image(
-            format,
-            || time_plot_svg(&plot, w, h),
-            || time_plot_png(&plot, w, h),
-        )
-    })
-    .await
-    .map_err(|e| ApiError::internal("rendering a plot", &e))?
+            .filter_map(|f| f["time_windows_s"].as_array())
+            .flatten()
+            .filter_map(interval)
+            .collect(),
+        size: (q.width.unwrap_or(900), q.height.unwrap_or(420)),
+        format,
+    };
+    // Two simulations of the whole recording and the rendering: CPU work.
+    tokio::task::spawn_blocking(move || time_image(&view, &base, &augmented, &u, &y))
+        .await
+        .map_err(|e| ApiError::internal("rendering a plot", &e))?
+}
+
+/// The Bode plot of a diagnosis: the linear chains of the model as given and of the
+/// augmented model, with the findings' bands.
+fn bode_image(
+    id: i64,
+    report: &Value,
+    base: &Model,
+    augmented: &Model,
+    format: ImageFormat,
+) -> ApiResult<Response> {
+    let bands: Vec<Band> = findings(report)
+        .iter()
+        .filter_map(|f| {
+            Some(Band {
+                label: format!("{} band", f["effect"].as_str().unwrap_or("finding")),
+                band_hz: interval(&f["band_hz"])?,
+            })
+        })
+        .collect();
+    let curve = |m: &Model, label: &str| {
+        // From 0.01 Hz: a creep's corner (1/(2π τ), τ up to 100 s) lies low.
+        linear_chain_curve(m, 0.01, f64::INFINITY, label)
+            .map_err(|e| ApiError::internal("a diagnosis's Bode curve", &e))
+    };
+    let curves = [
+        curve(base, "model as given (linear part)")?,
+        curve(augmented, "with the findings")?,
+    ];
+    let title = format!("diagnosis {id}: Bode, model and augmented model");
+    image(
+        format,
+        || bode_bands_svg(&title, &curves, &bands),
+        || bode_bands_png(&title, &curves, &bands),
+    )
+}
+
+/// The recording diagnosis `id` was made on; a 409 once it has been deleted.
+async fn plotted_recording(s: &AppState, id: i64, d: &DiagnosisOut) -> ApiResult<Recording> {
+    match (d.recording_id, d.run_id) {
+        (Some(rid), _) => crate::serve::recordings::load(s, rid).await,
+        (None, Some(run)) => crate::serve::runs::run_recording(s, run).await,
+        (None, None) => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!("the recording diagnosis {id} was made on has been deleted"),
+        )),
+    }
+}
+
+/// What a time plot of a diagnosis shows, besides the models and the samples.
+struct TimeView {
+    kind: PlotKind,
+    id: i64,
+    unit: String,
+    ts_s: f64,
+    t0_s: f64,
+    /// The findings' time windows, shaded.
+    windows: Vec<(f64, f64)>,
+    /// Width and height, px.
+    size: (u32, u32),
+    format: ImageFormat,
+}
+
+/// The residual or the overlay plot: both models simulated on the input `u`, against
+/// the measured `y`.
+fn time_image(
+    v: &TimeView,
+    base: &Model,
+    augmented: &Model,
+    u: &[f64],
+    y: &[f64],
+) -> ApiResult<Response> {
+    let simulate = |m: &Model| m.simulate(u).map_err(|e| ApiError::invalid("input", &e));
+    let (y_base, y_aug) = (simulate(base)?, simulate(augmented)?);
+    let rms = |r: &[f64]| (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt();
+    let (r_base, r_aug): (Vec<f64>, Vec<f64>) = y
+        .iter()
+        .zip(&y_base)
+        .zip(&y_aug)
+        .map(|((m, b), a)| (m - b, m - a))
+        .unzip();
+    let (id, unit) = (v.id, &v.unit);
+    let (title, y_desc, series, zero_line) = match v.kind {
+        PlotKind::Residual => (
+            format!("diagnosis {id}: residual, measured - simulated"),
+            format!("y - model ({unit})"),
+            vec![
+                Series {
+                    label: format!("model as given, RMS {:.4} {unit}", rms(&r_base)),
+                    values: &r_base,
+                    color: ERROR_COLOR,
+                },
+                Series {
+                    label: format!("with the findings, RMS {:.4} {unit}", rms(&r_aug)),
+                    values: &r_aug,
+                    color: POSITION_COLOR,
+                },
+            ],
+            true,
+        ),
+        _ => (
+            format!("diagnosis {id}: measured and simulated output"),
+            format!("y ({unit})"),
+            vec![
+                Series {
+                    label: "measured".to_owned(),
+                    values: y,
+                    color: POSITION_COLOR,
+                },
+                Series {
+                    label: "model as given".to_owned(),
+                    values: &y_base,
+                    color: REFERENCE_COLOR,
+                },
+                Series {
+                    label: "with the findings".to_owned(),
+                    values: &y_aug,
+                    color: AUGMENTED_COLOR,
+                },
+            ],
+            false,
+        ),
+    };
+    let plot = TimePlot {
+        ts_s: v.ts_s,
+        t0_s: v.t0_s,
+        title: &title,
+        y_desc,
+        series,
+        shaded_s: &v.windows,
+        shade_label: "the findings' windows",
+        zero_line,
+    };
+    let (w, h) = v.size;
+    image(
+        v.format,
+        || time_plot_svg(&plot, w, h),
+        || time_plot_png(&plot, w, h),
+    )
 }
