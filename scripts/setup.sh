@@ -20,6 +20,12 @@ if ! python3 -c "import requests" 2>/dev/null; then
   python3 -m pip install --quiet requests || python3 -m pip install --quiet --break-system-packages requests
 fi
 
+# server/tests/metrics.rs parses `/metrics` with the Prometheus project's own parser.
+if ! python3 -c "import prometheus_client" 2>/dev/null; then
+  echo "setup: installing the Python package prometheus_client"
+  python3 -m pip install --quiet prometheus_client || python3 -m pip install --quiet --break-system-packages prometheus_client
+fi
+
 # The dashboard's browser test drives Debian's Chromium through chromedriver.
 if ! command -v chromedriver >/dev/null 2>&1 || ! [ -x /usr/bin/chromium ]; then
   echo "setup: installing chromium and chromium-driver (Debian packages)"

@@ -22,7 +22,7 @@ async fn post(http: &reqwest::Client, url: String, body: Value) -> Value {
 async fn a_killed_server_leaves_an_interrupted_run_with_its_samples_and_a_sound_database() {
     let dir = tempfile::tempdir().unwrap();
     let http = reqwest::Client::new();
-    let mut server = Server::start(dir.path(), &dir.path().join("static"));
+    let mut server = Server::start(dir.path(), Some(&dir.path().join("static")));
     let b = server.base.clone();
     let stage = post(&http, format!("{b}/api/stages"), json!({"name": "P-753"})).await;
     let model = post(
@@ -50,7 +50,7 @@ async fn a_killed_server_leaves_an_interrupted_run_with_its_samples_and_a_sound_
     server.child.kill().unwrap(); // SIGKILL: no shutdown, no flush.
     server.child.wait().unwrap();
 
-    let server = Server::start(dir.path(), &dir.path().join("static"));
+    let server = Server::start(dir.path(), Some(&dir.path().join("static")));
     let b = server.base.clone();
     let run: Value = http
         .get(format!("{b}/api/runs/{id}"))

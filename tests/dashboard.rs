@@ -194,7 +194,8 @@ async fn the_dashboard_runs_compares_and_shares_an_experiment_in_a_real_browser(
         bundle.display()
     );
     let data = tempfile::tempdir().unwrap();
-    let server = Server::start(data.path(), &repo().join("static"));
+    // The binary's own copy of the bundle, started outside the checkout.
+    let server = Server::start(data.path(), None);
     let base = server.base.clone();
     let (_driver, driver) = chromedriver();
     let profile = tempfile::tempdir().unwrap();
@@ -703,7 +704,7 @@ fn foreign_site(page: String) -> String {
 #[tokio::test]
 async fn a_page_of_another_site_can_neither_start_nor_stop_a_run() {
     let data = tempfile::tempdir().unwrap();
-    let server = Server::start(data.path(), &repo().join("static"));
+    let server = Server::start(data.path(), None);
     let base = server.base.clone();
     let http = reqwest::Client::new();
     let post = |path: &str, body: Value| http.post(format!("{base}{path}")).json(&body).send();

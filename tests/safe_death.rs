@@ -202,7 +202,7 @@ fn set_stage_limits(data: &Path, stage: i64) {
 /// A server on `data` with a 30 s run on the emulator; killed a second into it.
 async fn serve_attempt(data: &Path, emu: &mut Emulator) -> Result<f64, String> {
     let http = reqwest::Client::new();
-    let mut server = Server::start(data, &data.join("static"));
+    let mut server = Server::start(data, Some(&data.join("static")));
     let b = server.base.clone();
     let stage = post(&http, format!("{b}/api/stages"), json!({"name": "P-753"})).await;
     set_stage_limits(data, stage["id"].as_i64().unwrap());

@@ -504,7 +504,8 @@ pub enum JobIn {
         #[serde(default)]
         sensor_noise_rms: Option<f64>,
         /// Keep the controller's own gains eligible below the margins: they are kept
-        /// unless a candidate within the margins does better (a retune; default false).
+        /// unless a candidate within the margins does better, and the loop's limiter
+        /// takes the model's input range as rails too (a retune; default false).
         #[serde(default)]
         keep_own: bool,
         /// Name of the stored configuration (default: the controller's name + " (tuned)").

@@ -83,6 +83,27 @@ impl DurationHistogram {
         self.count.load(Relaxed)
     }
 
+    /// The sum of the recorded durations, ns.
+    pub fn sum_ns(&self) -> u64 {
+        self.sum_ns.load(Relaxed)
+    }
+
+    /// For each of `edges_ns` (ascending), how many durations fell in buckets whose
+    /// upper edge is at most that edge: a cumulative count, exact where the edge is a
+    /// bucket edge (multiples of 0.1 µs below 200 µs, of 10 µs up to 20 ms).
+    pub fn cumulative_at(&self, edges_ns: &[u64]) -> Vec<u64> {
+        let mut out = Vec::with_capacity(edges_ns.len());
+        let (mut i, mut seen) = (0, 0);
+        for &edge in edges_ns {
+            while i < FINE_BUCKETS + COARSE_BUCKETS && self.upper_edge_ns(i) <= edge {
+                seen += self.buckets[i].load(Relaxed);
+                i += 1;
+            }
+            out.push(seen);
+        }
+        out
+    }
+
     /// The largest recorded duration, ns.
     pub fn max_ns(&self) -> u64 {
         self.max_ns.load(Relaxed)
@@ -285,6 +306,23 @@ mod tests {
         assert_eq!(h.quantile_ns(0.75), 400);
         // The overflow bucket reports the exact maximum.
         assert_eq!(h.quantile_ns(1.0), 50_000_000);
+    }
+
+    #[test]
+    fn cumulative_counts_at_bucket_edges_match_a_direct_count() {
+        let h = DurationHistogram::new();
+        let durations: Vec<u64> = (0..5000u64).map(|k| (k * 7919) % 30_000_000).collect();
+        for &d in &durations {
+            h.record(d);
+        }
+        let edges = [1_000, 5_000, 200_000, 1_000_000, 20_000_000];
+        // A duration d sits in the bucket [lower, upper) with upper <= edge iff d < edge.
+        let direct: Vec<u64> = edges
+            .iter()
+            .map(|&e| durations.iter().filter(|&&d| d < e).count() as u64)
+            .collect();
+        assert_eq!(h.cumulative_at(&edges), direct);
+        assert_eq!(h.sum_ns(), durations.iter().sum::<u64>());
     }
 
     #[test]

@@ -140,7 +140,7 @@ async fn main() {
     let config = ServeConfig {
         addr: "127.0.0.1:0".parse().unwrap(),
         data_dir: dir.path().to_owned(),
-        static_dir: dir.path().join("static"),
+        bundle: server::serve::bundle::Bundle::Dir(dir.path().join("static")),
         require_token: false,
         allowed_hosts: Vec::new(),
         rt: realtime::RtRequest {
@@ -149,6 +149,8 @@ async fn main() {
             lock_memory: true,
         },
         seed_examples: false,
+        job_workers: None,
+        stage_limits: Vec::new(),
     };
     let running = bind(&config).await.unwrap();
     let base = format!("http://{}", running.addr);

@@ -27,6 +27,7 @@ mod identify_cmd;
 mod reproduce;
 mod run_cmd;
 mod serve_cmd;
+mod serve_config;
 mod simulate_cmd;
 mod stage_cmd;
 mod tune_cmd;

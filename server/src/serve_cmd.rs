@@ -6,20 +6,34 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use server::serve::bundle::Bundle;
 use server::serve::{ServeConfig, auth, bind, db};
 
-/// Arguments of `piezolab serve`.
+/// Where the server listens without `--addr`, `PIEZOLAB_ADDR` or `addr` in the file.
+const DEFAULT_ADDR: &str = "127.0.0.1:8080";
+/// The data directory without `--data`, `PIEZOLAB_DATA` or `data` in the file.
+const DEFAULT_DATA: &str = "piezolab-data";
+
+/// Arguments of `piezolab serve`. Each setting is taken from its flag, else its
+/// environment variable, else the `--config` file, else the default.
 #[derive(Debug, Args)]
 pub struct ServeArgs {
-    /// Where to listen. On any address but loopback, `/api` needs a bearer token.
-    #[arg(long, default_value = "127.0.0.1:8080")]
-    addr: SocketAddr,
-    /// The data directory: the SQLite file `piezolab.sqlite` is created and migrated here.
-    #[arg(long, default_value = "piezolab-data")]
-    data: PathBuf,
-    /// The front-end bundle served at `/`.
-    #[arg(long, default_value = "static")]
-    static_dir: PathBuf,
+    /// A TOML file of settings (README.md shows one); flags and environment
+    /// variables override it.
+    #[arg(long, env = "PIEZOLAB_CONFIG", value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Where to listen [default: 127.0.0.1:8080]. On any address but loopback, `/api`
+    /// needs a bearer token.
+    #[arg(long, env = "PIEZOLAB_ADDR")]
+    addr: Option<SocketAddr>,
+    /// The data directory: the SQLite file `piezolab.sqlite` is created and migrated
+    /// here [default: piezolab-data].
+    #[arg(long, env = "PIEZOLAB_DATA")]
+    data: Option<PathBuf>,
+    /// Serve the dashboard from this folder instead of the copy built into the binary
+    /// (for work on the dashboard: `scripts/build-frontend.sh` writes `static/pkg`).
+    #[arg(long = "static", visible_alias = "static-dir", value_name = "DIR")]
+    static_dir: Option<PathBuf>,
     /// Ask for a bearer token even on loopback.
     #[arg(long)]
     require_token: bool,
@@ -29,6 +43,10 @@ pub struct ServeArgs {
     /// can reach the API.
     #[arg(long)]
     allowed_host: Vec<String>,
+    /// How log lines are written to stderr: `text` for people, `json` (one object per
+    /// line) for log collectors. `RUST_LOG` filters them (default `info`).
+    #[arg(long, value_enum)]
+    log_format: Option<LogFormat>,
     #[command(flatten)]
     rt: crate::cli_common::RtArgs,
     /// Do not store the papers' two simulated stages in a new database.
@@ -36,24 +54,77 @@ pub struct ServeArgs {
     no_examples: bool,
 }
 
+/// The log lines' format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogFormat {
+    /// One human-readable line per event.
+    Text,
+    /// One JSON object per event.
+    Json,
+}
+
+/// Sends `tracing`'s events (the server's, and sqlx's) to stderr, filtered by
+/// `RUST_LOG` (default `info`).
+fn init_logging(format: LogFormat) -> Result<()> {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_writer(std::io::stderr);
+    let done = match format {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
+    done.map_err(|e| anyhow::anyhow!("starting the log: {e}"))
+}
+
+/// The server's settings: the flags (and environment) over the file over the defaults.
+fn settings(a: &ServeArgs) -> Result<(ServeConfig, LogFormat)> {
+    let file = match &a.config {
+        Some(path) => crate::serve_config::read(path)?,
+        None => crate::serve_config::ServeFile::default(),
+    };
+    let addr = match a.addr.or(file.addr) {
+        Some(addr) => addr,
+        None => DEFAULT_ADDR.parse().context("the default address")?,
+    };
+    let mut allowed_hosts = file.allowed_hosts.clone();
+    allowed_hosts.extend(a.allowed_host.iter().cloned());
+    let config = ServeConfig {
+        addr,
+        data_dir: a
+            .data
+            .clone()
+            .or(file.data)
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_DATA)),
+        bundle: match a.static_dir.clone().or(file.static_dir) {
+            Some(dir) => Bundle::Dir(dir),
+            None => Bundle::Embedded,
+        },
+        require_token: a.require_token || file.require_token.unwrap_or(false),
+        allowed_hosts,
+        seed_examples: !a.no_examples,
+        rt: a.rt.request(),
+        job_workers: file.job_workers,
+        stage_limits: file.stage_limits.iter().map(|e| e.limits()).collect(),
+    };
+    let log_format = a.log_format.or(file.log_format).unwrap_or(LogFormat::Text);
+    Ok((config, log_format))
+}
+
 /// Runs the server until Ctrl-C or SIGTERM; running loops are stopped safely first.
 pub fn run(a: &ServeArgs) -> Result<()> {
+    let (config, log_format) = settings(a)?;
+    init_logging(log_format)?;
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     rt.block_on(async {
-        let config = ServeConfig {
-            addr: a.addr,
-            data_dir: a.data.clone(),
-            static_dir: a.static_dir.clone(),
-            require_token: a.require_token,
-            allowed_hosts: a.allowed_host.clone(),
-            seed_examples: !a.no_examples,
-            rt: a.rt.request(),
-        };
         let running = bind(&config).await?;
         say!(
             "piezolab serve: listening on http://{} (data in {}{})",
             running.addr,
-            a.data.display(),
+            config.data_dir.display(),
             if config.require_token || !running.addr.ip().is_loopback() {
                 "; /api needs a bearer token"
             } else {

@@ -58,7 +58,9 @@ pub struct TuneRequest {
     /// The sensor's noise, output unit RMS, added to the simulations (0: none; a
     /// diagnosis estimates it).
     pub sensor_noise_rms: f64,
-    /// Whether the controller's own gains stay eligible below the margins (a retune).
+    /// A retune: the controller's own gains stay eligible below the margins, and its
+    /// loop's limiter takes the model's input range as rails too
+    /// ([`TuneOptions::input_range_rails`]).
     pub keep_own: bool,
 }
 
@@ -189,6 +191,7 @@ fn options(req: &TuneRequest) -> TuneOptions {
         min_pm_deg: req.min_pm_deg,
         sensor_noise_rms: req.sensor_noise_rms,
         keep_own: req.keep_own,
+        input_range_rails: req.keep_own,
         ..TuneOptions::default()
     }
 }

@@ -16,13 +16,22 @@ pub struct Server {
 }
 
 impl Server {
-    /// Starts `piezolab serve` on `data`, serving `static_dir`.
-    pub fn start(data: &Path, static_dir: &Path) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_piezolab"))
+    /// Starts `piezolab serve` on `data`, in `data` as its working directory, serving
+    /// the dashboard from `static_dir`, or its copy in the binary for `None`.
+    pub fn start(data: &Path, static_dir: Option<&Path>) -> Self {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_piezolab"));
+        // Its request log at `warn`, unless the test's environment asks for more.
+        if std::env::var_os("RUST_LOG").is_none() {
+            command.env("RUST_LOG", "warn");
+        }
+        command
+            .current_dir(data)
             .args(["serve", "--addr", "127.0.0.1:0", "--data"])
-            .arg(data)
-            .arg("--static-dir")
-            .arg(static_dir)
+            .arg(data);
+        if let Some(dir) = static_dir {
+            command.arg("--static").arg(dir);
+        }
+        let mut child = command
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()

@@ -101,6 +101,12 @@ pub enum ControllerSpec {
         /// Hysteresis compensator after the MPC (000: the inverse multiplicative FF).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         compensator: Option<CompensatorSpec>,
+        /// The safe input range of the model (`input`, which the loop clamps every
+        /// command to) also bounds the controller's own limiter: the anti-windup of
+        /// the integral and the moves, and the FF's model. Off by default, so the
+        /// papers' controllers run as published; `piezolab retune` turns it on.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        input_range_rails: bool,
     },
     /// 001's PI (Table 1) [+ hysteresis compensator] [+ ZV shaper] [+ Smith predictor].
     Pi {
@@ -117,7 +123,31 @@ pub enum ControllerSpec {
         /// Smith predictor around the shaper (001 eq 10), with the model's `dynamics` as `P_m`.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         smith_predictor: Option<bool>,
+        /// The safe input range of the model (`input`, which the loop clamps every
+        /// command to) also bounds the controller's own limiter: the anti-windup of
+        /// the integral and the moves, and the FF's model. Off by default, so the
+        /// papers' controllers run as published; `piezolab retune` turns it on.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        input_range_rails: bool,
     },
+}
+
+impl ControllerSpec {
+    /// The same controller with `input_range_rails` on (a feedback loop's limiter
+    /// bounded by the model's safe input range too); the open loop as it is.
+    pub fn with_input_range_rails(&self) -> Self {
+        let mut out = self.clone();
+        match &mut out {
+            Self::Mpc {
+                input_range_rails, ..
+            }
+            | Self::Pi {
+                input_range_rails, ..
+            } => *input_range_rails = true,
+            Self::OpenLoop { .. } => {}
+        }
+        out
+    }
 }
 
 /// The open loop's gain: a number, or `"model_dc_gain"` for the DC gain of the model's dynamics.
@@ -410,6 +440,7 @@ enum Parts {
         constraints: Option<MpcConstraints>,
         ki: Option<f64>,
         comp: Option<Compensator>,
+        rails: bool,
     },
     Pi {
         kp: f64,
@@ -417,6 +448,7 @@ enum Parts {
         comp: Option<Compensator>,
         shaper: Option<Shaper>,
         smith: bool,
+        rails: bool,
     },
 }
 
@@ -529,6 +561,7 @@ impl ControllerConfig {
                 constraints,
                 integral,
                 compensator: c,
+                input_range_rails,
             } => {
                 let cfg = MpcConfig::new(*np, *nc, *q0, *r0)?;
                 let constraints = match constraints {
@@ -554,6 +587,7 @@ impl ControllerConfig {
                     constraints,
                     ki,
                     comp: c.as_ref().map(compensator).transpose()?,
+                    rails: *input_range_rails,
                 }
             }
             ControllerSpec::Pi {
@@ -562,6 +596,7 @@ impl ControllerConfig {
                 compensator: c,
                 shaper,
                 smith_predictor,
+                input_range_rails,
             } => {
                 PiConfig::new(*kp, *ki, PLACEHOLDER_TS_S)?;
                 let shaper = match shaper {
@@ -588,6 +623,7 @@ impl ControllerConfig {
                     comp: c.as_ref().map(compensator).transpose()?,
                     shaper,
                     smith,
+                    rails: *input_range_rails,
                 }
             }
         };
@@ -597,6 +633,17 @@ impl ControllerConfig {
     /// Parses and validates the JSON text of a controller file.
     pub fn from_json(text: &str) -> Result<Self, ConfigError> {
         Self::new(ControllerFile::from_json(text)?)
+    }
+
+    /// The same configuration with `input_range_rails` on
+    /// ([`ControllerSpec::with_input_range_rails`]).
+    pub fn with_input_range_rails(&self) -> Self {
+        let mut out = self.clone();
+        out.file.controller = self.file.controller.with_input_range_rails();
+        if let Parts::Mpc { rails, .. } | Parts::Pi { rails, .. } = &mut out.parts {
+            *rails = true;
+        }
+        out
     }
 
     /// The file this configuration was built from, as it will be written.
@@ -623,7 +670,7 @@ impl ControllerConfig {
                     GainSpec::Value(g) => *g,
                     GainSpec::ModelDcGain => dynamics.dc_gain()?,
                 };
-                let comp = build_compensator(comp.as_ref(), model, false)?;
+                let comp = build_compensator(comp.as_ref(), model, None)?;
                 ConfiguredController::OpenLoop(OpenLoop::new(gain, comp)?)
             }
             Parts::Mpc {
@@ -631,6 +678,7 @@ impl ControllerConfig {
                 constraints,
                 ki,
                 comp,
+                rails,
             } => {
                 let creep = mpc_creep_compensator(model)?;
                 let predicts = match creep {
@@ -643,8 +691,8 @@ impl ControllerConfig {
                     None => None,
                     Some(ki) => Some(IntegralCompensator::new(IntegralConfig::new(*ki, ts_s)?)),
                 };
-                let comp = build_compensator(comp.as_ref(), model, true)?;
-                let amplifier = Amplifier::of(model.extensions(), ts_s);
+                let amplifier = loop_amplifier(model, ts_s, *rails);
+                let comp = build_compensator(comp.as_ref(), model, Some(amplifier))?;
                 let mut l = MpcLoop::new(mpc, integral, comp)?.with_amplifier(amplifier);
                 if let Some(c) = creep {
                     l = l.with_creep(c);
@@ -657,6 +705,7 @@ impl ControllerConfig {
                 comp,
                 shaper,
                 smith,
+                rails,
             } => {
                 let pi = Pi::new(PiConfig::new(*kp, *ki, ts_s)?);
                 let shaper = match shaper {
@@ -684,8 +733,8 @@ impl ControllerConfig {
                         delay_free_chain(model)?,
                     )),
                 };
-                let comp = build_compensator(comp.as_ref(), model, true)?;
-                let amplifier = Amplifier::of(model.extensions(), ts_s);
+                let amplifier = loop_amplifier(model, ts_s, *rails);
+                let comp = build_compensator(comp.as_ref(), model, Some(amplifier))?;
                 ConfiguredController::Pi(
                     PiLoop::new(pi, comp, shaper, smith)?.with_amplifier(amplifier),
                 )
@@ -740,11 +789,27 @@ fn delay_free_chain(model: &Model) -> Result<crate::linear::DiscreteSs, BuildErr
     crate::stage::linear_chain_ss_without_delay(model).map_err(BuildError::Chain)
 }
 
-/// The compensator of `comp` on `model`, after a feedback controller when `in_loop`.
+/// The amplifier a feedback loop on `model` limits its command to: the model's
+/// `saturation` and slew limit and, with `rails`, its safe input range too.
+fn loop_amplifier(model: &Model, ts_s: f64, rails: bool) -> Amplifier {
+    let mut a = Amplifier::of(model.extensions(), ts_s);
+    if rails {
+        let (lo, hi) = model.input_range();
+        a.saturation = Some(match a.saturation {
+            Some((s_lo, s_hi)) => (s_lo.max(lo), s_hi.min(hi)),
+            None => (lo, hi),
+        });
+    }
+    a
+}
+
+/// The compensator of `comp` on `model`; after a feedback controller that limits its
+/// command to `in_loop` (whose amplifier the FF's model then steps with), or in open
+/// loop for `None`.
 fn build_compensator(
     comp: Option<&Compensator>,
     model: &Model,
-    in_loop: bool,
+    in_loop: Option<Amplifier>,
 ) -> Result<Option<HysteresisCompensator>, BuildError> {
     Ok(match comp {
         None => None,
@@ -752,7 +817,13 @@ fn build_compensator(
         Some(Compensator::InverseMultiplicative) => match model.hysteresis() {
             Some(HysteresisModel::Classical(h)) => Some(
                 InverseMultiplicativeFf::new(h.clone())?
-                    .with_front(ff_front_in(model, in_loop), model.input_range())?
+                    .with_front(
+                        FfFront {
+                            amplifier: in_loop.unwrap_or_else(|| ff_front(model).amplifier),
+                            ..ff_front_in(model, in_loop.is_some())
+                        },
+                        model.input_range(),
+                    )?
                     .into(),
             ),
             Some(HysteresisModel::Modified(_)) => {

@@ -85,6 +85,9 @@ pub struct TuneOptions {
     /// White noise added to the simulated sensor, output unit RMS (0: none): a
     /// candidate that amplifies the sensor's noise pays for it, as on the stage.
     pub sensor_noise_rms: f64,
+    /// Whether the candidates' loops also take the model's safe input range as the
+    /// rails of their anti-windup (`retune`; [`ControllerConfig::with_input_range_rails`]).
+    pub input_range_rails: bool,
 }
 
 impl Default for TuneOptions {
@@ -99,6 +102,7 @@ impl Default for TuneOptions {
             keep: 10,
             keep_own: false,
             sensor_noise_rms: 0.0,
+            input_range_rails: false,
         }
     }
 }
@@ -236,6 +240,11 @@ impl<'a> Tuner<'a> {
         options: TuneOptions,
     ) -> Result<Self, TuneError> {
         let base_gains = Gains::of(&base.file().controller).ok_or(TuneError::NoGains)?;
+        let base = if options.input_range_rails {
+            base.with_input_range_rails()
+        } else {
+            base.clone()
+        };
         base.build(model)?;
         if references.is_empty() {
             return Err(TuneError::NoReferences);
@@ -289,7 +298,7 @@ impl<'a> Tuner<'a> {
         Ok(Self {
             model,
             stage,
-            base: base.clone(),
+            base,
             base_gains,
             references,
             range: InputRange::new(lo, hi)?,

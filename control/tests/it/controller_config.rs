@@ -303,6 +303,7 @@ fn non_finite_gains_set_through_the_struct_name_the_field() {
             }),
             shaper: None,
             smith_predictor: None,
+            input_range_rails: false,
         },
     };
     let e = ControllerConfig::new(file(f64::NAN, 0.0)).unwrap_err();

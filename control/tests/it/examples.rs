@@ -117,6 +117,7 @@ fn ming_mpc(constrained: bool, ki: Option<f64>, ff: bool) -> ControllerSpec {
         }),
         integral: ki.map(|ki| IntegralSpec { ki }),
         compensator: ff.then_some(CompensatorSpec::InverseMultiplicative {}),
+        input_range_rails: false,
     }
 }
 
@@ -289,6 +290,7 @@ fn yang_pi(v: yang2014::Variant, hc: &ModifiedPrandtlIshlinskii) -> ControllerSp
             fractional_delay: Some(DelaySpec::Interpolate),
         }),
         smith_predictor: matches!(v, Variant::PiHcIsSp).then_some(true),
+        input_range_rails: false,
     }
 }
 

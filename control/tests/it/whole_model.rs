@@ -330,3 +330,55 @@ fn a_pi_built_on_a_saturating_model_holds_its_integral_on_the_rail() {
     assert!(u_max <= rail + 1e-9, "{u_max} above the rail {rail}");
     assert!(a < 0.8 * b, "{b} -> {a}");
 }
+
+/// 000's FF+MPC+I on a stage whose hysteresis is asymmetric, `0.03·(v − 5)²` added
+/// (what the finder writes for it): the asymmetry lifts the output at 0 V, so the
+/// bottom of 000's sines is out of reach, and the FF asks for negative volts there.
+/// The loop clamps those to the stage's input range; without `input_range_rails` the
+/// FF's model, the MPC's moves and the integral go on as if they had been applied
+/// and the loop leaves the bottom late. With it, they take what the stage got.
+///
+/// The independent value is the floor the input range sets: the RMS of what the
+/// reference asks below the output that 0 V gives after a descent (the stage ramped
+/// down from the reference's peak to 0 V and held there for 1 s). Observed (V, 1 Hz,
+/// 10 Hz): floor 0.2197 for both; without the rails 2.573, 2.571; with them 0.2200,
+/// 0.2329. Bounds: within 10 % of the floor with the rails, and below the loop
+/// without them.
+#[test]
+fn the_input_range_as_rails_keeps_the_loop_out_of_windup_below_an_asymmetric_floor() {
+    let nominal = Model::from_json(&example("ming2018-stage.json")).unwrap();
+    let truth = nominal
+        .with_extra(&[ExtensionSpec::AsymmetricHysteresis {
+            centre_v: 5.0,
+            quadratic: 0.03,
+            cubic: 0.0,
+        }])
+        .unwrap();
+    let fs = nominal.sample_rate_hz();
+    let plain = example("ff-mpc-i.json");
+    let railed = ControllerConfig::from_json(&plain)
+        .unwrap()
+        .with_input_range_rails()
+        .to_json();
+    for signal in [0, 1] {
+        let (s, _) = ming2018::signals()[signal];
+        let per = (s.period_s() / ming2018::TS_S).round() as usize;
+        let r = s.samples_v(per * s.periods()).unwrap();
+        let peak = r.iter().copied().fold(f64::MIN, f64::max);
+        let descent: Vec<f64> = (0..(1.5 * fs) as usize)
+            .map(|k| peak * (1.0 - (k as f64 / (0.5 * fs)).min(1.0)))
+            .collect();
+        let y_min = *truth.simulate(&descent).unwrap().last().unwrap();
+        let floor = (r[per..]
+            .iter()
+            .map(|r| (y_min - r).max(0.0).powi(2))
+            .sum::<f64>()
+            / (r.len() - per) as f64)
+            .sqrt();
+        let before = track(&truth, &truth, &plain, &r, per);
+        let after = track(&truth, &truth, &railed, &r, per);
+        println!("signal {signal}: floor {floor:.4}, without {before:.4}, with {after:.4}");
+        assert!(after < 1.1 * floor, "signal {signal}: {after} vs {floor}");
+        assert!(after < before, "signal {signal}: {before} -> {after}");
+    }
+}

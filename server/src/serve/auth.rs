@@ -94,9 +94,9 @@ impl TokenCache {
 }
 
 /// Paths anyone may read: the status, the API's description, share views, and
-/// everything outside `/api` (the dashboard's files, share pages).
+/// everything outside `/api` but `/metrics` (the dashboard's files, share pages).
 fn public(path: &str) -> bool {
-    !path.starts_with("/api/")
+    !(path.starts_with("/api/") || path == "/metrics")
         || path == "/api/status"
         || path == "/api/openapi.json"
         || path.starts_with("/api/share/")

@@ -80,7 +80,7 @@ impl ApiError {
 
     /// 500: logs the cause on the server and tells the client only that it failed.
     pub fn internal(context: &str, cause: &dyn std::fmt::Display) -> Self {
-        eprintln!("piezolab serve: {context}: {cause}");
+        tracing::error!("{context}: {cause}");
         Self::new(
             StatusCode::INTERNAL_SERVER_ERROR,
             format!("internal error while {context}; nothing was changed"),

@@ -280,7 +280,7 @@ impl RunManager {
         let kept: Vec<(i64, UnstoredEnd)> = self.lock().unstored.drain().collect();
         for (id, end) in kept {
             if let Err(e) = store_stale_end(&self.pool, id, Some(&end)).await {
-                eprintln!("piezolab serve: run {id}: its end could not be stored: {e}");
+                tracing::error!("run {id}: its end could not be stored: {e}");
             }
         }
     }
@@ -413,6 +413,7 @@ impl RunManager {
             .name(format!("recorder-{run_id}"))
             .spawn(move || recorder.run(thread))
             .map_err(realtime::RunError::Thread)?;
+        tracing::info!(target: "piezolab::runs", run_id, stage_id, ts_s, "run started");
         Ok(())
     }
 }
@@ -678,7 +679,7 @@ impl Writer {
     /// ramp to the safe output) and a `storage` event is logged if it can be.
     async fn storage_failed(&mut self, seq: i64, e: &sqlx::Error) {
         let run_id = self.run_id;
-        eprintln!("piezolab serve: run {run_id}: chunk {seq} could not be stored: {e}");
+        tracing::error!("run {run_id}: chunk {seq} could not be stored: {e}");
         if self.fault.is_some() {
             return;
         }
@@ -686,7 +687,7 @@ impl Writer {
         let error = e.to_string();
         let detail = serde_json::json!({ "error": error }).to_string();
         if let Err(e) = store_event(self.pool(), run_id, "storage", &detail).await {
-            eprintln!("piezolab serve: run {run_id}: the storage event could not be stored: {e}");
+            tracing::error!("run {run_id}: the storage event could not be stored: {e}");
         }
         self.fault = Some(error);
     }
@@ -699,6 +700,14 @@ impl Writer {
         report: Box<RunReport>,
     ) -> (String, Option<UnstoredEnd>) {
         let (status, end_reason) = end_text(reason, self.fault.as_deref());
+        match status {
+            "completed" | "stopped" => {
+                tracing::info!(target: "piezolab::runs", run_id = self.run_id, status, reason = %end_reason, "run ended");
+            }
+            _ => {
+                tracing::warn!(target: "piezolab::runs", run_id = self.run_id, status, reason = %end_reason, "run ended");
+            }
+        }
         let end = RunEnd {
             status,
             end_reason: end_reason.clone(),
@@ -714,8 +723,8 @@ impl Writer {
             result = finish(self.pool(), self.run_id, &end).await;
         }
         let unstored = result.err().map(|e| {
-            eprintln!(
-                "piezolab serve: run {}: its end could not be stored ({FINISH_TRIES} tries): {e}",
+            tracing::error!(
+                "run {}: its end could not be stored ({FINISH_TRIES} tries): {e}",
                 self.run_id
             );
             UnstoredEnd {
@@ -770,7 +779,7 @@ async fn store_stale_end(
         match finish(pool, run_id, end).await {
             Ok(()) => return Ok(()),
             Err(e) => {
-                eprintln!("piezolab serve: run {run_id}: its kept end could not be stored: {e}")
+                tracing::error!("run {run_id}: its kept end could not be stored: {e}")
             }
         }
     }

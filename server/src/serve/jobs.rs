@@ -60,7 +60,9 @@ pub(crate) async fn insert_job(s: &AppState, kind: &str, input: &JobIn) -> ApiRe
     .bind(request_json)
     .fetch_one(&s.db)
     .await?;
-    job_row(&row)
+    let job = job_row(&row)?;
+    tracing::info!(target: "piezolab::jobs", job_id = job.id, kind, "job queued");
+    Ok(job)
 }
 
 /// Marks job `id` running at `progress` (0 to 1).
@@ -83,12 +85,16 @@ pub(crate) async fn finish(pool: &sqlx::SqlitePool, id: i64, result: Result<Valu
             "UPDATE jobs SET status = 'failed', error = ?, finished_at = {NOW} WHERE id = ?"
         ),
     };
+    match &result {
+        Ok(_) => tracing::info!(target: "piezolab::jobs", job_id = id, "job done"),
+        Err(reason) => tracing::warn!(target: "piezolab::jobs", job_id = id, %reason, "job failed"),
+    }
     let value = match result {
         Ok(v) => v.to_string(),
         Err(e) => e,
     };
     if let Err(e) = sqlx::query(&q).bind(value).bind(id).execute(pool).await {
-        eprintln!("piezolab serve: ending job {id}: {e}");
+        tracing::error!(target: "piezolab::jobs", job_id = id, error = %e, "the job's end could not be stored");
     }
 }
 

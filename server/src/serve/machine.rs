@@ -125,7 +125,7 @@ pub(crate) async fn start_job(s: &AppState, input: JobIn) -> ApiResult<(StatusCo
             Ok(Ok(report)) => {
                 let kept = crate::machine_check::Verdict::of(&report, rate_hz);
                 if let Err(e) = crate::machine_check::remember(&kept) {
-                    eprintln!("piezolab serve: keeping the machine check's verdict: {e}");
+                    tracing::error!("keeping the machine check's verdict: {e}");
                 }
                 Ok(report_json(&report, rate_hz))
             }

@@ -1,16 +1,17 @@
 //! `piezolab serve`: the lab server. It owns the database (SQLite in the data
-//! directory) and the running loops; it serves the dashboard from `static/`, the
+//! directory) and the running loops; it serves the dashboard (embedded, [`bundle`]), the
 //! REST API under `/api`, live WebSocket streams under `/api/runs/{id}/live` and
 //! read-only share pages under `/share/{token}`.
 //!
 //! Access: bound to a loopback address everything works without login; bound to any
-//! other address (or with [`ServeConfig::require_token`]), every `/api` request
-//! needs `Authorization: Bearer <token>` except the status, the OpenAPI document
-//! and the share views, which need only their share token.
+//! other address (or with [`ServeConfig::require_token`]), every `/api` request and
+//! `/metrics` need `Authorization: Bearer <token>`, except the status, the OpenAPI
+//! document and the share views, which need only their share token.
 
 pub mod auth;
 pub mod body;
 pub mod budget;
+pub mod bundle;
 pub mod chunks;
 pub mod compare;
 pub mod db;
@@ -23,11 +24,13 @@ pub mod limits;
 pub mod listen;
 pub mod live;
 pub mod machine;
+pub mod metrics;
 pub mod openapi;
 pub mod plots;
 pub mod pool;
 pub mod received;
 pub mod recordings;
+pub mod request_log;
 pub mod resources;
 pub mod runs;
 pub mod share;
@@ -42,7 +45,6 @@ use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post};
 use sqlx::SqlitePool;
-use tower_http::services::{ServeDir, ServeFile};
 
 use crate::serve::experiment::RunManager;
 
@@ -60,8 +62,8 @@ pub struct ServeConfig {
     pub addr: SocketAddr,
     /// The data directory (the SQLite file lives here).
     pub data_dir: PathBuf,
-    /// The front-end bundle to serve at `/`.
-    pub static_dir: PathBuf,
+    /// The dashboard's files served at `/`.
+    pub bundle: bundle::Bundle,
     /// Ask for a bearer token even on loopback (as on any other address).
     pub require_token: bool,
     /// Host names besides `localhost` and IP addresses that reach this server (a
@@ -71,6 +73,10 @@ pub struct ServeConfig {
     pub rt: realtime::RtRequest,
     /// On a new database, store the papers' two simulated stages and their models.
     pub seed_examples: bool,
+    /// Jobs run at once (`None`: one per core but one).
+    pub job_workers: Option<usize>,
+    /// Stages' hard limits to store at start-up (a config file's `[[stage_limits]]`).
+    pub stage_limits: Vec<(i64, realtime::StageLimits)>,
 }
 
 /// What every handler shares.
@@ -90,17 +96,18 @@ pub struct AppState {
     pub jobs: pool::JobPool,
     /// The memory the runs going on may take.
     pub memory: budget::MemoryBudget,
-    /// The front-end bundle's folder.
-    pub static_dir: PathBuf,
+    /// The dashboard's files.
+    pub bundle: bundle::Bundle,
     /// What every loop thread asks of the OS.
     pub rt: realtime::RtRequest,
     /// Keeps the machine check and the runs apart.
     pub machine: machine::MachineGate,
+    /// The counters `/metrics` reports.
+    pub metrics: metrics::Metrics,
 }
 
 /// The whole application: API, share pages and static files.
-pub fn app(state: AppState, static_dir: PathBuf) -> Router {
-    let index = static_dir.join("index.html");
+pub fn app(state: AppState) -> Router {
     let api = Router::new()
         .route("/status", get(resources::status))
         .route("/openapi.json", get(openapi::document))
@@ -183,8 +190,9 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
     Router::new()
         .nest("/api", api)
         .route("/", get(landing))
+        .route("/metrics", get(metrics::metrics))
         .route("/share/{token}", get(share::share_page))
-        .fallback_service(ServeDir::new(&static_dir).fallback(ServeFile::new(index)))
+        .fallback(dashboard_file)
         .layer(axum::middleware::from_fn_with_state(
             state.clone(),
             auth::require_token,
@@ -198,6 +206,10 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
             axum::http::StatusCode::REQUEST_TIMEOUT,
             Duration::from_secs(REQUEST_TIMEOUT_S),
         ))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            request_log::log,
+        ))
         .layer(axum::middleware::from_fn(received::stamp))
         .with_state(state)
 }
@@ -207,24 +219,28 @@ pub fn app(state: AppState, static_dir: PathBuf) -> Router {
 async fn landing(
     axum::extract::State(s): axum::extract::State<AppState>,
 ) -> axum::response::Html<String> {
-    // The page is the dashboard only once its bundle is built (scripts/build-frontend.sh).
-    if tokio::fs::metadata(s.static_dir.join("pkg/frontend_bg.wasm"))
-        .await
-        .is_ok()
-        && let Ok(index) = tokio::fs::read_to_string(s.static_dir.join("index.html")).await
-    {
+    if let Some(index) = s.bundle.dashboard_index().await {
         return axum::response::Html(index);
     }
     axum::response::Html(format!(
         "<!doctype html><html><head><meta charset=utf-8><title>piezolab</title></head><body style=\"font-family:sans-serif;margin:2em\">\
-         <h1>piezolab {}</h1><p>The dashboard bundle is not in <code>{}</code>. The REST API is here:</p><ul>\
+         <h1>piezolab {}</h1><p>The dashboard bundle is not in {}. The REST API is here:</p><ul>\
          <li><a href=\"/api/openapi.json\">/api/openapi.json</a>: every endpoint</li>\
          <li><a href=\"/api/status\">/api/status</a></li><li><a href=\"/api/runs\">/api/runs</a></li>\
          <li><a href=\"/api/stages\">/api/stages</a>, <a href=\"/api/models\">/api/models</a>, <a href=\"/api/configs\">/api/configs</a></li></ul>\
          <p><code>examples/client.py</code> drives a whole experiment through it.</p></body></html>",
         env!("CARGO_PKG_VERSION"),
-        s.static_dir.display()
+        s.bundle.describe()
     ))
+}
+
+/// Every other path outside `/api`: the dashboard's file there, else its `index.html`
+/// (the dashboard routes itself).
+async fn dashboard_file(
+    axum::extract::State(s): axum::extract::State<AppState>,
+    uri: axum::http::Uri,
+) -> axum::response::Response {
+    s.bundle.respond(&uri).await
 }
 
 /// A server that is listening.
@@ -251,6 +267,11 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
     if config.seed_examples {
         db::seed(&db).await.context("storing the example stages")?;
     }
+    for (stage_id, l) in &config.stage_limits {
+        limits::store(&db, *stage_id, *l, "the config file")
+            .await
+            .with_context(|| format!("storing the hard limits of stage {stage_id}"))?;
+    }
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
         .with_context(|| format!("listening on {}", config.addr))?;
@@ -264,17 +285,20 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
         token_required,
         site: guard::SitePolicy::new(addr.ip(), &config.allowed_hosts, token_required),
         tokens: auth::TokenCache::default(),
-        jobs: pool::JobPool::default(),
+        jobs: config
+            .job_workers
+            .map_or_else(pool::JobPool::default, pool::JobPool::new),
         memory: budget::MemoryBudget::default(),
-        static_dir: config.static_dir.clone(),
+        bundle: config.bundle.clone(),
         rt: config.rt,
         machine: machine.clone(),
+        metrics: metrics::Metrics::default(),
     };
     Ok(Running {
         addr,
         interrupted,
         listener,
-        router: app(state, config.static_dir.clone()),
+        router: app(state),
         runs,
         machine,
     })

@@ -66,6 +66,18 @@ impl JobPool {
         self.workers
     }
 
+    /// Jobs running now.
+    pub fn running(&self) -> usize {
+        self.workers - self.slots.available_permits().min(self.workers)
+    }
+
+    /// Jobs admitted and waiting for a worker.
+    pub fn queued(&self) -> usize {
+        self.admitted
+            .load(Ordering::Acquire)
+            .saturating_sub(self.running())
+    }
+
     /// Admits a job, or 429 when [`MAX_QUEUED`] already wait.
     pub fn admit(&self) -> ApiResult<Ticket> {
         let cap = self.workers + MAX_QUEUED;

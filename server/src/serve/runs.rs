@@ -636,6 +636,7 @@ pub async fn swap_config(
         return Err(not_running(id, &run.status));
     }
     log_event(&s, id, "swap", &config.to_json()).await?;
+    tracing::info!(target: "piezolab::runs", run_id = id, "gains changed");
     Ok(Json(run))
 }
 
@@ -665,6 +666,7 @@ pub async fn run_events(
 /// Stops a run: the output ramps to the safe value; answers once the run is stored.
 #[utoipa::path(post, path = "/api/runs/{id}/stop", responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody)))]
 pub async fn stop_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<RunOut>> {
+    tracing::info!(target: "piezolab::runs", run_id = id, "stop requested");
     command(&s, id, RunCommand::Stop).await
 }
 
@@ -684,6 +686,8 @@ pub async fn estop_run(
         let run = fetch_run(&s, id).await?;
         return Err(not_running(id, &run.status));
     };
+    // Logged once the latch is set: the loop is never kept waiting for the log.
+    tracing::warn!(target: "piezolab::runs", run_id = id, "e-stop");
     let _ = tokio::time::timeout(ESTOP_CONFIRM, s.runs.wait(id)).await;
     let latency_us = latch.latency().map(|d| d.as_secs_f64() * 1e6);
     let detail = serde_json::json!({ "latency_us": latency_us }).to_string();

@@ -195,11 +195,7 @@ fn number(v: Option<f64>) -> String {
 /// The read-only page of a share link (works without a login or an API token): the
 /// dashboard's share view once its bundle is built, else a page rendered here.
 pub async fn share_page(State(s): State<AppState>, Path(token): Path<String>) -> Response {
-    if tokio::fs::metadata(s.static_dir.join("pkg/frontend_bg.wasm"))
-        .await
-        .is_ok()
-        && let Ok(index) = tokio::fs::read_to_string(s.static_dir.join("index.html")).await
-    {
+    if let Some(index) = s.bundle.dashboard_index().await {
         // The token is checked when the page asks `/api/share/{token}`; an unknown
         // one is still a 404 here, for scripts that only look at the status.
         return match resolve(&s, &token).await {

@@ -32,11 +32,13 @@ impl Lab {
         let config = ServeConfig {
             addr: "127.0.0.1:0".parse().unwrap(),
             data_dir: dir.path().to_owned(),
-            static_dir: dir.path().join("static"),
+            bundle: server::serve::bundle::Bundle::Dir(dir.path().join("static")),
             require_token,
             allowed_hosts: Vec::new(),
             rt: realtime::RtRequest::default(),
             seed_examples: false,
+            job_workers: None,
+            stage_limits: Vec::new(),
         };
         let running = bind(&config).await.expect("the server binds");
         let base = format!("http://{}", running.addr);
