@@ -1,0 +1,2 @@
+"""The REST API by resource: one class per group of endpoints, each over the same
+:class:`~piezolab._http.Transport`."""
