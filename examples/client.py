@@ -41,7 +41,7 @@ def refused_gain(lab: piezolab.Client) -> None:
     except piezolab.ApiError as e:
         if e.status != 422 or not e.field:
             raise StepFailed(f"the bad gain was refused with {e.status}, field {e.field}") from e
-        print(f"refused as expected: {e.field}: {e.error} (allowed: {e.allowed})")
+        print(f"refused as expected: {e.field}: {e.error}")
         return
     raise StepFailed("a negative r0 was stored")
 

@@ -14,10 +14,18 @@ for component in rustfmt clippy; do
   fi
 done
 
-# examples/client.py, which the test suite runs against a live server, needs `requests`.
-if ! python3 -c "import requests" 2>/dev/null; then
-  echo "setup: installing the Python package requests"
-  python3 -m pip install --quiet requests || python3 -m pip install --quiet --break-system-packages requests
+# The test suite runs against a live server examples/client.py and the tests of the
+# Python package clients/python (their dependencies and pytest), and executes
+# examples/experiment.ipynb (nbconvert and a Python kernel). Each entry: module:package.
+py_missing=()
+for entry in requests:requests numpy:numpy pandas:pandas websocket:websocket-client \
+    pytest:pytest nbconvert:nbconvert ipykernel:ipykernel; do
+  python3 -c "import ${entry%%:*}" 2>/dev/null || py_missing+=("${entry#*:}")
+done
+if [ ${#py_missing[@]} -gt 0 ]; then
+  echo "setup: installing the Python packages ${py_missing[*]}"
+  python3 -m pip install --quiet "${py_missing[@]}" ||
+    python3 -m pip install --quiet --break-system-packages "${py_missing[@]}"
 fi
 
 # The dashboard's browser test drives Debian's Chromium through chromedriver.

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, the wasm32 build of `control` and `api`, every
-# test (the dashboard's in headless Chromium), and examples/client.py against a live
-# server.
+# test (the dashboard's in headless Chromium), and the Python package's tests,
+# examples/client.py and examples/experiment.ipynb against a live server.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,5 +18,5 @@ echo "== the dashboard bundle (static/pkg), for the browser test"
 ./scripts/build-frontend.sh
 echo "== cargo test"
 cargo test --workspace --locked
-echo "== examples/client.py against a live server"
+echo "== the Python package, examples/client.py and the notebook against a live server"
 ./scripts/client-check.sh

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import requests
 
@@ -33,7 +31,10 @@ def test_the_comparison_dataframe_holds_each_runs_metrics(lab: piezolab.Client,
         assert df.attrs["labels"][r.id] == r.label
     best = min(two_runs, key=lambda r: r.metrics.rmse_um)
     assert table.best_run("rmse_um") == best.id == df.attrs["best"]["rmse_um"]
-    assert math.isnan(df.loc["overshoot_pct", two_runs[0].id])  # a sine has no step metrics
+    # Two periods of a sine: no step metrics, no delay-shifted J (it needs three); the
+    # server leaves out the rows no run has.
+    assert list(df.index) == ["rmse_um", "maxe_um", "rmse_pct", "maxe_pct"]
+    assert not df.isna().any().any()
 
 
 def test_the_comparison_as_text(lab: piezolab.Client, two_runs: list) -> None:

@@ -84,7 +84,7 @@ def test_an_invalid_gain_is_refused_naming_the_field_and_its_range(lab: piezolab
     err = e.value
     assert err.status == 422
     assert err.field is not None and err.field.endswith("r0")
-    assert err.allowed and "r0" in err.allowed
+    assert err.allowed == "finite and >= 0"
     assert err.body == {"error": err.error, "field": err.field, "allowed": err.allowed}
     assert lab.configs.list().total == before
     with pytest.raises(piezolab.ApiError) as e2:

@@ -23,7 +23,10 @@ def test_a_completed_run_records_duration_times_rate_samples(lab: piezolab.Clien
     report = lab.runs.report(run.id)
     assert report["tracked_samples"] == round(0.4 * 5000)
     rec = lab.runs.recording(run.id)
-    assert len(rec) == run.samples >= report["tracked_samples"]
+    assert len(rec) == run.samples == report["samples"]
+    # After the tracked samples, the recording holds the ramp to the safe output (0 V).
+    ramp = rec["u"][report["tracked_samples"]:]
+    assert 1 <= len(ramp) <= 50 and ramp[-1] == 0.0
     assert rec.units == {"r": run.output_unit, "u": "V", "y": run.output_unit}
     df = rec.to_dataframe()
     assert list(df.columns) == ["t", "r", "u", "y"]
@@ -85,20 +88,21 @@ def test_a_busy_stage_refuses_a_second_run_naming_stage_id(lab: piezolab.Client,
         lab.runs.stop(run.id)
 
 
-@pytest.mark.parametrize("field, change", [
-    ("duration_s", {"duration_s": 0}),
-    ("duration_s", {"duration_s": 3601}),
-    ("reference", {"reference": "sine:amp_um=oops"}),
-    ("config_id", {"config_id": 10**9}),
+@pytest.mark.parametrize("field, change, allowed", [
+    ("duration_s", {"duration_s": 0}, "0 < duration_s <= 3600"),
+    ("duration_s", {"duration_s": 3601}, "0 < duration_s <= 3600"),
+    ("reference", {"reference": "sine:amp_um=oops"}, None),
+    ("config_id", {"config_id": 10**9}, "the id of an existing config"),
 ])
 def test_a_refused_start_names_the_field(lab: piezolab.Client, bench: Bench, field: str,
-                                         change: dict) -> None:
+                                         change: dict, allowed: str) -> None:
     args = dict(stage_id=bench.stage.id, model_id=bench.model.id, config_id=bench.mpc.id,
                 reference=SINE, duration_s=1.0) | change
     with pytest.raises(piezolab.ApiError) as e:
         lab.runs.start(**args)
     assert e.value.status == 422 and e.value.field == field
-    assert e.value.allowed
+    if allowed is not None:
+        assert e.value.allowed == allowed
     assert lab.runs.list(stage_id=bench.stage.id).total == 0
 
 
