@@ -78,3 +78,25 @@ def test_a_diagnosis_of_a_too_short_run_fails_saying_why(lab: piezolab.Client, b
     with pytest.raises(piezolab.JobFailed) as e:
         lab.jobs.wait(lab.jobs.diagnose(bench.model.id, run_id=run.id).id)
     assert e.value.job.status == "failed" and "at least 2 blocks" in e.value.job.error
+
+
+def test_a_tune_job_stores_gains_within_the_margins(lab: piezolab.Client, bench: Bench) -> None:
+    seen: list[float] = []
+    job = lab.jobs.tune(bench.model.id, bench.mpc.id, duration_s=0.2,
+                        references=["sine:amp_um=2,offset_um=2.5,freq_hz=10"])
+    done = lab.jobs.wait(job.id, on_progress=lambda j: seen.append(j.progress))
+    assert seen == sorted(seen) and seen[-1] == 1.0 and len(seen) >= 3
+    report = done.result["report"]
+    best = report["best"]
+    assert best["eligible"] and best["gm_db"] >= 6.0 and best["pm_deg"] >= 45.0
+    assert best["cost"] <= report["base"]["cost"]
+    tuned = lab.configs.get(done.result["config_id"])
+    assert tuned.name == f"{bench.mpc.name} (tuned)"
+    gains = {k: v for k, v in best["gains"].items() if v is not None}
+    assert {k: tuned.config["controller"][k] for k in gains} == gains
+
+
+def test_tune_margins_outside_0_to_90_are_refused(lab: piezolab.Client, bench: Bench) -> None:
+    with pytest.raises(piezolab.ApiError) as e:
+        lab.jobs.tune(bench.model.id, bench.mpc.id, min_gm_db=120)
+    assert (e.value.status, e.value.field, e.value.allowed) == (422, "min_gm_db", "0 to 90")
