@@ -62,7 +62,8 @@ class Client:
 
     def openapi(self) -> dict[str, Any]:
         """The OpenAPI 3 document of the server's API."""
-        return self.http.get("/api/openapi.json")
+        doc: dict[str, Any] = self.http.get("/api/openapi.json")
+        return doc
 
     def comparison(self, run_ids: Sequence[int]) -> Comparison:
         """The papers' Table 2/3 of ended runs (``.to_dataframe()`` for pandas)."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import Iterable, NamedTuple, Union
+from typing import Any, Iterable, NamedTuple, Union
 
 import pandas as pd
 
@@ -129,7 +129,7 @@ def _buckets(msg: bytes, seq: int, run_id: int, body_len: int) -> BucketsFrame:
     return BucketsFrame(seq, run_id, rate_hz, buckets)
 
 
-def _bucket(v: tuple) -> Bucket:
+def _bucket(v: tuple[Any, ...]) -> Bucket:
     k0, n, flags, *x = v
     return Bucket(k0, n, flags, MinMaxMean(*x[0:3]), MinMaxMean(*x[3:6]),
                   MinMaxMean(*x[6:9]), MinMaxMean(*x[9:12]))

@@ -4,7 +4,7 @@ decoded frames (:mod:`piezolab.live`), ending with the run's ``END`` frame."""
 from __future__ import annotations
 
 import json
-from typing import Iterator, Optional
+from typing import Any, Iterator, Optional
 
 import websocket
 
@@ -61,7 +61,7 @@ class LiveStream:
             if opcode == websocket.ABNF.OPCODE_CLOSE:
                 return None
             if opcode == websocket.ABNF.OPCODE_BINARY:
-                return data
+                return bytes(data)
 
     def _decode(self, msg: bytes) -> Optional[Frame]:
         try:
@@ -88,7 +88,7 @@ def _connect(transport: Transport, path: str, timeout_s: float) -> websocket.Web
         raise ApiError(e.status_code, "GET", path, _body(e.resp_body)) from None
 
 
-def _body(raw: Optional[bytes]) -> dict:
+def _body(raw: Optional[bytes]) -> dict[str, Any]:
     try:
         body = json.loads(raw or b"")
         if isinstance(body, dict):

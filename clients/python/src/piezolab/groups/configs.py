@@ -37,7 +37,9 @@ class Configs:
 
     def validate(self, config: Document, name: str = "check") -> dict[str, Any]:
         """Checks a document without storing it: ``{"kind", "config"}`` (canonical)."""
-        return self._http.post("/api/configs/validate", {"name": name, "config": load_document(config)})
+        body = {"name": name, "config": load_document(config)}
+        checked: dict[str, Any] = self._http.post("/api/configs/validate", body)
+        return checked
 
     def update(self, config_id: int, name: str, config: Document) -> Config:
         """Replaces a stored configuration."""

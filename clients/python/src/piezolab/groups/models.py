@@ -10,14 +10,15 @@ from .._http import Transport
 from ..types import Model, Page, from_json
 
 #: A model document: the parsed JSON, or the path of a model file.
-Document = Union[dict, str, Path]
+Document = Union[dict[str, Any], str, Path]
 
 
 def load_document(doc: Document) -> dict[str, Any]:
     """A document given as a dict, or read from the JSON file at a path."""
     if isinstance(doc, dict):
         return doc
-    return json.loads(Path(doc).read_text())
+    parsed: dict[str, Any] = json.loads(Path(doc).read_text())
+    return parsed
 
 
 class Models:

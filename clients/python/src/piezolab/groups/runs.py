@@ -3,6 +3,7 @@ change its gains, and read its events, report, recording and live stream."""
 
 from __future__ import annotations
 
+import builtins
 import time
 from typing import Any, Iterator, Optional
 
@@ -67,13 +68,14 @@ class Runs:
             body["config"] = load_document(config)
         return Run.from_json(self._http.post(f"/api/runs/{run_id}/config", body))
 
-    def events(self, run_id: int) -> list[RunEvent]:
+    def events(self, run_id: int) -> builtins.list[RunEvent]:
         """The run's gain changes, stops and e-stops (with the e-stop's latency)."""
         return [from_json(RunEvent, e) for e in self._http.get(f"/api/runs/{run_id}/events")]
 
     def report(self, run_id: int) -> dict[str, Any]:
         """The run report (``piezolab.run-report/1``) of a run that ended normally."""
-        return self._http.get(f"/api/runs/{run_id}/report")
+        report: dict[str, Any] = self._http.get(f"/api/runs/{run_id}/report")
+        return report
 
     def delete(self, run_id: int) -> None:
         """Deletes an ended run with its recording (its share links stop working)."""
