@@ -11,6 +11,7 @@ import pytest
 
 import piezolab
 from conftest import SINE, Bench
+from server import Server, piezolab as cli
 
 
 def start(lab: piezolab.Client, b: Bench, duration_s: float, config: piezolab.Config) -> piezolab.Run:
@@ -60,6 +61,23 @@ def test_a_stopped_run_keeps_what_it_recorded(lab: piezolab.Client, bench: Bench
     assert len(lab.runs.recording(run.id)) == stopped.samples
     assert [e.kind for e in lab.runs.events(run.id)] == ["stop"]
     assert lab.runs.wait(run.id).status == "stopped"
+
+
+def test_a_stop_ramps_to_the_safe_output_at_the_stages_slew_limit(
+        lab: piezolab.Client, server: Server, bench: Bench) -> None:
+    slew_v_per_s = 100.0
+    cli("stage", "limits", "--data", str(server.data), "--stage", str(bench.stage.id),
+        "--u-min", "0", "--u-max", "10", "--slew-v-per-s", str(slew_v_per_s))
+    run = start(lab, bench, 30.0, bench.mpc)
+    time.sleep(0.4)
+    lab.runs.stop(run.id)
+    rec = lab.runs.recording(run.id)
+    tracked = lab.runs.report(run.id)["tracked_samples"]
+    step_v = slew_v_per_s / rec.sample_rate_hz
+    assert np.abs(np.diff(rec["u"])).max() <= step_v * (1 + 1e-9)
+    ramp = rec["u"][tracked:]
+    assert ramp[-1] == 0.0 and np.all(np.diff(ramp) < 0)
+    assert len(ramp) == pytest.approx(rec["u"][tracked - 1] / step_v, abs=2)
 
 
 def test_an_estop_ends_the_run_and_logs_its_latency(lab: piezolab.Client, bench: Bench) -> None:
