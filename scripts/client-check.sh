@@ -1,11 +1,10 @@
 #!/usr/bin/env bash
-# Installs the Python package clients/python, runs its tests (each starts its own
-# `piezolab serve`), and runs examples/client.py and examples/experiment.ipynb against a
-# live `piezolab serve`, on a free loopback port with a fresh data directory; fails if
-# any of them fails. The binary is the one
-# `cargo test --workspace` builds: the same packages, so the same features, and after the
-# tests this builds nothing (`cargo build -p server` would resolve other features and
-# rebuild half the tree).
+# Installs the Python package clients/python and runs its tests (each starts its own
+# `piezolab serve`), then runs examples/client.py and examples/experiment.ipynb against a
+# live `piezolab serve` on a free loopback port with a fresh data directory; fails if any
+# of them fails. The binary is the one `cargo test --workspace` builds: the same
+# packages, so the same features, and after the tests this builds nothing (`cargo build
+# -p server` would resolve other features and rebuild half the tree).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
