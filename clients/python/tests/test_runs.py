@@ -4,6 +4,7 @@ gain swaps and refusals do what the API says."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -34,6 +35,9 @@ def test_a_completed_run_records_duration_times_rate_samples(lab: piezolab.Clien
     assert np.allclose(np.diff(df["t"]), 1 / 5000)
     csv = lab.runs.recording_file(run.id, "csv").decode()
     assert csv.startswith("t,r,u,y\n") and len(csv.splitlines()) == len(rec) + 1
+    as_json = piezolab.Recording.from_json(json.loads(lab.runs.recording_file(run.id, "json")))
+    assert as_json.units == rec.units and as_json.t0_s == rec.t0_s == 0.0
+    assert all(np.array_equal(as_json[c], rec[c]) for c in "ruy")
 
 
 def test_the_metrics_are_those_of_the_recorded_samples(lab: piezolab.Client, bench: Bench) -> None:

@@ -1,11 +1,14 @@
-"""A recording's samples as numpy arrays or a pandas DataFrame, read from the
-``piezolab.recording/1`` JSON the server sends (``?format=json``): the sample rate,
-the time of the first sample, and named columns with their units."""
+"""A recording's samples as numpy arrays or a pandas DataFrame: the sample rate, the
+time of the first sample, and named columns with their units. Read from the CSV the
+server sends (``?format=csv``: a time column ``t``, then one column per signal; pandas'
+C parser reads it fast, non-finite values included) or from its
+``piezolab.recording/1`` JSON (``?format=json``), which carries the units itself."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterator
+import io
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 import pandas as pd
@@ -38,6 +41,17 @@ class Recording:
             raise ValueError(f"columns of different lengths: {sorted(lengths)}")
         units = {c["name"]: c["unit"] for c in doc["columns"]}
         return cls(float(doc["sample_rate_hz"]), float(doc["t0_s"]), columns, units)
+
+    @classmethod
+    def from_csv(cls, data: bytes, sample_rate_hz: float, units: Mapping[str, str]) -> "Recording":
+        """The recording of a CSV download whose first column is the time ``t`` (s);
+        the rate and the units come from the run's or the recording's description."""
+        df = pd.read_csv(io.BytesIO(data), dtype="float64")
+        if df.columns[0] != "t":
+            raise ValueError(f"the first column is {df.columns[0]!r}, not the time t")
+        t0_s = float(df["t"].iloc[0]) if len(df) else 0.0
+        columns = {str(c): df[c].to_numpy() for c in df.columns[1:]}
+        return cls(float(sample_rate_hz), t0_s, columns, {c: units.get(c, "") for c in columns})
 
     def __len__(self) -> int:
         return len(next(iter(self.columns.values()), ()))

@@ -64,8 +64,9 @@ class Recordings:
 
     def data(self, recording_id: int) -> Recording:
         """A recording's samples."""
-        doc = self._http.get(f"/api/recordings/{recording_id}/data", format="json")
-        return Recording.from_json(doc)
+        info = self.get(recording_id)
+        units = {c.name: c.unit for c in info.columns}
+        return Recording.from_csv(self.file(recording_id, "csv"), info.sample_rate_hz, units)
 
     def file(self, recording_id: int, format: str = "csv") -> bytes:
         """A recording as a file: ``csv``, ``json`` or ``mat``."""

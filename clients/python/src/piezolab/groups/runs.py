@@ -99,7 +99,9 @@ class Runs:
 
     def recording(self, run_id: int) -> Recording:
         """The run's samples ``r``, ``u`` (V), ``y`` (what is stored so far, while it runs)."""
-        return Recording.from_json(self._http.get(f"/api/runs/{run_id}/recording", format="json"))
+        run = self.get(run_id)
+        units = {"r": run.output_unit, "u": "V", "y": run.output_unit}
+        return Recording.from_csv(self.recording_file(run_id, "csv"), run.sample_rate_hz, units)
 
     def recording_file(self, run_id: int, format: str = "csv") -> bytes:
         """The recording as a file: ``csv`` (``t,r,u,y``), ``json`` or ``mat``."""
