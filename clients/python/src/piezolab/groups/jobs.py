@@ -45,6 +45,8 @@ class Jobs:
     def identify_dynamics(self, recording_id: int, name: str, *, input: Optional[str] = None,
                           output: Optional[str] = None, order: Optional[int] = None,
                           relative_degree: Optional[int] = None, method: Optional[str] = None,
+                          delay_samples: Optional[int] = None,
+                          min_coherence: Optional[float] = None,
                           other_inputs: Optional[Sequence[str]] = None,
                           fit_from_s: Optional[float] = None, fit_to_s: Optional[float] = None,
                           base_model_id: Optional[int] = None,
@@ -53,6 +55,7 @@ class Jobs:
         return self._start(_body(
             "identify_dynamics", recording_id=recording_id, name=name, input=input,
             output=output, order=order, relative_degree=relative_degree, method=method,
+            delay_samples=delay_samples, min_coherence=min_coherence,
             other_inputs=list(other_inputs) if other_inputs else None, fit_from_s=fit_from_s,
             fit_to_s=fit_to_s, base_model_id=base_model_id, stage_id=stage_id))
 
@@ -67,8 +70,9 @@ class Jobs:
             input=input, output=output, other_inputs=list(other_inputs) if other_inputs else None))
 
     def tune(self, model_id: int, config_id: int, *, references: Optional[Sequence[str]] = None,
-             duration_s: Optional[float] = None, min_gm_db: Optional[float] = None,
-             min_pm_deg: Optional[float] = None, sensor_noise_rms: Optional[float] = None,
+             duration_s: Optional[float] = None, settle_s: Optional[float] = None,
+             min_gm_db: Optional[float] = None, min_pm_deg: Optional[float] = None,
+             sensor_noise_rms: Optional[float] = None,
              keep_own: Optional[bool] = None, metric: Optional[str] = None,
              name: Optional[str] = None) -> Job:
         """Searches a stored controller's gains on a stored model within the margins;
@@ -76,8 +80,8 @@ class Jobs:
         return self._start(_body(
             "tune", model_id=model_id, config_id=config_id,
             references=list(references) if references else None, duration_s=duration_s,
-            min_gm_db=min_gm_db, min_pm_deg=min_pm_deg, sensor_noise_rms=sensor_noise_rms,
-            keep_own=keep_own, metric=metric, name=name))
+            settle_s=settle_s, min_gm_db=min_gm_db, min_pm_deg=min_pm_deg,
+            sensor_noise_rms=sensor_noise_rms, keep_own=keep_own, metric=metric, name=name))
 
     def check_machine(self, rate_hz: Optional[float] = None,
                       seconds: Optional[float] = None) -> Job:
