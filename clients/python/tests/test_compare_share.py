@@ -57,7 +57,8 @@ def test_a_shared_comparison_is_read_with_its_token_alone(lab: piezolab.Client,
     anonymous = piezolab.Client(lab.base_url, token="")
     view = anonymous.shares.view(share.token)
     assert view.kind == "comparison" and [r.id for r in view.runs] == share.run_ids
-    assert view.table is not None and view.table.best_run("rmse_um") == lab.comparison(share.run_ids).best_run("rmse_um")
+    assert view.table is not None
+    assert view.table.best_run("rmse_um") == lab.comparison(share.run_ids).best_run("rmse_um")
     rec = anonymous.shares.recording(share.token, run_id=two_runs[1].id)
     assert len(rec) == two_runs[1].samples
     assert requests.get(lab.shares.url(share), timeout=30).status_code == 200

@@ -27,7 +27,9 @@ def limited(lab: piezolab.Client, server: Server, bench: Bench) -> Bench:
     return bench
 
 
-def collect(lab: piezolab.Client, b: Bench, duration_s: float) -> tuple[piezolab.Run, list, piezolab.LiveStream]:
+def collect(lab: piezolab.Client, b: Bench,
+            duration_s: float) -> tuple[piezolab.Run, list, piezolab.LiveStream]:
+    """A run of FF+MPC+I on the bench, its live frames as received, and the stream."""
     run = lab.runs.start(b.stage.id, b.model.id, b.ff_mpc_i.id, SINE, duration_s)
     with lab.runs.live(run.id) as stream:
         frames = list(stream)

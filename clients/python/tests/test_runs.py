@@ -49,7 +49,8 @@ def test_the_metrics_are_those_of_the_recorded_samples(lab: piezolab.Client, ben
     assert run.metrics.rmse_um == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-9)
     assert run.metrics.maxe_um == pytest.approx(np.max(np.abs(e)), rel=1e-9)
     r = rec["r"][:n]
-    assert run.metrics.rmse_pct == pytest.approx(100 * run.metrics.rmse_um / (r.max() - r.min()), rel=1e-9)
+    span = r.max() - r.min()
+    assert run.metrics.rmse_pct == pytest.approx(100 * run.metrics.rmse_um / span, rel=1e-9)
     # 000's reference: 2.5 (1 - cos 2πft) V, sampled from t = 0.
     t = np.arange(n) / 5000
     assert np.allclose(r, 2.5 * (1 - np.cos(2 * np.pi * 5 * t)), atol=1e-9)

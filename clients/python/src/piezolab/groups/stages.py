@@ -29,7 +29,8 @@ class Stages:
 
     def create(self, name: str, description: str = "") -> Stage:
         """A new stage (409 when the name is taken)."""
-        return Stage.from_json(self._http.post("/api/stages", {"name": name, "description": description}))
+        body = {"name": name, "description": description}
+        return Stage.from_json(self._http.post("/api/stages", body))
 
     def update(self, stage_id: int, name: str, description: str = "") -> Stage:
         """Renames or re-describes a stage."""
