@@ -71,6 +71,11 @@ def test_a_diagnosis_of_a_run_is_stored_and_listed(lab: piezolab.Client, measure
     summary = next(s for s in lab.diagnoses.all() if s.id == d.id)
     assert summary.mismatch == d.report["mismatch"]
     assert b"<svg" in lab.diagnoses.plot(d.id, "residual.svg")[:300]
+    # The simulator runs the model itself: nothing is missing, nothing to accept.
+    assert d.report["mismatch"] is False and d.effects == []
+    with pytest.raises(piezolab.ApiError) as e:
+        lab.diagnoses.accept(d.id, "000 stage, diagnosed", stage_id=b.stage.id)
+    assert e.value.status == 409 and "no mismatch" in e.value.error
 
 
 def test_a_diagnosis_of_a_too_short_run_fails_saying_why(lab: piezolab.Client, bench: Bench) -> None:
