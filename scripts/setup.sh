@@ -20,6 +20,18 @@ if ! python3 -c "import requests" 2>/dev/null; then
   python3 -m pip install --quiet requests || python3 -m pip install --quiet --break-system-packages requests
 fi
 
+# HDF5 recordings: the server links the system's libhdf5 (the `hdf5-metno` crate), and
+# server/tests/recording_h5.rs reads the files it writes with h5py.
+if ! dpkg-query -W -f='${Status}' libhdf5-dev 2>/dev/null | grep -q "install ok installed"; then
+  echo "setup: installing libhdf5-dev (Debian package)"
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libhdf5-dev >/dev/null
+fi
+if ! python3 -c "import h5py" 2>/dev/null; then
+  echo "setup: installing the Python package h5py"
+  python3 -m pip install --quiet h5py || python3 -m pip install --quiet --break-system-packages h5py
+fi
+
 # The dashboard's browser test drives Debian's Chromium through chromedriver.
 if ! command -v chromedriver >/dev/null 2>&1 || ! [ -x /usr/bin/chromium ]; then
   echo "setup: installing chromium and chromium-driver (Debian packages)"

@@ -17,7 +17,7 @@ pub struct DiagnoseArgs {
     /// The model file (`piezolab.model/1`).
     #[arg(long)]
     model: PathBuf,
-    /// The recording (.csv, .mat or .json) at the model's sample rate.
+    /// The recording (.csv, .mat, .json or .h5) at the model's sample rate.
     #[arg(long)]
     recording: PathBuf,
     #[command(flatten)]

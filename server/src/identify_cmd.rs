@@ -34,7 +34,7 @@ pub enum Command {
 /// `identify dynamics`.
 #[derive(Debug, Args)]
 pub struct DynamicsArgs {
-    /// The recording (.csv, .mat or .json).
+    /// The recording (.csv, .mat, .json or .h5).
     #[arg(long)]
     recording: PathBuf,
     #[command(flatten)]
@@ -88,7 +88,7 @@ pub struct DynamicsArgs {
 /// Arguments shared by the hysteresis fits.
 #[derive(Debug, Args)]
 pub struct FitArgs {
-    /// The recording (.csv, .mat or .json).
+    /// The recording (.csv, .mat, .json or .h5).
     #[arg(long)]
     recording: PathBuf,
     #[command(flatten)]

@@ -7,7 +7,8 @@
 //! protocol (docs/daq-udp.md); `run` runs a controller headless; `check-machine` says
 //! whether the machine can hold a loop rate; `diagnose` finds the physics a
 //! model lacks; `tune` and `retune` search a controller's gains on a model; `serve` is
-//! the lab server; `token` manages its API tokens.
+//! the lab server; `token` manages its API tokens; `export` writes a run's recording
+//! from the lab database as CSV, JSON, MAT or HDF5.
 
 /// Prints a progress or result line to stdout; a closed stdout (e.g. `| head`) is not
 /// an error: the command's work (the files it writes) goes on.
@@ -23,6 +24,7 @@ mod check_machine_cmd;
 mod cli_common;
 mod diagnose_cmd;
 mod emulate_cmd;
+mod export_cmd;
 mod identify_cmd;
 mod reproduce;
 mod run_cmd;
@@ -74,6 +76,8 @@ enum Command {
     /// A stage's hard limits, set on the lab machine only.
     #[command(subcommand)]
     Stage(stage_cmd::StageCommand),
+    /// Write a run's recording from the lab database as CSV, JSON, MAT or HDF5.
+    Export(export_cmd::ExportArgs),
 }
 
 fn main() -> Result<()> {
@@ -90,6 +94,7 @@ fn main() -> Result<()> {
         Command::Serve(args) => serve_cmd::run(&args),
         Command::Token(cmd) => serve_cmd::token(&cmd),
         Command::Stage(cmd) => stage_cmd::run(&cmd),
+        Command::Export(args) => export_cmd::run(&args),
         Command::Tune(args) => tune_cmd::run(&args),
         Command::Retune(args) => tune_cmd::retune(&args),
     }

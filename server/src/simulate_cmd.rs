@@ -13,12 +13,12 @@ pub struct SimulateArgs {
     /// The model file.
     #[arg(long)]
     model: PathBuf,
-    /// The recording with the input (.csv, .mat or .json).
+    /// The recording with the input (.csv, .mat, .json or .h5).
     #[arg(long)]
     input: PathBuf,
     #[command(flatten)]
     mapping: InputMappingArgs,
-    /// Where to write `t, u, y` (.csv, .mat or .json).
+    /// Where to write `t, u, y` (.csv, .mat, .json or .h5).
     #[arg(long)]
     out: PathBuf,
     /// Another actuator's command column (repeat for each, channel 1 first): it drives

@@ -1,5 +1,5 @@
 //! Lab recordings in and out: uniformly sampled signal columns read from and written to
-//! CSV, MATLAB `.mat` (level 5) and JSON files.
+//! CSV, MATLAB `.mat` (level 5), JSON and HDF5 files.
 //!
 //! # The data
 //! A [`Recording`] is a set of named columns (name, unit, `Vec<f64>` values) of equal
@@ -20,9 +20,12 @@
 //! - **JSON** ([`json`]): `{"format": "piezolab.recording/1", "sample_rate_hz": …,
 //!   "t0_s": …, "columns": [{"name": …, "unit": …, "values": […]}, …]}`. The file
 //!   carries its own time base and units; unknown keys are rejected.
+//! - **HDF5** ([`h5`]): one float64 dataset per column with its `unit` attribute, the
+//!   time base as root attributes (docs/recording-h5.md). Read as JSON is: the file's
+//!   time base and units, the mapping's when the file has none.
 //!
 //! [`read_recording`] and [`write_recording`] choose the format by the file's
-//! extension (`.csv`, `.mat`, `.json`).
+//! extension (`.csv`, `.mat`, `.json`, `.h5` or `.hdf5`).
 //!
 //! # The mapping
 //! A [`Mapping`] says which columns (CSV) or variables (MAT) hold the time, the input
@@ -40,6 +43,7 @@
 //! such a step.
 
 pub mod csv;
+pub mod h5;
 pub mod json;
 pub mod mat;
 
@@ -50,6 +54,7 @@ use std::str::FromStr;
 use thiserror::Error;
 
 pub use self::csv::CsvError;
+pub use self::h5::H5Error;
 pub use self::json::JsonError;
 pub use self::mat::MatError;
 
@@ -512,7 +517,7 @@ fn check_steps_against_median(t: &[f64]) -> Result<(), TimeError> {
     }
 }
 
-/// The three file formats, by extension.
+/// The file formats, by extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
     /// `.csv`
@@ -521,6 +526,8 @@ pub enum Format {
     Mat,
     /// `.json`
     Json,
+    /// `.h5` or `.hdf5`
+    H5,
 }
 
 impl Format {
@@ -530,6 +537,7 @@ impl Format {
             "csv" => Some(Self::Csv),
             "mat" => Some(Self::Mat),
             "json" => Some(Self::Json),
+            "h5" | "hdf5" => Some(Self::H5),
             _ => None,
         }
     }
@@ -554,7 +562,7 @@ pub enum ReadError {
         source: std::io::Error,
     },
     /// The extension names no known format.
-    #[error("`{path}`: extension `{ext}` is not supported (allowed: .csv, .mat, .json)", ext = display_ext(.ext))]
+    #[error("`{path}`: extension `{ext}` is not supported (allowed: .csv, .mat, .json, .h5, .hdf5)", ext = display_ext(.ext))]
     Extension {
         /// The file.
         path: PathBuf,
@@ -585,6 +593,14 @@ pub enum ReadError {
         /// What is wrong, and where.
         source: JsonError,
     },
+    /// The HDF5 content is not a valid recording.
+    #[error("`{path}`: {source}")]
+    H5 {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, and where.
+        source: H5Error,
+    },
 }
 
 fn display_ext(ext: &str) -> String {
@@ -610,7 +626,7 @@ pub enum WriteError {
     #[error("writing: {0}")]
     Write(std::io::Error),
     /// The extension names no known format.
-    #[error("`{path}`: extension `{ext}` is not supported (allowed: .csv, .mat, .json)", ext = display_ext(.ext))]
+    #[error("`{path}`: extension `{ext}` is not supported (allowed: .csv, .mat, .json, .h5, .hdf5)", ext = display_ext(.ext))]
     Extension {
         /// The file.
         path: PathBuf,
@@ -630,6 +646,14 @@ pub enum WriteError {
     /// The MAT encoder refused the data (e.g. more samples than the format's 32-bit sizes hold).
     #[error("MAT encoding: {0}")]
     Mat(String),
+    /// A name that cannot name an HDF5 dataset, group or attribute.
+    #[error(
+        "column `{0}`: not an HDF5 name (allowed: 1 or more characters, no `/` or NUL, not `.`)"
+    )]
+    H5Name(String),
+    /// libhdf5 refused to write (a full disk, a text with a NUL, ...).
+    #[error("HDF5 writing: {0}")]
+    H5(String),
 }
 
 impl WriteError {
@@ -646,30 +670,43 @@ impl WriteError {
 }
 
 /// Reads the recording in `path`, choosing the format by extension (`.csv`, `.mat`,
-/// `.json`) and the columns by `mapping`: input, then output.
+/// `.json`, `.h5`, `.hdf5`) and the columns by `mapping`: input, then output.
 pub fn read_recording(path: impl AsRef<Path>, mapping: &Mapping) -> Result<Recording, ReadError> {
     let path = path.as_ref();
     let format = Format::from_path(path).ok_or_else(|| ReadError::Extension {
         path: path.to_owned(),
         ext: extension(path),
     })?;
-    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
-    let path = path.to_owned();
+    let bytes = || {
+        std::fs::read(path).map_err(|source| ReadError::Io {
+            path: path.to_owned(),
+            source,
+        })
+    };
+    let at = path.to_owned();
     match format {
-        Format::Csv => csv::read(&bytes, mapping).map_err(|source| ReadError::Csv { path, source }),
-        Format::Mat => mat::read(&bytes, mapping).map_err(|source| ReadError::Mat { path, source }),
-        Format::Json => {
-            json::read_mapped(&bytes, mapping).map_err(|source| ReadError::Json { path, source })
+        Format::Csv => {
+            csv::read(&bytes()?, mapping).map_err(|source| ReadError::Csv { path: at, source })
+        }
+        Format::Mat => {
+            mat::read(&bytes()?, mapping).map_err(|source| ReadError::Mat { path: at, source })
+        }
+        Format::Json => json::read_mapped(&bytes()?, mapping)
+            .map_err(|source| ReadError::Json { path: at, source }),
+        Format::H5 => {
+            // libhdf5 reads the file itself; a missing one is still an I/O error.
+            std::fs::metadata(path).map_err(|source| ReadError::Io {
+                path: path.to_owned(),
+                source,
+            })?;
+            h5::read(path, mapping).map_err(|source| ReadError::H5 { path: at, source })
         }
     }
 }
 
-/// Writes `recording` to `path` in the format its extension names. CSV and MAT get a
-/// time column called `time_column` first when it is given; JSON stores the time base
-/// itself and ignores it.
+/// Writes `recording` to `path` in the format its extension names. CSV, MAT and HDF5
+/// get a time column called `time_column` first when it is given; JSON stores the time
+/// base itself and ignores it.
 pub fn write_recording(
     recording: &Recording,
     path: impl AsRef<Path>,
@@ -684,6 +721,7 @@ pub fn write_recording(
         Format::Csv => csv::write_file(recording, path, time_column),
         Format::Mat => mat::write_file(recording, path, time_column),
         Format::Json => json::write_file(recording, path),
+        Format::H5 => h5::write_file(recording, path, time_column),
     }
 }
 

@@ -29,6 +29,8 @@ pub mod pool;
 pub mod received;
 pub mod recordings;
 pub mod resources;
+pub mod run_h5;
+pub mod run_meta;
 pub mod runs;
 pub mod share;
 pub mod stream;
@@ -92,6 +94,9 @@ pub struct AppState {
     pub memory: budget::MemoryBudget,
     /// The front-end bundle's folder.
     pub static_dir: PathBuf,
+    /// The data directory: the database, and the HDF5 downloads being built
+    /// ([`run_h5`]).
+    pub data_dir: PathBuf,
     /// What every loop thread asks of the OS.
     pub rt: realtime::RtRequest,
     /// Keeps the machine check and the runs apart.
@@ -248,6 +253,12 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
     let interrupted = db::mark_interrupted(&db)
         .await
         .context("marking interrupted runs")?;
+    run_h5::clear_exports(&config.data_dir).with_context(|| {
+        format!(
+            "removing the half-built downloads in {}",
+            config.data_dir.join(run_h5::EXPORTS_DIR).display()
+        )
+    })?;
     if config.seed_examples {
         db::seed(&db).await.context("storing the example stages")?;
     }
@@ -267,6 +278,7 @@ pub async fn bind(config: &ServeConfig) -> anyhow::Result<Running> {
         jobs: pool::JobPool::default(),
         memory: budget::MemoryBudget::default(),
         static_dir: config.static_dir.clone(),
+        data_dir: config.data_dir.clone(),
         rt: config.rt,
         machine: machine.clone(),
     };

@@ -1,5 +1,6 @@
 //! Runs: start one (everything is checked before the run row is written), stop or
-//! e-stop it, read it, list them, and download the recording as CSV, JSON or `.mat`.
+//! e-stop it, read it, list them, and download the recording as CSV, JSON, `.mat` or
+//! HDF5.
 
 use api::lab::{Page, RunIn, RunMetricsOut, RunOut};
 use axum::Json;
@@ -88,9 +89,14 @@ pub const RUN_SELECT: &str = "SELECT runs.*, run_metrics.run_id AS m_run_id, rms
 
 /// One run by id.
 pub async fn fetch_run(s: &AppState, id: i64) -> ApiResult<RunOut> {
+    fetch_run_in(&s.db, id).await
+}
+
+/// One run by id, from the lab database `pool`.
+pub async fn fetch_run_in(pool: &sqlx::SqlitePool, id: i64) -> ApiResult<RunOut> {
     let row = sqlx::query(&format!("{RUN_SELECT} WHERE runs.id = ?"))
         .bind(id)
-        .fetch_optional(&s.db)
+        .fetch_optional(pool)
         .await?
         .ok_or_else(|| ApiError::not_found("run", id))?;
     run_row(&row)
@@ -646,20 +652,24 @@ pub async fn run_events(
     Path(id): Path<i64>,
 ) -> ApiResult<Json<Vec<api::lab::RunEvent>>> {
     fetch_run(&s, id).await?;
+    Ok(Json(events_of(&s.db, id).await?))
+}
+
+/// The events of run `id`, oldest first.
+pub async fn events_of(pool: &sqlx::SqlitePool, id: i64) -> ApiResult<Vec<api::lab::RunEvent>> {
     let rows: Vec<(String, String, String)> =
         sqlx::query_as("SELECT at, kind, detail_json FROM run_events WHERE run_id = ? ORDER BY id")
             .bind(id)
-            .fetch_all(&s.db)
+            .fetch_all(pool)
             .await?;
-    Ok(Json(
-        rows.into_iter()
-            .map(|(at, kind, detail)| api::lab::RunEvent {
-                at,
-                kind,
-                detail: serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null),
-            })
-            .collect(),
-    ))
+    Ok(rows
+        .into_iter()
+        .map(|(at, kind, detail)| api::lab::RunEvent {
+            at,
+            kind,
+            detail: serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null),
+        })
+        .collect())
 }
 
 /// Stops a run: the output ramps to the safe value; answers once the run is stored.
@@ -733,19 +743,29 @@ pub async fn samples(s: &AppState, id: i64) -> ApiResult<Vec<Sample>> {
     Ok(out)
 }
 
-/// The recording of run `id` as a file in `format` (csv, json, mat).
+/// The recording of run `id` as a file in `format` (csv, json, mat, h5).
 ///
-/// Streamed from the database a chunk at a time, so any run downloads in bounded memory.
+/// Read from the database a chunk at a time, so any run downloads in bounded memory:
+/// CSV, JSON and MAT are streamed, HDF5 is built in a file in the data directory first
+/// ([`crate::serve::run_h5`]).
 pub async fn recording_file(s: &AppState, id: i64, format: Option<&str>) -> ApiResult<Response> {
     let format = crate::serve::stream::Format::of(format)?;
-    let run = fetch_run(s, id).await?;
-    let src = crate::serve::stream::RunSource {
-        pool: s.db.clone(),
+    let src = run_source(&s.db, id).await?;
+    crate::serve::stream::download(src, format, &format!("run-{id}"), &s.data_dir).await
+}
+
+/// What streaming run `id`'s recording needs; 404 when there is no such run.
+pub async fn run_source(
+    pool: &sqlx::SqlitePool,
+    id: i64,
+) -> ApiResult<crate::serve::stream::RunSource> {
+    let run = fetch_run_in(pool, id).await?;
+    Ok(crate::serve::stream::RunSource {
+        pool: pool.clone(),
         run_id: id,
         sample_rate_hz: run.sample_rate_hz,
         unit: run.output_unit,
-    };
-    crate::serve::stream::download(src, format, &format!("run-{id}")).await
+    })
 }
 
 /// The recording of run `id` as a [`Recording`] with the columns `r`, `u` (V) and `y`.
@@ -766,7 +786,7 @@ pub async fn run_recording(s: &AppState, id: i64) -> ApiResult<Recording> {
     Ok(rec)
 }
 
-/// The recording of a run (t, r, u, y): `?format=csv|json|mat` (default csv).
+/// The recording of a run (t, r, u, y): `?format=csv|json|mat|h5` (default csv).
 #[utoipa::path(get, path = "/api/runs/{id}/recording", params(("format" = Option<String>, Query)),
     responses((status = 200, description = "the file"), (status = 404, body = api::lab::ErrorBody)))]
 pub async fn download_recording(

@@ -161,7 +161,7 @@ struct SharedRecordingQuery {
     format: Option<String>,
 }
 
-/// A shared run's recording: `?run_id=` (default: the first run) and `?format=csv|json|mat`.
+/// A shared run's recording: `?run_id=` (default: the first run) and `?format=csv|json|mat|h5`.
 #[utoipa::path(get, path = "/api/share/{token}/recording", params(("run_id" = Option<i64>, Query), ("format" = Option<String>, Query)),
     responses((status = 200, description = "the file"), (status = 404, body = api::lab::ErrorBody)))]
 pub async fn shared_recording(
@@ -226,7 +226,7 @@ pub async fn share_page(State(s): State<AppState>, Path(token): Path<String>) ->
     for r in &v.runs {
         let m = r.metrics.unwrap_or_default();
         html.push_str(&format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} {}</td><td>{} {}</td><td><a href=\"/api/share/{t}/recording?run_id={}&format=csv\">CSV</a> <a href=\"/api/share/{t}/recording?run_id={}&format=mat\">MAT</a></td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} {}</td><td>{} {}</td><td><a href=\"/api/share/{t}/recording?run_id={}&format=csv\">CSV</a> <a href=\"/api/share/{t}/recording?run_id={}&format=mat\">MAT</a> <a href=\"/api/share/{t}/recording?run_id={}&format=h5\">HDF5</a></td></tr>",
             r.id,
             escape(&r.label),
             escape(&r.reference),
@@ -235,6 +235,7 @@ pub async fn share_page(State(s): State<AppState>, Path(token): Path<String>) ->
             escape(&r.output_unit),
             number(m.paper.maxe_um),
             escape(&r.output_unit),
+            r.id,
             r.id,
             r.id,
             t = escape(&token),

@@ -5,10 +5,13 @@
 //! - [`download`] streams the recording as CSV, JSON or MAT v5 (the same columns
 //!   `t, r, u, y` as [`crate::serve::runs::run_recording`] and the same CSV and JSON
 //!   text as the in-memory writers; MAT's double vectors are written uncompressed, since
-//!   a compressed element's size must be known before its bytes);
+//!   a compressed element's size must be known before its bytes), or sends it as HDF5
+//!   built in a file first ([`crate::serve::run_h5`]);
 //! - [`plot_subset`] reduces the run to the samples a plot can show: per fine time
 //!   bucket the extremes of each signal, and for the hysteresis loop the path thinned
 //!   at the finest pixel scale, a few megabytes whatever the length.
+
+use std::path::Path;
 
 use axum::body::{Body, Bytes};
 use axum::http::{StatusCode, header};
@@ -83,7 +86,7 @@ impl RunSource {
     }
 
     /// Samples stored, counted from the chunks (the run row's count may lag).
-    async fn count(&self) -> ApiResult<u64> {
+    pub(crate) async fn count(&self) -> ApiResult<u64> {
         let n: Option<i64> = sqlx::query_scalar("SELECT SUM(n) FROM run_chunks WHERE run_id = ?")
             .bind(self.run_id)
             .fetch_one(&self.pool)
@@ -101,22 +104,41 @@ pub enum Format {
     Json,
     /// MATLAB level 5, one double N×1 vector per column.
     Mat,
+    /// HDF5, float64 datasets with the run's metadata (docs/recording-h5.md).
+    H5,
 }
 
 impl Format {
+    /// The names [`Format::from_name`] knows, for messages.
+    pub const NAMES: &str = "csv, json, mat, h5";
+
+    /// The format called `name` (`csv`, `json`, `mat`, `h5`), if any.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "csv" => Some(Self::Csv),
+            "json" => Some(Self::Json),
+            "mat" => Some(Self::Mat),
+            "h5" => Some(Self::H5),
+            _ => None,
+        }
+    }
+
     /// The format of `?format=` (default CSV), or 400 naming the allowed ones.
     pub fn of(text: Option<&str>) -> ApiResult<Self> {
-        match text.unwrap_or("csv") {
-            "csv" => Ok(Self::Csv),
-            "json" => Ok(Self::Json),
-            "mat" => Ok(Self::Mat),
-            other => Err(ApiError::field(
+        let text = text.unwrap_or("csv");
+        Self::from_name(text).ok_or_else(|| {
+            ApiError::field(
                 StatusCode::BAD_REQUEST,
                 "format",
-                format!("query `format`: `{other}` is not allowed"),
-                "csv, json, mat",
-            )),
-        }
+                format!("query `format`: `{text}` is not allowed"),
+                Self::NAMES,
+            )
+        })
+    }
+
+    /// The format's name, as [`Format::from_name`] takes it (and the file extension).
+    pub fn name(self) -> &'static str {
+        self.mime_and_ext().1
     }
 
     fn mime_and_ext(self) -> (&'static str, &'static str) {
@@ -124,6 +146,7 @@ impl Format {
             Self::Csv => ("text/csv", "csv"),
             Self::Json => ("application/json", "json"),
             Self::Mat => ("application/x-matlab-data", "mat"),
+            Self::H5 => ("application/x-hdf5", "h5"),
         }
     }
 }
@@ -152,16 +175,34 @@ impl Col {
 
 /// How sample `i` (counted from the first stored one) reads in each column.
 #[derive(Debug, Clone, Copy)]
-struct TimeBase {
-    t0_s: f64,
-    fs_hz: f64,
+pub(crate) struct TimeBase {
+    /// Time of the first stored sample, s.
+    pub(crate) t0_s: f64,
+    /// Samples per second.
+    pub(crate) fs_hz: f64,
 }
 
 impl TimeBase {
+    /// The time base of `src`'s stored samples, and how many there are.
+    pub(crate) async fn of(src: &RunSource) -> ApiResult<(Self, u64)> {
+        let k0 = src.first_k().await?.unwrap_or(0);
+        let n = src.count().await?;
+        let base = Self {
+            t0_s: k0 as f64 / src.sample_rate_hz,
+            fs_hz: src.sample_rate_hz,
+        };
+        Ok((base, n))
+    }
+
+    /// The time of sample `i`, s: the `t` of every format.
+    pub(crate) fn time_s(self, i: u64) -> f64 {
+        // As `Recording::time_at_s`.
+        self.t0_s + i as f64 / self.fs_hz
+    }
+
     fn value(self, col: Col, i: u64, s: &Sample) -> f64 {
         match col {
-            // As `Recording::time_at_s`.
-            Col::T => self.t0_s + i as f64 / self.fs_hz,
+            Col::T => self.time_s(i),
             Col::R => s.r,
             Col::U => s.u_v,
             Col::Y => s.y,
@@ -169,21 +210,26 @@ impl TimeBase {
     }
 }
 
-/// The recording of `src` as a streamed file download named `stem.ext`.
-pub async fn download(src: RunSource, format: Format, stem: &str) -> ApiResult<Response> {
-    let k0 = src.first_k().await?.unwrap_or(0);
-    let n = src.count().await?;
-    let base = TimeBase {
-        t0_s: k0 as f64 / src.sample_rate_hz,
-        fs_hz: src.sample_rate_hz,
-    };
-    let body = match format {
-        Format::Csv => Body::from_stream(csv(src, base)),
-        Format::Json => Body::from_stream(json(src, base)),
-        Format::Mat => Body::from_stream(mat(src, base, n)),
+/// The recording of `src` as a file download named `stem.ext`; an HDF5 file is built in
+/// `data_dir` first.
+pub async fn download(
+    src: RunSource,
+    format: Format,
+    stem: &str,
+    data_dir: &Path,
+) -> ApiResult<Response> {
+    let (base, n) = TimeBase::of(&src).await?;
+    let (body, len) = match format {
+        Format::Csv => (Body::from_stream(csv(src, base)), None),
+        Format::Json => (Body::from_stream(json(src, base)), None),
+        Format::Mat => (Body::from_stream(mat(src, base, n)), None),
+        Format::H5 => {
+            let (body, len) = crate::serve::run_h5::body(src, data_dir).await?;
+            (body, Some(len))
+        }
     };
     let (mime, ext) = format.mime_and_ext();
-    Ok((
+    let mut response = (
         [
             (header::CONTENT_TYPE, mime.to_owned()),
             (
@@ -193,7 +239,13 @@ pub async fn download(src: RunSource, format: Format, stem: &str) -> ApiResult<R
         ],
         body,
     )
-        .into_response())
+        .into_response();
+    if let Some(len) = len {
+        response
+            .headers_mut()
+            .insert(header::CONTENT_LENGTH, header::HeaderValue::from(len));
+    }
+    Ok(response)
 }
 
 type Piece = Result<Bytes, std::io::Error>;
