@@ -1,4 +1,5 @@
-//! Read and write of a 1 000 000-row, 3-column CSV recording (t, u, y) at 5 kHz.
+//! Read and write of a 1 000 000-row, 3-column CSV recording (t, u, y) at 5 kHz, and
+//! of the same recording as HDF5 (float64 datasets t, u, y).
 //!
 //! Two kinds of values: `lab` rounded to 6 decimals like the real recording in
 //! `tests/data/real-piezo-5khz` (about 29 bytes a row), and `full` with the 17
@@ -8,7 +9,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_main};
-use server::recording::{Column, Mapping, Recording, csv, read_recording};
+use server::recording::{Column, Mapping, Recording, csv, h5, read_recording};
 
 const ROWS: usize = 1_000_000;
 const FS_HZ: f64 = 5000.0;
@@ -65,6 +66,19 @@ fn bench(c: &mut Criterion) {
             b.iter(|| csv::write_file(black_box(&rec), &path, Some("t")).expect("file write"))
         });
     }
+    group.finish();
+
+    let mut group = c.benchmark_group("h5_1M_rows_3_columns");
+    group.sample_size(10);
+    let rec = recording(None);
+    let path = dir.join("full.h5");
+    h5::write_file(&rec, &path, Some("t")).expect("file write");
+    group.bench_function("read_full_file", |b| {
+        b.iter(|| read_recording(black_box(&path), &mapping).expect("valid file"))
+    });
+    group.bench_function("write_full_file", |b| {
+        b.iter(|| h5::write_file(black_box(&rec), &path, Some("t")).expect("file write"))
+    });
     group.finish();
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,18 +1,15 @@
 //! `piezolab export`: a run's recording read from the lab database in the data
-//! directory and written to a file as CSV, JSON, MAT v5 or HDF5: the same bytes (HDF5:
-//! the same datasets and attributes) that `GET /api/runs/{id}/recording?format=`
-//! sends. The file appears whole or not at all: it is written beside `--out` under a
+//! directory and written to a file as CSV, JSON, MAT v5 or HDF5
+//! ([`server::serve::export`]): the same bytes (HDF5: the same datasets and
+//! attributes) that `GET /api/runs/{id}/recording?format=` sends. The file appears whole or not at all: it is written beside `--out` under a
 //! temporary name, then renamed.
 
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
-use futures_util::StreamExt as _;
-use server::serve::error::ApiError;
 use server::serve::stream::Format;
-use server::serve::{db, run_h5, runs, stream};
+use server::serve::{db, export};
 
 /// Arguments of `piezolab export`.
 #[derive(Debug, Args)]
@@ -55,10 +52,6 @@ fn format_of(a: &ExportArgs) -> Result<Format> {
     })
 }
 
-fn api(e: ApiError) -> anyhow::Error {
-    anyhow!(e.body.error)
-}
-
 /// Runs `piezolab export`.
 pub fn run(a: &ExportArgs) -> Result<()> {
     let format = format_of(a)?;
@@ -83,15 +76,9 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         let pool = db::open(&a.data)
             .await
             .with_context(|| format!("opening the lab database in {}", a.data.display()))?;
-        let src = runs::run_source(&pool, a.run).await.map_err(api)?;
-        let written = match format {
-            Format::H5 => run_h5::write_file(src, tmp.path().to_owned())
-                .await
-                .map_err(api),
-            streamed => write_streamed(src, streamed, &a.data, tmp.as_file()).await,
-        };
+        let written = export::write(&pool, &a.data, a.run, format, tmp.path()).await;
         pool.close().await;
-        written
+        written.map_err(|e| anyhow!(e.body.error))
     })?;
     tmp.persist(&a.out)
         .with_context(|| format!("writing {}", a.out.display()))?;
@@ -101,25 +88,5 @@ pub fn run(a: &ExportArgs) -> Result<()> {
         a.out.display(),
         format.name()
     );
-    Ok(())
-}
-
-/// The streamed download of `src` in `format`, written to `file`.
-async fn write_streamed(
-    src: stream::RunSource,
-    format: Format,
-    data: &Path,
-    file: &std::fs::File,
-) -> Result<()> {
-    let response = stream::download(src, format, "run", data)
-        .await
-        .map_err(api)?;
-    let mut out = std::io::BufWriter::new(file);
-    let mut pieces = response.into_body().into_data_stream();
-    while let Some(piece) = pieces.next().await {
-        let piece = piece.map_err(|e| anyhow!("reading the recording: {e}"))?;
-        out.write_all(&piece).context("writing the recording")?;
-    }
-    out.flush().context("writing the recording")?;
     Ok(())
 }

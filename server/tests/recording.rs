@@ -942,7 +942,7 @@ fn read_and_write_choose_the_format_by_extension() {
     let dir = tempfile::tempdir().expect("temp dir");
     let rec = two_columns(5000.0, 0.0, U.to_vec(), Y.to_vec());
     let mapping = tuy();
-    for name in ["r.csv", "r.MAT", "r.json"] {
+    for name in ["r.csv", "r.MAT", "r.json", "r.h5", "r.HDF5"] {
         let path = dir.path().join(name);
         write_recording(&rec, &path, Some("t")).expect("write");
         let back = read_recording(&path, &mapping).expect("read");
@@ -953,8 +953,9 @@ fn read_and_write_choose_the_format_by_extension() {
 
     let e = read_recording(dir.path().join("r.txt"), &mapping).unwrap_err();
     assert!(
-        e.to_string()
-            .ends_with("extension `.txt` is not supported (allowed: .csv, .mat, .json)"),
+        e.to_string().ends_with(
+            "extension `.txt` is not supported (allowed: .csv, .mat, .json, .h5, .hdf5)"
+        ),
         "{e}"
     );
     let e = read_recording(dir.path().join("noext"), &mapping).unwrap_err();
@@ -968,11 +969,13 @@ fn read_and_write_choose_the_format_by_extension() {
         matches!(e, WriteError::Extension { ref ext, .. } if ext == "xlsx"),
         "{e:?}"
     );
-    let e = read_recording(dir.path().join("missing.csv"), &mapping).unwrap_err();
-    assert!(
-        matches!(e, ReadError::Io { .. }) && e.to_string().contains("missing.csv"),
-        "{e}"
-    );
+    for missing in ["missing.csv", "missing.h5"] {
+        let e = read_recording(dir.path().join(missing), &mapping).unwrap_err();
+        assert!(
+            matches!(e, ReadError::Io { .. }) && e.to_string().contains(missing),
+            "{e}"
+        );
+    }
     let e = write_recording(&rec, dir.path().join("no/such/dir/r.csv"), None).unwrap_err();
     assert!(matches!(e, WriteError::Io { .. }), "{e:?}");
 }

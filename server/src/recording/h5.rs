@@ -85,26 +85,24 @@ impl Writer {
             path: path.to_owned(),
             source: std::io::Error::other(e.to_string()),
         })?;
-        let writer = Self {
-            file,
-            datasets: Vec::with_capacity(columns.len()),
-            len,
-        };
-        writer.set_attr("", "format", &Attr::Text(FORMAT.to_owned()))?;
-        writer.set_attr("", "sample_rate_hz", &Attr::F64(sample_rate_hz))?;
-        writer.set_attr("", "t0_s", &Attr::F64(t0_s))?;
-        let mut writer = writer;
+        write_attr(&file, "format", &Attr::Text(FORMAT.to_owned()))?;
+        write_attr(&file, "sample_rate_hz", &Attr::F64(sample_rate_hz))?;
+        write_attr(&file, "t0_s", &Attr::F64(t0_s))?;
+        let mut datasets = Vec::with_capacity(columns.len());
         for (name, unit) in columns {
-            let ds = writer
-                .file
+            let ds = file
                 .new_dataset::<f64>()
                 .shape(len)
                 .create(*name)
                 .map_err(h5_error)?;
             write_attr(&ds, "unit", &Attr::Text((*unit).to_owned()))?;
-            writer.datasets.push(ds);
+            datasets.push(ds);
         }
-        Ok(writer)
+        Ok(Self {
+            file,
+            datasets,
+            len,
+        })
     }
 
     /// Writes `values` into column `column` (0-based, in the order given to

@@ -17,6 +17,7 @@ pub mod db;
 pub mod diagnoses;
 pub mod error;
 pub mod experiment;
+pub mod export;
 pub mod guard;
 pub mod jobs;
 pub mod limits;
