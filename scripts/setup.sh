@@ -20,6 +20,15 @@ if ! python3 -c "import requests" 2>/dev/null; then
   python3 -m pip install --quiet requests || python3 -m pip install --quiet --break-system-packages requests
 fi
 
+# The OpenAPI document's checks: openapi-spec-validator (server/tests/openapi_doc.rs) and
+# schemathesis (scripts/api-fuzz.sh), at the versions they are known to pass with.
+for pinned in openapi-spec-validator==0.9.0 schemathesis==4.32.5; do
+  if [ "$(python3 -c "import importlib.metadata as m; print(m.version('${pinned%%==*}'))" 2>/dev/null)" != "${pinned##*==}" ]; then
+    echo "setup: installing the Python package ${pinned}"
+    python3 -m pip install --quiet "${pinned}" || python3 -m pip install --quiet --break-system-packages "${pinned}"
+  fi
+done
+
 # The dashboard's browser test drives Debian's Chromium through chromedriver.
 if ! command -v chromedriver >/dev/null 2>&1 || ! [ -x /usr/bin/chromium ]; then
   echo "setup: installing chromium and chromium-driver (Debian packages)"

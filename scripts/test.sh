@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, the wasm32 build of `control` and `api`, every
-# test (the dashboard's in headless Chromium), and examples/client.py against a live
-# server.
+# test (the dashboard's in headless Chromium), examples/client.py against a live
+# server, and schemathesis against the same server's OpenAPI document.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -20,3 +20,5 @@ echo "== cargo test"
 cargo test --workspace --locked
 echo "== examples/client.py against a live server"
 ./scripts/client-check.sh
+echo "== schemathesis against a live server's OpenAPI document"
+./scripts/api-fuzz.sh

@@ -11,6 +11,11 @@ use serde_json::Value;
 #[cfg(feature = "openapi")]
 use utoipa::ToSchema;
 
+// Names (`name` of stages, models, configurations, recordings) are 1-100 characters
+// and not only white space: their schemas say so with `min_length`, `max_length` and a
+// pattern that asks for one character outside Rust's `char::is_whitespace` (the set
+// `str::trim` removes), spelled out so that every regex engine reads it alike.
+
 /// The body of every error response.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(ToSchema))]
@@ -43,6 +48,14 @@ pub struct Page<T> {
 #[serde(deny_unknown_fields)]
 pub struct StageIn {
     /// Unique name, 1-100 characters.
+    #[cfg_attr(
+        feature = "openapi",
+        schema(
+            min_length = 1,
+            max_length = 100,
+            pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]"
+        )
+    )]
     pub name: String,
     /// Free text.
     #[serde(default)]
@@ -97,6 +110,14 @@ pub struct HardLimits {
 #[serde(deny_unknown_fields)]
 pub struct ModelIn {
     /// Name, 1-100 characters.
+    #[cfg_attr(
+        feature = "openapi",
+        schema(
+            min_length = 1,
+            max_length = 100,
+            pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]"
+        )
+    )]
     pub name: String,
     /// The stage it models, if any.
     #[serde(default)]
@@ -106,8 +127,8 @@ pub struct ModelIn {
     pub model: Value,
     /// Where it came from, e.g. `{"procedure": "identify hysteresis", "recording_id": 3}`.
     #[serde(default)]
-    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
-    pub provenance: Option<Value>,
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
+    pub provenance: Option<serde_json::Map<String, Value>>,
 }
 
 /// A stored model.
@@ -138,8 +159,27 @@ pub struct ModelOut {
 #[serde(deny_unknown_fields)]
 pub struct ConfigIn {
     /// Name, 1-100 characters.
+    #[cfg_attr(
+        feature = "openapi",
+        schema(
+            min_length = 1,
+            max_length = 100,
+            pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]"
+        )
+    )]
     pub name: String,
     /// The `piezolab.controller/1` document.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub config: Value,
+}
+
+/// A controller document checked without storing it (`POST /api/configs/validate`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct ValidatedConfig {
+    /// The controller's kind, e.g. `mpc`.
+    pub kind: String,
+    /// The canonical `piezolab.controller/1` document.
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub config: Value,
 }
@@ -175,6 +215,7 @@ pub struct RunIn {
     /// The reference, e.g. `sine:amp_um=25,freq_hz=1`.
     pub reference: String,
     /// How long to follow the reference, s (0 < d <= 3600).
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 3600.0))]
     pub duration_s: f64,
     /// `sim` (default) or `udp://HOST:PORT`.
     #[serde(default)]
@@ -296,6 +337,7 @@ pub enum ShareIn {
     /// A comparison of runs.
     Comparison {
         /// The runs, 1-20.
+        #[cfg_attr(feature = "openapi", schema(min_items = 1, max_items = 20))]
         run_ids: Vec<i64>,
     },
 }
@@ -367,7 +409,15 @@ pub enum JobIn {
     IdentifyHysteresis {
         /// The recording.
         recording_id: i64,
-        /// Name of the stored model.
+        /// Name of the stored model, 1-100 characters.
+        #[cfg_attr(
+            feature = "openapi",
+            schema(
+                min_length = 1,
+                max_length = 100,
+                pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]"
+            )
+        )]
         name: String,
         /// The input column (default `u`).
         #[serde(default)]
@@ -377,6 +427,7 @@ pub enum JobIn {
         output: Option<String>,
         /// Play operators, 1-200 (default 10).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 200))]
         operators: Option<usize>,
         /// `auto`, `fit` or a number (default `auto`).
         #[serde(default)]
@@ -385,6 +436,10 @@ pub enum JobIn {
         /// weights oscillate, then monotone), `plain`, `monotone` (q_i >= 0 beyond the
         /// first) or `regularised` (Tikhonov, lambda by generalized cross-validation).
         #[serde(default)]
+        #[cfg_attr(
+            feature = "openapi",
+            schema(pattern = "^(auto|plain|monotone|regularised)$")
+        )]
         weights: Option<String>,
         /// The same as `weights: monotone`.
         #[serde(default)]
@@ -407,7 +462,15 @@ pub enum JobIn {
     IdentifyDynamics {
         /// The recording.
         recording_id: i64,
-        /// Name of the stored model.
+        /// Name of the stored model, 1-100 characters.
+        #[cfg_attr(
+            feature = "openapi",
+            schema(
+                min_length = 1,
+                max_length = 100,
+                pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]"
+            )
+        )]
         name: String,
         /// The input column (default `u`).
         #[serde(default)]
@@ -417,15 +480,18 @@ pub enum JobIn {
         output: Option<String>,
         /// Poles of the model, 1-20 (default 6).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 20))]
         order: Option<usize>,
         /// Poles minus zeros, 0 or 1 (default 1).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0, maximum = 1))]
         relative_degree: Option<usize>,
         /// Input delay in samples (default: estimated up to 20).
         #[serde(default)]
         delay_samples: Option<usize>,
         /// Points with lower coherence are left out (default 0.9).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, exclusive_maximum = 1.0))]
         min_coherence: Option<f64>,
         /// Fit from this time, s.
         #[serde(default)]
@@ -493,22 +559,34 @@ pub enum JobIn {
         /// What is minimised (default `rmse`).
         #[serde(default)]
         metric: crate::tune::TuneMetric,
-        /// Smallest gain margin, dB (default 6).
+        /// Smallest gain margin, dB, 0-90 (default 6).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 90.0))]
         min_gm_db: Option<f64>,
-        /// Smallest phase margin, degrees (default 45).
+        /// Smallest phase margin, degrees, 0-90 (default 45).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 90.0))]
         min_pm_deg: Option<f64>,
         /// The sensor's noise, output unit RMS, added to the simulated readings (default
         /// 0; "Accept and retune" passes the diagnosis's estimate).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
         sensor_noise_rms: Option<f64>,
         /// Keep the controller's own gains eligible below the margins: they are kept
         /// unless a candidate within the margins does better (a retune; default false).
         #[serde(default)]
         keep_own: bool,
-        /// Name of the stored configuration (default: the controller's name + " (tuned)").
+        /// Name of the stored configuration, 1-100 characters (default: the
+        /// controller's name + " (tuned)").
         #[serde(default)]
+        #[cfg_attr(
+            feature = "openapi",
+            schema(
+                min_length = 1,
+                max_length = 100,
+                pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]"
+            )
+        )]
         name: Option<String>,
     },
     /// Whether this machine can hold a loop rate (`piezolab check-machine`): a thread
@@ -516,11 +594,13 @@ pub enum JobIn {
     /// counts the times its CPU was taken; the other half it sleeps to deadlines one
     /// period apart. No run may go on meanwhile, and none starts until it ends.
     CheckMachine {
-        /// The loop rate to judge, Hz (default 20000).
+        /// The loop rate to judge, Hz, 1 to 10^6 (default 20000).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = 1.0, maximum = 1000000.0))]
         rate_hz: Option<f64>,
         /// How long to probe, s (default 10, at most 60).
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 60.0))]
         seconds: Option<f64>,
     },
 }
@@ -584,6 +664,14 @@ pub struct DiagnosisOut {
 #[serde(deny_unknown_fields)]
 pub struct AcceptIn {
     /// Name of the new model, 1-100 characters.
+    #[cfg_attr(
+        feature = "openapi",
+        schema(
+            min_length = 1,
+            max_length = 100,
+            pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]"
+        )
+    )]
     pub name: String,
     /// The stage it models (default: the base model's stage).
     #[serde(default)]

@@ -33,5 +33,6 @@ pub mod qp;
 pub mod reference;
 pub mod scenario;
 pub mod stage;
+mod tags;
 mod tree;
 pub mod tune;

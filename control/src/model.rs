@@ -328,6 +328,14 @@ pub enum ModelError {
         /// What serde found wrong, e.g. ``unknown variant `thermal`, expected one of `input_delay`, … ``.
         message: String,
     },
+    /// A `kind` given as a number (serde would read it as the variant's index).
+    #[error("field `{path}`: {value} is not allowed (allowed: a name, as a string)")]
+    Tag {
+        /// Path of the tag, e.g. `hysteresis.kind`.
+        path: String,
+        /// The value found.
+        value: String,
+    },
     /// `format` is not [`MODEL_FORMAT`].
     #[error("field `format`: \"{0}\" is not allowed (allowed: \"piezolab.model/1\")")]
     Format(String),
@@ -1211,7 +1219,11 @@ pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T
 impl ModelFile {
     /// Parses the JSON text of a model file (shape only; [`Model::new`] validates values).
     pub fn from_json(text: &str) -> Result<Self, ModelError> {
-        parse_json(text)
+        let file = parse_json(text)?;
+        match crate::tags::numeric_tag(text, &["kind"]) {
+            Some((path, value)) => Err(ModelError::Tag { path, value }),
+            None => Ok(file),
+        }
     }
 
     /// The file as pretty-printed JSON.

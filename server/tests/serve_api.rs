@@ -167,7 +167,7 @@ async fn bad_requests_name_the_field_and_change_nothing() {
             b"u,y\n".to_vec(),
         )
         .await;
-    assert_eq!((s, field(&v)), (400, "time"), "{v}");
+    assert_eq!((s, field(&v)), (422, "time"), "{v}");
     let big = vec![b'1'; server::serve::UPLOAD_LIMIT_BYTES + 1];
     let (s, v) = lab
         .post_raw(

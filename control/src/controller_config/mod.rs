@@ -277,6 +277,14 @@ pub enum ConfigError {
     /// `format` is not [`CONTROLLER_FORMAT`].
     #[error("field `format`: \"{0}\" is not allowed (allowed: \"piezolab.controller/1\")")]
     Format(String),
+    /// A `kind` or `mode` given as a number (serde would read it as the variant's index).
+    #[error("field `{path}`: {value} is not allowed (allowed: a name, as a string)")]
+    Tag {
+        /// Path of the tag, e.g. `controller.shaper.mode`.
+        path: String,
+        /// The value found.
+        value: String,
+    },
     /// A number is out of its range.
     #[error("field `{field}`: {value} is not allowed (allowed: {allowed})")]
     Value {
@@ -436,7 +444,7 @@ impl ControllerFile {
     pub fn from_json(text: &str) -> Result<Self, ConfigError> {
         let de = &mut serde_json::Deserializer::from_str(text);
         let parsed: Result<Self, _> = serde_path_to_error::deserialize(de);
-        parsed.map_err(|e| {
+        let file = parsed.map_err(|e| {
             let path = e.path().to_string();
             let inner = e.into_inner();
             ConfigError::Syntax {
@@ -445,7 +453,11 @@ impl ControllerFile {
                 column: inner.column(),
                 message: strip_position(&inner.to_string()),
             }
-        })
+        })?;
+        match crate::tags::numeric_tag(text, &["kind", "mode"]) {
+            Some((path, value)) => Err(ConfigError::Tag { path, value }),
+            None => Ok(file),
+        }
     }
 
     /// The file as pretty-printed JSON.

@@ -95,7 +95,7 @@ impl TokenCache {
 
 /// Paths anyone may read: the status, the API's description, share views, and
 /// everything outside `/api` (the dashboard's files, share pages).
-fn public(path: &str) -> bool {
+pub fn public(path: &str) -> bool {
     !path.starts_with("/api/")
         || path == "/api/status"
         || path == "/api/openapi.json"

@@ -81,10 +81,10 @@ impl PageQuery {
     }
 }
 
-/// A name of 1-100 characters, trimmed.
+/// A name of 1-100 characters (as sent), not only white space; trimmed.
 pub fn name(field: &str, value: &str) -> ApiResult<String> {
     let v = value.trim();
-    if v.is_empty() || v.chars().count() > 100 {
+    if v.is_empty() || value.chars().count() > 100 {
         return Err(ApiError::field(
             StatusCode::UNPROCESSABLE_ENTITY,
             field,

@@ -89,8 +89,12 @@ pub fn render(t: &ComparisonTable, format: Option<&str>) -> ApiResult<Response> 
 }
 
 /// The comparison table of `?runs=1,2,3` as `?format=json|csv|md` (default json).
-#[utoipa::path(get, path = "/api/comparison", params(("runs" = String, Query), ("format" = Option<String>, Query)),
-    responses((status = 200, description = "the table"), (status = 400, body = api::lab::ErrorBody), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/comparison",
+    params(("runs" = String, Query, pattern = "^[\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]*[+-]?[0-9]{1,18}[\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]*(,[\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]*[+-]?[0-9]{1,18}[\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]*){0,19}$", description = "1 to 20 run ids separated by commas, e.g. `1,2,3`"),
+        ("format" = Option<String>, Query, pattern = "^(json|csv|md|markdown)$", description = "json (default), csv, or md (Markdown)")),
+    responses((status = 200, description = "the table", content((Object = "application/json"), ("text/csv"), ("text/markdown"))),
+        (status = 404, description = "no run has one of the ids", body = api::lab::ErrorBody),
+        (status = 409, description = "a run has no metrics yet", body = api::lab::ErrorBody)))]
 pub async fn comparison(State(s): State<AppState>, RawQuery(q): RawQuery) -> ApiResult<Response> {
     let query: CompareQuery = body::query(q.as_deref())?;
     let ids = run_ids(query.runs.as_deref().unwrap_or(""))?;

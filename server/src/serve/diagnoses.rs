@@ -319,8 +319,8 @@ async fn fetch_row(s: &AppState, id: i64) -> ApiResult<SqliteRow> {
 }
 
 /// Lists diagnoses (their verdicts; the reports at `GET /api/diagnoses/{id}`).
-#[utoipa::path(get, path = "/api/diagnoses", params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query)),
-    responses((status = 200, body = Page<DiagnosisSummary>), (status = 400, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/diagnoses", params(("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "items per page (default 50)"), ("offset" = Option<i64>, Query, minimum = 0, description = "items to skip (default 0)")),
+    responses((status = 200, body = Page<DiagnosisSummary>)))]
 pub async fn list_diagnoses(
     State(s): State<AppState>,
     RawQuery(q): RawQuery,
@@ -336,8 +336,8 @@ pub async fn list_diagnoses(
 }
 
 /// One diagnosis: its report (`piezolab.diagnosis/1`) and the augmented model.
-#[utoipa::path(get, path = "/api/diagnoses/{id}", params(("id" = i64, Path)),
-    responses((status = 200, body = DiagnosisOut), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/diagnoses/{id}", params(("id" = i64, Path, description = "the diagnosis's id")),
+    responses((status = 200, body = DiagnosisOut), (status = 404, description = "no diagnosis has this id", body = api::lab::ErrorBody)))]
 pub async fn get_diagnosis(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -346,8 +346,8 @@ pub async fn get_diagnosis(
 }
 
 /// Deletes a diagnosis (a model accepted from it stays).
-#[utoipa::path(delete, path = "/api/diagnoses/{id}", params(("id" = i64, Path)),
-    responses((status = 204), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(delete, path = "/api/diagnoses/{id}", params(("id" = i64, Path, description = "the diagnosis's id")),
+    responses((status = 204, description = "deleted"), (status = 404, description = "no diagnosis has this id", body = api::lab::ErrorBody)))]
 pub async fn delete_diagnosis(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -358,8 +358,10 @@ pub async fn delete_diagnosis(
 /// Saves the diagnosis's augmented model as a new model, with its provenance (the
 /// diagnosis, the base model, the recording and the effects added); 409 when the
 /// diagnosis names nothing to add.
-#[utoipa::path(post, path = "/api/diagnoses/{id}/accept", params(("id" = i64, Path)), request_body = AcceptIn,
-    responses((status = 201, body = ModelOut), (status = 400, body = api::lab::ErrorBody), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+#[utoipa::path(post, path = "/api/diagnoses/{id}/accept", params(("id" = i64, Path, description = "the diagnosis's id")), request_body = AcceptIn,
+    responses((status = 201, body = ModelOut), (status = 404, description = "no diagnosis has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the diagnosis names nothing to add", body = api::lab::ErrorBody),
+        (status = 422, description = "the name is refused, or `stage_id` names no stage", body = api::lab::ErrorBody)))]
 pub async fn accept_diagnosis(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -498,9 +500,15 @@ fn row_model(row: &SqliteRow, column: &str, id: i64) -> ApiResult<Model> {
 /// windows shaded), `overlay` (measured, model, augmented model) or `bode` (the linear
 /// chain of the model and of the augmented model, the findings' bands shaded); as
 /// `.svg` (default) or `.png`, `?format=` overriding; `?width=&height=` in px.
-#[utoipa::path(get, path = "/api/diagnoses/{id}/plot/{file}", params(("id" = i64, Path), ("file" = String, Path, description = "residual.svg, overlay.svg or bode.svg (or .png)"),
-    ("format" = Option<String>, Query), ("width" = Option<u32>, Query), ("height" = Option<u32>, Query)),
-    responses((status = 200, description = "the image"), (status = 400, body = api::lab::ErrorBody), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/diagnoses/{id}/plot/{file}", params(("id" = i64, Path, description = "the diagnosis's id"),
+        ("file" = String, Path, pattern = "^(residual|overlay|bode)(\\.(svg|png))?$", description = "residual, overlay or bode, with .svg or .png"),
+        ("format" = Option<ImageFormat>, Query, description = "overrides the file's extension (default svg)"),
+        ("width" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 900)"),
+        ("height" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 420)")),
+    responses((status = 200, description = "the image", content(("image/svg+xml"), ("image/png"))),
+        (status = 404, description = "no diagnosis has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the recording or the models the diagnosis was made on are gone", body = api::lab::ErrorBody),
+        (status = 422, description = "a size out of range, or a recording that no longer has the diagnosis's columns", body = api::lab::ErrorBody)))]
 pub async fn diagnosis_plot(
     State(s): State<AppState>,
     Path((id, file)): Path<(i64, String)>,

@@ -166,7 +166,7 @@ fn changes_state(method: &Method) -> bool {
 
 /// Every body-carrying `/api` endpoint reads JSON except the recording upload, whose
 /// body is the file (its format is in the query).
-fn needs_json(path: &str) -> bool {
+pub fn needs_json(path: &str) -> bool {
     path.starts_with("/api/") && path != "/api/recordings"
 }
 

@@ -216,7 +216,10 @@ fn option(e: impl std::fmt::Display) -> ApiError {
 
 /// Starts a job; answers 202 with the job, whose progress `GET /api/jobs/{id}` follows.
 #[utoipa::path(post, path = "/api/jobs", request_body = JobIn,
-    responses((status = 202, body = JobOut), (status = 400, body = api::lab::ErrorBody), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+    responses((status = 202, body = JobOut),
+        (status = 409, description = "a machine check is asked for while a run or another check goes on", body = api::lab::ErrorBody),
+        (status = 422, description = "a field is refused: no such recording, model, configuration or run, no such column, or an option out of range", body = api::lab::ErrorBody),
+        (status = 429, description = "as many jobs as the server holds are running or queued", body = api::lab::ErrorBody)))]
 pub async fn create_job(
     State(s): State<AppState>,
     bytes: Bytes,
@@ -600,7 +603,8 @@ async fn store_model(
 }
 
 /// One job and its progress.
-#[utoipa::path(get, path = "/api/jobs/{id}", responses((status = 200, body = JobOut), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/jobs/{id}", params(("id" = i64, Path, description = "the job's id")),
+    responses((status = 200, body = JobOut), (status = 404, description = "no job has this id", body = api::lab::ErrorBody)))]
 pub async fn get_job(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<JobOut>> {
     let row = sqlx::query("SELECT * FROM jobs WHERE id = ?")
         .bind(id)
@@ -611,7 +615,7 @@ pub async fn get_job(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResul
 }
 
 /// Lists jobs.
-#[utoipa::path(get, path = "/api/jobs", params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query)),
+#[utoipa::path(get, path = "/api/jobs", params(("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "items per page (default 50)"), ("offset" = Option<i64>, Query, minimum = 0, description = "items to skip (default 0)")),
     responses((status = 200, body = Page<JobOut>)))]
 pub async fn list_jobs(
     State(s): State<AppState>,

@@ -13,8 +13,12 @@ use crate::serve::error::{ApiError, ApiResult};
 use crate::serve::runs::fetch_run;
 
 /// Upgrades to a WebSocket streaming the run's frames until it ends.
-#[utoipa::path(get, path = "/api/runs/{id}/live",
-    responses((status = 101, description = "binary frames, docs/live-frames.md"), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody), (status = 503, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/runs/{id}/live", params(("id" = i64, Path, description = "the run's id")),
+    responses((status = 101, description = "a WebSocket of binary frames, docs/live-frames.md"),
+        (status = 400, description = "not a WebSocket upgrade request, or a bad id", body = api::lab::ErrorBody),
+        (status = 404, description = "no run has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the run is not running", body = api::lab::ErrorBody),
+        (status = 503, description = "the run has as many live clients as it serves", body = api::lab::ErrorBody)))]
 pub async fn live(
     State(s): State<AppState>,
     Path(id): Path<i64>,

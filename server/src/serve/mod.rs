@@ -40,7 +40,8 @@ use std::time::Duration;
 
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
-use axum::routing::{get, post};
+use axum::handler::Handler;
+use axum::routing::{MethodFilter, MethodRouter, get};
 use sqlx::SqlitePool;
 use tower_http::services::{ServeDir, ServeFile};
 
@@ -98,90 +99,158 @@ pub struct AppState {
     pub machine: machine::MachineGate,
 }
 
+/// A method of the REST API.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Verb {
+    /// `GET`.
+    Get,
+    /// `POST`.
+    Post,
+    /// `PUT`.
+    Put,
+    /// `DELETE`.
+    Delete,
+}
+
+impl Verb {
+    /// The method's name as an OpenAPI path item keys it (lower case).
+    pub fn name(self) -> &'static str {
+        match self {
+            Verb::Get => "get",
+            Verb::Post => "post",
+            Verb::Put => "put",
+            Verb::Delete => "delete",
+        }
+    }
+
+    fn filter(self) -> MethodFilter {
+        match self {
+            Verb::Get => MethodFilter::GET,
+            Verb::Post => MethodFilter::POST,
+            Verb::Put => MethodFilter::PUT,
+            Verb::Delete => MethodFilter::DELETE,
+        }
+    }
+}
+
+/// Where the REST API is mounted.
+pub const API_PREFIX: &str = "/api";
+
+/// One endpoint of the REST API: its method, its path under [`API_PREFIX`] and its
+/// handler.
+pub struct Endpoint {
+    /// The method.
+    pub verb: Verb,
+    /// The path under [`API_PREFIX`], axum's form (`/runs/{id}`, as OpenAPI writes it).
+    pub path: &'static str,
+    handler: MethodRouter<AppState>,
+}
+
+impl Endpoint {
+    fn new<H, T>(verb: Verb, path: &'static str, handler: H) -> Self
+    where
+        H: Handler<T, AppState>,
+        T: 'static,
+    {
+        Self {
+            verb,
+            path,
+            handler: axum::routing::on(verb.filter(), handler),
+        }
+    }
+
+    /// The same endpoint reading bodies of up to `bytes` (instead of [`JSON_LIMIT_BYTES`]).
+    fn body_limit(mut self, bytes: usize) -> Self {
+        self.handler = self.handler.layer(DefaultBodyLimit::max(bytes));
+        self
+    }
+
+    /// The full path, e.g. `/api/runs/{id}`.
+    pub fn full_path(&self) -> String {
+        format!("{API_PREFIX}{}", self.path)
+    }
+}
+
+/// Every endpoint of the REST API. The router is built from this list alone, and the
+/// OpenAPI document's test checks the document against it, so an endpoint cannot be
+/// served without being described.
+pub fn endpoints() -> Vec<Endpoint> {
+    use Verb::{Delete, Get, Post, Put};
+    vec![
+        Endpoint::new(Get, "/status", resources::status),
+        Endpoint::new(Get, "/openapi.json", openapi::document),
+        Endpoint::new(Get, "/stages", resources::list_stages),
+        Endpoint::new(Post, "/stages", resources::create_stage),
+        Endpoint::new(Get, "/stages/{id}", resources::get_stage),
+        Endpoint::new(Put, "/stages/{id}", resources::update_stage),
+        Endpoint::new(Delete, "/stages/{id}", resources::delete_stage),
+        Endpoint::new(Get, "/models", resources::list_models),
+        Endpoint::new(Post, "/models", resources::create_model),
+        Endpoint::new(Get, "/models/{id}", resources::get_model),
+        Endpoint::new(Delete, "/models/{id}", resources::delete_model),
+        Endpoint::new(Get, "/models/{id}/bode", plots::model_bode),
+        Endpoint::new(Get, "/configs", resources::list_configs),
+        Endpoint::new(Post, "/configs", resources::create_config),
+        Endpoint::new(
+            Post,
+            "/configs/validate",
+            resources::validate_config_handler,
+        ),
+        Endpoint::new(Get, "/configs/{id}", resources::get_config),
+        Endpoint::new(Put, "/configs/{id}", resources::update_config),
+        Endpoint::new(Delete, "/configs/{id}", resources::delete_config),
+        Endpoint::new(Get, "/runs", runs::list_runs),
+        Endpoint::new(Post, "/runs", runs::start_run),
+        Endpoint::new(Get, "/runs/{id}", runs::get_run),
+        Endpoint::new(Delete, "/runs/{id}", runs::delete_run),
+        Endpoint::new(Post, "/runs/{id}/stop", runs::stop_run),
+        Endpoint::new(Post, "/runs/{id}/estop", runs::estop_run),
+        Endpoint::new(Post, "/runs/{id}/config", runs::swap_config),
+        Endpoint::new(Get, "/runs/{id}/events", runs::run_events),
+        Endpoint::new(Get, "/runs/{id}/report", runs::get_report),
+        Endpoint::new(Get, "/runs/{id}/recording", runs::download_recording),
+        Endpoint::new(Get, "/runs/{id}/live", live::live),
+        Endpoint::new(Get, "/runs/{id}/plot/{file}", plots::run_plot_handler),
+        Endpoint::new(Get, "/comparison", compare::comparison),
+        Endpoint::new(Get, "/jobs", jobs::list_jobs),
+        Endpoint::new(Post, "/jobs", jobs::create_job),
+        Endpoint::new(Get, "/jobs/{id}", jobs::get_job),
+        Endpoint::new(Get, "/diagnoses", diagnoses::list_diagnoses),
+        Endpoint::new(Get, "/diagnoses/{id}", diagnoses::get_diagnosis),
+        Endpoint::new(Delete, "/diagnoses/{id}", diagnoses::delete_diagnosis),
+        Endpoint::new(Post, "/diagnoses/{id}/accept", diagnoses::accept_diagnosis),
+        Endpoint::new(
+            Get,
+            "/diagnoses/{id}/plot/{file}",
+            diagnoses::diagnosis_plot,
+        ),
+        Endpoint::new(Get, "/recordings", recordings::list_recordings),
+        Endpoint::new(Post, "/recordings", recordings::upload_recording)
+            .body_limit(UPLOAD_LIMIT_BYTES),
+        Endpoint::new(Get, "/recordings/{id}", recordings::get_recording),
+        Endpoint::new(Delete, "/recordings/{id}", recordings::delete_recording),
+        Endpoint::new(Get, "/recordings/{id}/data", recordings::download_recording),
+        Endpoint::new(Get, "/recordings/{id}/bode", plots::recording_bode),
+        Endpoint::new(Get, "/recordings/{id}/hysteresis", plots::recording_loop),
+        Endpoint::new(Get, "/shares", share::list_shares),
+        Endpoint::new(Post, "/shares", share::create_share),
+        Endpoint::new(Delete, "/shares/{id}", share::revoke_share),
+        Endpoint::new(Get, "/share/{token}", share::shared_json),
+        Endpoint::new(Get, "/share/{token}/recording", share::shared_recording),
+        Endpoint::new(Get, "/share/{token}/plot/{file}", plots::shared_plot),
+    ]
+}
+
 /// The whole application: API, share pages and static files.
 pub fn app(state: AppState, static_dir: PathBuf) -> Router {
     let index = static_dir.join("index.html");
-    let api = Router::new()
-        .route("/status", get(resources::status))
-        .route("/openapi.json", get(openapi::document))
-        .route(
-            "/stages",
-            get(resources::list_stages).post(resources::create_stage),
-        )
-        .route(
-            "/stages/{id}",
-            get(resources::get_stage)
-                .put(resources::update_stage)
-                .delete(resources::delete_stage),
-        )
-        .route(
-            "/models",
-            get(resources::list_models).post(resources::create_model),
-        )
-        .route(
-            "/models/{id}",
-            get(resources::get_model).delete(resources::delete_model),
-        )
-        .route(
-            "/configs",
-            get(resources::list_configs).post(resources::create_config),
-        )
-        .route(
-            "/configs/validate",
-            post(resources::validate_config_handler),
-        )
-        .route(
-            "/configs/{id}",
-            get(resources::get_config)
-                .put(resources::update_config)
-                .delete(resources::delete_config),
-        )
-        .route("/runs", get(runs::list_runs).post(runs::start_run))
-        .route("/runs/{id}", get(runs::get_run).delete(runs::delete_run))
-        .route("/runs/{id}/stop", post(runs::stop_run))
-        .route("/runs/{id}/estop", post(runs::estop_run))
-        .route("/runs/{id}/config", post(runs::swap_config))
-        .route("/runs/{id}/events", get(runs::run_events))
-        .route("/runs/{id}/report", get(runs::get_report))
-        .route("/runs/{id}/recording", get(runs::download_recording))
-        .route("/runs/{id}/live", get(live::live))
-        .route("/runs/{id}/plot/{file}", get(plots::run_plot_handler))
-        .route("/models/{id}/bode", get(plots::model_bode))
-        .route("/comparison", get(compare::comparison))
-        .route("/jobs", get(jobs::list_jobs).post(jobs::create_job))
-        .route("/jobs/{id}", get(jobs::get_job))
-        .route("/diagnoses", get(diagnoses::list_diagnoses))
-        .route(
-            "/diagnoses/{id}",
-            get(diagnoses::get_diagnosis).delete(diagnoses::delete_diagnosis),
-        )
-        .route("/diagnoses/{id}/accept", post(diagnoses::accept_diagnosis))
-        .route(
-            "/diagnoses/{id}/plot/{file}",
-            get(diagnoses::diagnosis_plot),
-        )
-        .route(
-            "/recordings",
-            get(recordings::list_recordings)
-                .post(recordings::upload_recording)
-                .layer(DefaultBodyLimit::max(UPLOAD_LIMIT_BYTES)),
-        )
-        .route(
-            "/recordings/{id}",
-            get(recordings::get_recording).delete(recordings::delete_recording),
-        )
-        .route("/recordings/{id}/data", get(recordings::download_recording))
-        .route("/recordings/{id}/bode", get(plots::recording_bode))
-        .route("/recordings/{id}/hysteresis", get(plots::recording_loop))
-        .route("/shares", get(share::list_shares).post(share::create_share))
-        .route("/shares/{id}", axum::routing::delete(share::revoke_share))
-        .route("/share/{token}", get(share::shared_json))
-        .route("/share/{token}/recording", get(share::shared_recording))
-        .route("/share/{token}/plot/{file}", get(plots::shared_plot))
+    let api = endpoints()
+        .into_iter()
+        .fold(Router::new(), |router, e| router.route(e.path, e.handler))
         .fallback(body::api_not_found)
         .layer(DefaultBodyLimit::max(JSON_LIMIT_BYTES));
     Router::new()
-        .nest("/api", api)
+        .nest(API_PREFIX, api)
         .route("/", get(landing))
         .route("/share/{token}", get(share::share_page))
         .fallback_service(ServeDir::new(&static_dir).fallback(ServeFile::new(index)))

@@ -15,7 +15,8 @@ use crate::serve::error::{ApiError, ApiResult};
 use crate::serve::runs::fetch_run;
 
 /// An image format.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, utoipa::ToSchema)]
+#[schema(rename_all = "lowercase")]
 pub enum ImageFormat {
     /// Scalable vector graphics.
     Svg,
@@ -128,9 +129,12 @@ pub async fn run_plot(s: &AppState, id: i64, file: &str, raw: Option<&str>) -> A
 
 /// A plot of a run: `trace`, `error` or `hysteresis`, as `.svg` or `.png`;
 /// `?width=&height=` in px (200-4000, default 900 × 500).
-#[utoipa::path(get, path = "/api/runs/{id}/plot/{file}", params(("id" = i64, Path), ("file" = String, Path, description = "e.g. trace.svg, error.png, hysteresis.svg"),
-    ("width" = Option<u32>, Query), ("height" = Option<u32>, Query)),
-    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/runs/{id}/plot/{file}", params(("id" = i64, Path, description = "the run's id"),
+        ("file" = String, Path, pattern = "^(trace|error|hysteresis)\\.(svg|png)$", description = "KIND.svg or KIND.png, KIND one of trace, error, hysteresis"),
+        ("width" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 900)"), ("height" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 500)")),
+    responses((status = 200, description = "the image", content(("image/svg+xml"), ("image/png"))),
+        (status = 404, description = "no run has this id", body = api::lab::ErrorBody),
+        (status = 422, description = "the run has nothing to plot", body = api::lab::ErrorBody)))]
 pub async fn run_plot_handler(
     State(s): State<AppState>,
     Path((id, file)): Path<(i64, String)>,
@@ -148,8 +152,12 @@ struct BodeQuery {
 
 /// A model's Bode diagram (its linear part with the input delay): `?format=svg|png`,
 /// `?fmin_hz=&fmax_hz=` (default 0.1 Hz to Nyquist).
-#[utoipa::path(get, path = "/api/models/{id}/bode", params(("id" = i64, Path), ("format" = Option<String>, Query), ("fmin_hz" = Option<f64>, Query), ("fmax_hz" = Option<f64>, Query)),
-    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/models/{id}/bode", params(("id" = i64, Path, description = "the model's id"),
+        ("format" = Option<ImageFormat>, Query, description = "default svg"),
+        ("fmin_hz" = Option<f64>, Query, description = "lowest frequency, Hz (default 0.1)"), ("fmax_hz" = Option<f64>, Query, description = "highest frequency, Hz (default: Nyquist)")),
+    responses((status = 200, description = "the image", content(("image/svg+xml"), ("image/png"))),
+        (status = 404, description = "no model has this id", body = api::lab::ErrorBody),
+        (status = 422, description = "the band is empty or not below Nyquist", body = api::lab::ErrorBody)))]
 pub async fn model_bode(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -198,8 +206,13 @@ struct MeasuredBodeQuery {
 
 /// A recording's measured frequency response (H1, the bins whose coherence reaches
 /// `min_coherence`, default 0.8) beside a stored model's: `?model_id=&format=svg|png`.
-#[utoipa::path(get, path = "/api/recordings/{id}/bode", params(("id" = i64, Path), ("model_id" = Option<i64>, Query), ("input" = Option<String>, Query), ("output" = Option<String>, Query), ("format" = Option<String>, Query), ("min_coherence" = Option<f64>, Query)),
-    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/recordings/{id}/bode", params(("id" = i64, Path, description = "the recording's id"),
+        ("model_id" = Option<i64>, Query, description = "a stored model to draw beside it"),
+        ("input" = Option<String>, Query, description = "the input column (default u)"), ("output" = Option<String>, Query, description = "the output column (default y)"),
+        ("format" = Option<ImageFormat>, Query, description = "default svg"), ("min_coherence" = Option<f64>, Query, description = "bins of lower coherence are left out (default 0.8)")),
+    responses((status = 200, description = "the image", content(("image/svg+xml"), ("image/png"))),
+        (status = 404, description = "no recording, or no model, has this id", body = api::lab::ErrorBody),
+        (status = 422, description = "no such column, or a recording too short for an estimate", body = api::lab::ErrorBody)))]
 pub async fn recording_bode(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -274,8 +287,14 @@ pub async fn recording_bode(
 
 /// A recording's hysteresis loop (y against u) beside a stored model's output for the
 /// same input: `?model_id=&input=u&output=y&format=svg|png&width=&height=`.
-#[utoipa::path(get, path = "/api/recordings/{id}/hysteresis", params(("id" = i64, Path), ("model_id" = i64, Query), ("input" = Option<String>, Query), ("output" = Option<String>, Query), ("format" = Option<String>, Query)),
-    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/recordings/{id}/hysteresis", params(("id" = i64, Path, description = "the recording's id"),
+        ("model_id" = i64, Query, description = "the stored model whose output is drawn beside it"),
+        ("input" = Option<String>, Query, description = "the input column (default u)"), ("output" = Option<String>, Query, description = "the output column (default y)"),
+        ("format" = Option<ImageFormat>, Query, description = "default svg"),
+        ("width" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 700)"), ("height" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 560)")),
+    responses((status = 200, description = "the image", content(("image/svg+xml"), ("image/png"))),
+        (status = 404, description = "no recording, or no model, has this id", body = api::lab::ErrorBody),
+        (status = 422, description = "no such column, or a model that cannot simulate the input", body = api::lab::ErrorBody)))]
 pub async fn recording_loop(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -350,8 +369,12 @@ pub async fn recording_loop(
 }
 
 /// A plot of a shared run (`?run_id=` picks one run of a shared comparison).
-#[utoipa::path(get, path = "/api/share/{token}/plot/{file}", params(("token" = String, Path), ("file" = String, Path), ("run_id" = Option<i64>, Query)),
-    responses((status = 200, description = "the image"), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/share/{token}/plot/{file}", params(("token" = String, Path, description = "the share link's token"),
+        ("file" = String, Path, pattern = "^(trace|error|hysteresis)\\.(svg|png)$", description = "KIND.svg or KIND.png, KIND one of trace, error, hysteresis"),
+        ("run_id" = Option<i64>, Query, description = "which run of a shared comparison (default the first)"), ("width" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 900)"), ("height" = Option<u32>, Query, minimum = 200, maximum = 4000, description = "px (default 500)")),
+    responses((status = 200, description = "the image", content(("image/svg+xml"), ("image/png"))),
+        (status = 404, description = "no live share link has this token, or the run is not part of it", body = api::lab::ErrorBody),
+        (status = 422, description = "the run has nothing to plot", body = api::lab::ErrorBody)))]
 pub async fn shared_plot(
     State(s): State<AppState>,
     Path((token, file)): Path<(String, String)>,

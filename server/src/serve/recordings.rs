@@ -18,6 +18,16 @@ use crate::serve::body;
 use crate::serve::db::NOW;
 use crate::serve::error::{ApiError, ApiResult};
 
+/// The formats an upload reads.
+#[derive(Debug, Clone, Copy, utoipa::ToSchema)]
+#[schema(rename_all = "lowercase")]
+pub enum UploadFormat {
+    /// Text with a header row.
+    Csv,
+    /// MATLAB level 5.
+    Mat,
+}
+
 /// The query of an upload: the file's format and which columns hold what.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -62,10 +72,16 @@ const COLUMNS: &str =
 /// Stores a recording sent as the body: `?name=&format=csv|mat&time=t&input=u&output=y`
 /// (or `sample_rate_hz=` instead of `time`), optional `input_unit`, `output_unit`, `stage_id`.
 #[utoipa::path(post, path = "/api/recordings",
-    params(("name" = String, Query), ("format" = String, Query), ("time" = Option<String>, Query), ("sample_rate_hz" = Option<f64>, Query),
-        ("input" = String, Query), ("output" = String, Query), ("input_unit" = Option<String>, Query), ("output_unit" = Option<String>, Query), ("stage_id" = Option<i64>, Query)),
-    request_body(content = String, description = "the CSV text or the .mat bytes"),
-    responses((status = 201, body = RecordingOut), (status = 400, body = api::lab::ErrorBody), (status = 413, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+    params(("name" = String, Query, min_length = 1, max_length = 100, pattern = "[^\\t\\n\\x0B\\f\\r \\u0085\\u00A0\\u1680\\u2000-\\u200A\\u2028\\u2029\\u202F\\u205F\\u3000]", description = "1-100 characters"),
+        ("format" = UploadFormat, Query, description = "the body's format"),
+        ("time" = Option<String>, Query, description = "the time column (or give `sample_rate_hz`)"),
+        ("sample_rate_hz" = Option<f64>, Query, exclusive_minimum = 0.0, description = "the sample rate, Hz, when there is no time column"),
+        ("input" = String, Query, description = "the input column"), ("output" = String, Query, description = "the output column"),
+        ("input_unit" = Option<String>, Query, description = "default V"), ("output_unit" = Option<String>, Query, description = "default um"),
+        ("stage_id" = Option<i64>, Query, description = "the stage it was recorded on")),
+    request_body(description = "the CSV text or the .mat file", content(("text/csv"), ("application/octet-stream"))),
+    responses((status = 201, body = RecordingOut),
+        (status = 422, description = "the file does not read with this mapping, neither or both of `time` and `sample_rate_hz`, or `stage_id` names no stage", body = api::lab::ErrorBody)))]
 pub async fn upload_recording(
     State(s): State<AppState>,
     RawQuery(q): RawQuery,
@@ -80,7 +96,7 @@ pub async fn upload_recording(
         }
         _ => {
             return Err(ApiError::field(
-                StatusCode::BAD_REQUEST,
+                StatusCode::UNPROCESSABLE_ENTITY,
                 "time",
                 "give the time column (`time=`) or the sample rate (`sample_rate_hz=`), not both"
                     .to_owned(),
@@ -156,7 +172,7 @@ pub async fn upload_recording(
 }
 
 /// Lists recordings (without their data).
-#[utoipa::path(get, path = "/api/recordings", params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query)),
+#[utoipa::path(get, path = "/api/recordings", params(("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "items per page (default 50)"), ("offset" = Option<i64>, Query, minimum = 0, description = "items to skip (default 0)")),
     responses((status = 200, body = Page<RecordingOut>)))]
 pub async fn list_recordings(
     State(s): State<AppState>,
@@ -173,7 +189,8 @@ pub async fn list_recordings(
 }
 
 /// One recording's description.
-#[utoipa::path(get, path = "/api/recordings/{id}", responses((status = 200, body = RecordingOut), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/recordings/{id}", params(("id" = i64, Path, description = "the recording's id")),
+    responses((status = 200, body = RecordingOut), (status = 404, description = "no recording has this id", body = api::lab::ErrorBody)))]
 pub async fn get_recording(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -187,7 +204,8 @@ pub async fn get_recording(
 }
 
 /// Deletes a recording.
-#[utoipa::path(delete, path = "/api/recordings/{id}", responses((status = 204), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(delete, path = "/api/recordings/{id}", params(("id" = i64, Path, description = "the recording's id")),
+    responses((status = 204, description = "deleted"), (status = 404, description = "no recording has this id", body = api::lab::ErrorBody)))]
 pub async fn delete_recording(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -235,8 +253,10 @@ pub struct FormatQuery {
 }
 
 /// A stored recording as `?format=csv|json|mat` (default csv).
-#[utoipa::path(get, path = "/api/recordings/{id}/data", params(("format" = Option<String>, Query)),
-    responses((status = 200, description = "the file"), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/recordings/{id}/data", params(("id" = i64, Path, description = "the recording's id"),
+        ("format" = Option<crate::serve::stream::Format>, Query, description = "the file's format (default csv)")),
+    responses((status = 200, description = "the recording as a file", content(("text/csv"), ("application/json"), ("application/x-matlab-data"))),
+        (status = 404, description = "no recording has this id", body = api::lab::ErrorBody)))]
 pub async fn download_recording(
     State(s): State<AppState>,
     Path(id): Path<i64>,

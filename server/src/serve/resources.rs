@@ -2,7 +2,9 @@
 //! list with pagination. Models and configurations are validated by `control`
 //! before anything is stored; a refused request changes nothing.
 
-use api::lab::{ConfigIn, ConfigOut, ModelIn, ModelOut, Page, ServerStatus, Stage, StageIn};
+use api::lab::{
+    ConfigIn, ConfigOut, ModelIn, ModelOut, Page, ServerStatus, Stage, StageIn, ValidatedConfig,
+};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::{Path, RawQuery, State};
@@ -101,7 +103,7 @@ fn conflict_on_unique(e: sqlx::Error, field: &str, value: &str) -> ApiError {
 }
 
 /// Lists stages.
-#[utoipa::path(get, path = "/api/stages", params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query)),
+#[utoipa::path(get, path = "/api/stages", params(("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "items per page (default 50)"), ("offset" = Option<i64>, Query, minimum = 0, description = "items to skip (default 0)")),
     responses((status = 200, body = Page<Stage>)))]
 pub async fn list_stages(
     State(s): State<AppState>,
@@ -119,7 +121,8 @@ pub async fn list_stages(
 
 /// Creates a stage.
 #[utoipa::path(post, path = "/api/stages", request_body = StageIn,
-    responses((status = 201, body = Stage), (status = 400, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody)))]
+    responses((status = 201, body = Stage), (status = 409, description = "the name is taken", body = api::lab::ErrorBody),
+        (status = 422, description = "the name is empty or too long", body = api::lab::ErrorBody)))]
 pub async fn create_stage(
     State(s): State<AppState>,
     bytes: Bytes,
@@ -138,13 +141,17 @@ pub async fn create_stage(
 }
 
 /// One stage.
-#[utoipa::path(get, path = "/api/stages/{id}", responses((status = 200, body = Stage), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/stages/{id}", params(("id" = i64, Path, description = "the stage's id")),
+    responses((status = 200, body = Stage), (status = 404, description = "no stage has this id", body = api::lab::ErrorBody)))]
 pub async fn get_stage(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<Stage>> {
     Ok(Json(fetch_stage(&s, id).await?))
 }
 
 /// Renames or re-describes a stage.
-#[utoipa::path(put, path = "/api/stages/{id}", request_body = StageIn, responses((status = 200, body = Stage)))]
+#[utoipa::path(put, path = "/api/stages/{id}", params(("id" = i64, Path, description = "the stage's id")), request_body = StageIn,
+    responses((status = 200, body = Stage), (status = 404, description = "no stage has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the name is taken", body = api::lab::ErrorBody),
+        (status = 422, description = "the name is empty or too long", body = api::lab::ErrorBody)))]
 pub async fn update_stage(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -166,7 +173,9 @@ pub async fn update_stage(
 }
 
 /// Deletes a stage that has no runs.
-#[utoipa::path(delete, path = "/api/stages/{id}", responses((status = 204), (status = 409, body = api::lab::ErrorBody)))]
+#[utoipa::path(delete, path = "/api/stages/{id}", params(("id" = i64, Path, description = "the stage's id")),
+    responses((status = 204, description = "deleted"), (status = 404, description = "no stage has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the stage has runs or hard limits", body = api::lab::ErrorBody)))]
 pub async fn delete_stage(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
     let runs: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM runs WHERE stage_id = ?")
         .bind(id)
@@ -235,7 +244,7 @@ async fn check_stage(s: &AppState, stage_id: Option<i64>) -> ApiResult<()> {
 }
 
 /// Lists models.
-#[utoipa::path(get, path = "/api/models", params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query)),
+#[utoipa::path(get, path = "/api/models", params(("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "items per page (default 50)"), ("offset" = Option<i64>, Query, minimum = 0, description = "items to skip (default 0)")),
     responses((status = 200, body = Page<ModelOut>)))]
 pub async fn list_models(
     State(s): State<AppState>,
@@ -253,7 +262,8 @@ pub async fn list_models(
 
 /// Stores a `piezolab.model/1` document after validating it.
 #[utoipa::path(post, path = "/api/models", request_body = ModelIn,
-    responses((status = 201, body = ModelOut), (status = 400, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+    responses((status = 201, body = ModelOut),
+        (status = 422, description = "the model does not validate, or `stage_id` names no stage", body = api::lab::ErrorBody)))]
 pub async fn create_model(
     State(s): State<AppState>,
     bytes: Bytes,
@@ -274,7 +284,7 @@ pub async fn create_model(
     check_stage(&s, input.stage_id).await?;
     let provenance = input
         .provenance
-        .unwrap_or_else(|| serde_json::json!({"source": "upload"}));
+        .map_or_else(|| serde_json::json!({"source": "upload"}), Value::Object);
     let out = insert_model(&s.db, input.stage_id, &name, &model, &provenance).await?;
     Ok((StatusCode::CREATED, Json(out)))
 }
@@ -303,7 +313,8 @@ pub(crate) async fn insert_model(
 }
 
 /// One model.
-#[utoipa::path(get, path = "/api/models/{id}", responses((status = 200, body = ModelOut), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/models/{id}", params(("id" = i64, Path, description = "the model's id")),
+    responses((status = 200, body = ModelOut), (status = 404, description = "no model has this id", body = api::lab::ErrorBody)))]
 pub async fn get_model(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -317,7 +328,8 @@ pub async fn get_model(
 }
 
 /// Deletes a model (runs keep their snapshot of it).
-#[utoipa::path(delete, path = "/api/models/{id}", responses((status = 204), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(delete, path = "/api/models/{id}", params(("id" = i64, Path, description = "the model's id")),
+    responses((status = 204, description = "deleted"), (status = 404, description = "no model has this id", body = api::lab::ErrorBody)))]
 pub async fn delete_model(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
     delete_by_id(&s, "models", "model", id).await
 }
@@ -359,7 +371,7 @@ fn validate_config(input: &ConfigIn) -> ApiResult<(String, String, String)> {
 }
 
 /// Lists controller configurations.
-#[utoipa::path(get, path = "/api/configs", params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query)),
+#[utoipa::path(get, path = "/api/configs", params(("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "items per page (default 50)"), ("offset" = Option<i64>, Query, minimum = 0, description = "items to skip (default 0)")),
     responses((status = 200, body = Page<ConfigOut>)))]
 pub async fn list_configs(
     State(s): State<AppState>,
@@ -377,7 +389,7 @@ pub async fn list_configs(
 
 /// Stores a `piezolab.controller/1` document after validating its gains.
 #[utoipa::path(post, path = "/api/configs", request_body = ConfigIn,
-    responses((status = 201, body = ConfigOut), (status = 400, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+    responses((status = 201, body = ConfigOut), (status = 422, description = "the controller document does not validate", body = api::lab::ErrorBody)))]
 pub async fn create_config(
     State(s): State<AppState>,
     bytes: Bytes,
@@ -398,17 +410,19 @@ pub async fn create_config(
 /// Checks a controller document without storing it (the dashboard's validation as
 /// the user types): 200 with the canonical document, or 422 naming the field.
 #[utoipa::path(post, path = "/api/configs/validate", request_body = ConfigIn,
-    responses((status = 200, body = Object), (status = 400, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
-pub async fn validate_config_handler(bytes: Bytes) -> ApiResult<Json<Value>> {
+    responses((status = 200, description = "the controller's kind and its canonical document", body = ValidatedConfig),
+        (status = 422, description = "the controller document does not validate", body = api::lab::ErrorBody)))]
+pub async fn validate_config_handler(bytes: Bytes) -> ApiResult<Json<ValidatedConfig>> {
     let input: ConfigIn = body::json(&bytes)?;
     let (_, kind, json) = validate_config(&input)?;
     let config: Value = serde_json::from_str(&json)
         .map_err(|e| ApiError::internal("re-reading a configuration", &e))?;
-    Ok(Json(serde_json::json!({"kind": kind, "config": config})))
+    Ok(Json(ValidatedConfig { kind, config }))
 }
 
 /// One controller configuration.
-#[utoipa::path(get, path = "/api/configs/{id}", responses((status = 200, body = ConfigOut), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/configs/{id}", params(("id" = i64, Path, description = "the configuration's id")),
+    responses((status = 200, body = ConfigOut), (status = 404, description = "no configuration has this id", body = api::lab::ErrorBody)))]
 pub async fn get_config(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -422,7 +436,9 @@ pub async fn get_config(
 }
 
 /// Replaces a controller configuration's gains (runs keep their snapshot).
-#[utoipa::path(put, path = "/api/configs/{id}", request_body = ConfigIn, responses((status = 200, body = ConfigOut)))]
+#[utoipa::path(put, path = "/api/configs/{id}", params(("id" = i64, Path, description = "the configuration's id")), request_body = ConfigIn,
+    responses((status = 200, body = ConfigOut), (status = 404, description = "no configuration has this id", body = api::lab::ErrorBody),
+        (status = 422, description = "the controller document does not validate", body = api::lab::ErrorBody)))]
 pub async fn update_config(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -444,7 +460,8 @@ pub async fn update_config(
 }
 
 /// Deletes a controller configuration (runs keep their snapshot).
-#[utoipa::path(delete, path = "/api/configs/{id}", responses((status = 204), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(delete, path = "/api/configs/{id}", params(("id" = i64, Path, description = "the configuration's id")),
+    responses((status = 204, description = "deleted"), (status = 404, description = "no configuration has this id", body = api::lab::ErrorBody)))]
 pub async fn delete_config(
     State(s): State<AppState>,
     Path(id): Path<i64>,

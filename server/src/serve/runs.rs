@@ -108,7 +108,10 @@ struct RunFilter {
 
 /// Lists runs, newest last; filter by `stage_id` and `status`.
 #[utoipa::path(get, path = "/api/runs",
-    params(("limit" = Option<i64>, Query), ("offset" = Option<i64>, Query), ("stage_id" = Option<i64>, Query), ("status" = Option<String>, Query)),
+    params(("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "items per page (default 50)"),
+        ("offset" = Option<i64>, Query, minimum = 0, description = "items to skip (default 0)"),
+        ("stage_id" = Option<i64>, Query, description = "only the runs of this stage"),
+        ("status" = Option<String>, Query, description = "only the runs of this status, e.g. `running`")),
     responses((status = 200, body = Page<RunOut>)))]
 pub async fn list_runs(
     State(s): State<AppState>,
@@ -144,13 +147,17 @@ pub async fn list_runs(
 }
 
 /// One run, with its metrics once it has ended.
-#[utoipa::path(get, path = "/api/runs/{id}", responses((status = 200, body = RunOut), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/runs/{id}", params(("id" = i64, Path, description = "the run's id")),
+    responses((status = 200, body = RunOut), (status = 404, description = "no run has this id", body = api::lab::ErrorBody)))]
 pub async fn get_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<RunOut>> {
     Ok(Json(fetch_run(&s, id).await?))
 }
 
 /// The run report (`piezolab.run-report/1`) of an ended run.
-#[utoipa::path(get, path = "/api/runs/{id}/report", responses((status = 200, body = Object), (status = 404, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/runs/{id}/report", params(("id" = i64, Path, description = "the run's id")),
+    responses((status = 200, description = "the run report, `piezolab.run-report/1`", body = Object),
+        (status = 404, description = "no run has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the run has not ended normally: it has no report", body = api::lab::ErrorBody)))]
 pub async fn get_report(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
     let report: Option<Option<String>> =
         sqlx::query_scalar("SELECT report_json FROM runs WHERE id = ?")
@@ -192,7 +199,10 @@ async fn stored_json(
 
 /// Starts a run; 409 when the stage is busy.
 #[utoipa::path(post, path = "/api/runs", request_body = RunIn,
-    responses((status = 201, body = RunOut), (status = 400, body = api::lab::ErrorBody), (status = 409, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+    responses((status = 201, body = RunOut),
+        (status = 409, description = "the stage is busy, or a machine check is going on", body = api::lab::ErrorBody),
+        (status = 422, description = "a field is refused: no such stage, model or configuration, a reference, backend or extra physics that does not parse or does not fit the model", body = api::lab::ErrorBody),
+        (status = 429, description = "as many runs as the server runs at once are going on, or the memory the runs may take is spent", body = api::lab::ErrorBody)))]
 pub async fn start_run(
     State(s): State<AppState>,
     bytes: Bytes,
@@ -592,8 +602,10 @@ const ESTOP_CONFIRM: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// Changes a running run's gains at the next sample boundary, bumplessly (the
 /// integral, the MPC's state and u(k−1), the shaper and predictor states are kept).
-#[utoipa::path(post, path = "/api/runs/{id}/config", request_body = api::lab::SwapIn,
-    responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+#[utoipa::path(post, path = "/api/runs/{id}/config", params(("id" = i64, Path, description = "the run's id")), request_body = api::lab::SwapIn,
+    responses((status = 200, body = RunOut), (status = 404, description = "no run has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the run is not running", body = api::lab::ErrorBody),
+        (status = 422, description = "neither or both of `config_id` and `config`, no such configuration, or one that does not validate or build on the run's model", body = api::lab::ErrorBody)))]
 pub async fn swap_config(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -640,7 +652,8 @@ pub async fn swap_config(
 }
 
 /// What happened during a run: gain changes, stop and e-stop requests.
-#[utoipa::path(get, path = "/api/runs/{id}/events", responses((status = 200, body = Vec<api::lab::RunEvent>), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/runs/{id}/events", params(("id" = i64, Path, description = "the run's id")),
+    responses((status = 200, body = Vec<api::lab::RunEvent>), (status = 404, description = "no run has this id", body = api::lab::ErrorBody)))]
 pub async fn run_events(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -663,7 +676,9 @@ pub async fn run_events(
 }
 
 /// Stops a run: the output ramps to the safe value; answers once the run is stored.
-#[utoipa::path(post, path = "/api/runs/{id}/stop", responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody)))]
+#[utoipa::path(post, path = "/api/runs/{id}/stop", params(("id" = i64, Path, description = "the run's id")),
+    responses((status = 200, body = RunOut), (status = 404, description = "no run has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the run is not running", body = api::lab::ErrorBody)))]
 pub async fn stop_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Json<RunOut>> {
     command(&s, id, RunCommand::Stop).await
 }
@@ -673,7 +688,10 @@ pub async fn stop_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResu
 /// the answer comes once the run is stored, and its `estop` event holds the latency
 /// from the request to the first safe command. A loop that does not confirm within
 /// 2 s is answered 503.
-#[utoipa::path(post, path = "/api/runs/{id}/estop", responses((status = 200, body = RunOut), (status = 409, body = api::lab::ErrorBody), (status = 503, body = api::lab::ErrorBody)))]
+#[utoipa::path(post, path = "/api/runs/{id}/estop", params(("id" = i64, Path, description = "the run's id")),
+    responses((status = 200, body = RunOut), (status = 404, description = "no run has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the run is not running", body = api::lab::ErrorBody),
+        (status = 503, description = "the loop has not confirmed the e-stop within 2 s", body = api::lab::ErrorBody)))]
 pub async fn estop_run(
     State(s): State<AppState>,
     Path(id): Path<i64>,
@@ -701,7 +719,9 @@ pub async fn estop_run(
 }
 
 /// Deletes an ended run with its recording and metrics.
-#[utoipa::path(delete, path = "/api/runs/{id}", responses((status = 204), (status = 409, body = api::lab::ErrorBody)))]
+#[utoipa::path(delete, path = "/api/runs/{id}", params(("id" = i64, Path, description = "the run's id")),
+    responses((status = 204, description = "deleted"), (status = 404, description = "no run has this id", body = api::lab::ErrorBody),
+        (status = 409, description = "the run is running", body = api::lab::ErrorBody)))]
 pub async fn delete_run(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
     let run = fetch_run(&s, id).await?;
     if run.status == "running" {
@@ -767,8 +787,9 @@ pub async fn run_recording(s: &AppState, id: i64) -> ApiResult<Recording> {
 }
 
 /// The recording of a run (t, r, u, y): `?format=csv|json|mat` (default csv).
-#[utoipa::path(get, path = "/api/runs/{id}/recording", params(("format" = Option<String>, Query)),
-    responses((status = 200, description = "the file"), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/runs/{id}/recording", operation_id = "download_run_recording", params(("id" = i64, Path, description = "the run's id"), ("format" = Option<crate::serve::stream::Format>, Query, description = "the file's format (default csv)")),
+    responses((status = 200, description = "the recording as a file", content(("text/csv"), ("application/json"), ("application/x-matlab-data"))),
+        (status = 404, description = "no run has this id", body = api::lab::ErrorBody)))]
 pub async fn download_recording(
     State(s): State<AppState>,
     Path(id): Path<i64>,

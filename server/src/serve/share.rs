@@ -38,7 +38,8 @@ fn share_row(r: &SqliteRow) -> ApiResult<ShareOut> {
 
 /// Makes a share link of a run or a comparison.
 #[utoipa::path(post, path = "/api/shares", request_body = ShareIn,
-    responses((status = 201, body = ShareOut), (status = 404, body = api::lab::ErrorBody), (status = 422, body = api::lab::ErrorBody)))]
+    responses((status = 201, body = ShareOut), (status = 404, description = "no run has one of the ids", body = api::lab::ErrorBody),
+        (status = 422, description = "not 1 to 20 runs", body = api::lab::ErrorBody)))]
 pub async fn create_share(
     State(s): State<AppState>,
     bytes: Bytes,
@@ -86,7 +87,8 @@ pub async fn list_shares(State(s): State<AppState>) -> ApiResult<Json<Vec<ShareO
 }
 
 /// Revokes a share link: its token stops working at once.
-#[utoipa::path(delete, path = "/api/shares/{id}", responses((status = 204), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(delete, path = "/api/shares/{id}", params(("id" = i64, Path, description = "the share link's id")),
+    responses((status = 204, description = "revoked"), (status = 404, description = "no share link has this id", body = api::lab::ErrorBody)))]
 pub async fn revoke_share(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
     let done = sqlx::query(&format!(
         "UPDATE share_tokens SET revoked_at = COALESCE(revoked_at, {NOW}) WHERE id = ?"
@@ -147,7 +149,8 @@ async fn view(s: &AppState, token: &str) -> ApiResult<SharedView> {
 }
 
 /// The shared run or comparison as JSON (the share token is the only credential).
-#[utoipa::path(get, path = "/api/share/{token}", responses((status = 200, body = SharedView), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/share/{token}", params(("token" = String, Path, description = "the share link's token")),
+    responses((status = 200, body = SharedView), (status = 404, description = "no live share link has this token", body = api::lab::ErrorBody)))]
 pub async fn shared_json(
     State(s): State<AppState>,
     Path(token): Path<String>,
@@ -162,8 +165,11 @@ struct SharedRecordingQuery {
 }
 
 /// A shared run's recording: `?run_id=` (default: the first run) and `?format=csv|json|mat`.
-#[utoipa::path(get, path = "/api/share/{token}/recording", params(("run_id" = Option<i64>, Query), ("format" = Option<String>, Query)),
-    responses((status = 200, description = "the file"), (status = 404, body = api::lab::ErrorBody)))]
+#[utoipa::path(get, path = "/api/share/{token}/recording", params(("token" = String, Path, description = "the share link's token"),
+        ("run_id" = Option<i64>, Query, description = "which run of a shared comparison (default the first)"),
+        ("format" = Option<crate::serve::stream::Format>, Query, description = "the file's format (default csv)")),
+    responses((status = 200, description = "the recording as a file", content(("text/csv"), ("application/json"), ("application/x-matlab-data"))),
+        (status = 404, description = "no live share link has this token, or the run is not part of it", body = api::lab::ErrorBody)))]
 pub async fn shared_recording(
     State(s): State<AppState>,
     Path(token): Path<String>,

@@ -93,7 +93,8 @@ impl RunSource {
 }
 
 /// The formats a recording downloads as.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, utoipa::ToSchema)]
+#[schema(as = RecordingFormat, rename_all = "lowercase")]
 pub enum Format {
     /// `t,r,u,y` rows.
     Csv,

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Fuzzes the REST API of a live `piezolab serve` against its own OpenAPI document with
+# schemathesis (the version scripts/setup.sh pins; settings in scripts/schemathesis.toml):
+# every operation gets schema-valid and schema-invalid requests, and each answer must
+# be documented (status, content type, body schema), no answer may be a 5xx, invalid
+# requests must be refused and valid ones accepted. Fails on any failure. A free
+# loopback port and a fresh data directory, as scripts/client-check.sh; the binary is
+# the one `cargo test --workspace` builds. Takes about a minute on 2 cores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+cargo test --workspace --locked --no-run --quiet
+data=$(mktemp -d)
+log="$data/serve.log"
+./target/debug/piezolab serve --addr 127.0.0.1:0 --data "$data" >"$log" 2>&1 &
+pid=$!
+trap 'kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; rm -rf "$data"' EXIT
+url=""
+for _ in $(seq 1 100); do
+  url=$(grep -o 'http://[0-9.:]*' "$log" | head -n 1 || true)
+  [ -n "$url" ] && break
+  sleep 0.1
+done
+if [ -z "$url" ]; then
+  echo "api-fuzz: the server did not start:"; cat "$log"; exit 1
+fi
+status=0
+schemathesis --config-file scripts/schemathesis.toml run "$url/api/openapi.json" \
+  --report junit --report-dir "$data/report" || status=$?
+if ! kill -0 "$pid" 2>/dev/null; then
+  echo "api-fuzz: the server died under the fuzzer:"; tail -n 50 "$log"; exit 1
+fi
+if [ "$status" -ne 0 ]; then
+  echo "api-fuzz: schemathesis found failures (server log, last lines):"; tail -n 30 "$log"
+fi
+exit "$status"
