@@ -24,9 +24,11 @@ done
 if [ -z "$url" ]; then
   echo "api-fuzz: the server did not start:"; cat "$log"; exit 1
 fi
+# Run from the data directory: schemathesis and hypothesis leave their caches in the
+# working directory, which the trap removes.
 status=0
-schemathesis --config-file scripts/schemathesis.toml run "$url/api/openapi.json" \
-  --report junit --report-dir "$data/report" || status=$?
+config="$PWD/scripts/schemathesis.toml"
+(cd "$data" && schemathesis --config-file "$config" run "$url/api/openapi.json") || status=$?
 if ! kill -0 "$pid" 2>/dev/null; then
   echo "api-fuzz: the server died under the fuzzer:"; tail -n 50 "$log"; exit 1
 fi
