@@ -9,21 +9,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-cargo test --workspace --locked --no-run --quiet
-data=$(mktemp -d)
-log="$data/serve.log"
-./target/debug/piezolab serve --addr 127.0.0.1:0 --data "$data" >"$log" 2>&1 &
-pid=$!
-trap 'kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; rm -rf "$data"' EXIT
-url=""
-for _ in $(seq 1 100); do
-  url=$(grep -o 'http://[0-9.:]*' "$log" | head -n 1 || true)
-  [ -n "$url" ] && break
-  sleep 0.1
-done
-if [ -z "$url" ]; then
-  echo "api-fuzz: the server did not start:"; cat "$log"; exit 1
-fi
+# shellcheck source=scripts/live-server.sh
+source scripts/live-server.sh api-fuzz
 # Run from the data directory: schemathesis and hypothesis leave their caches in the
 # working directory, which the trap removes.
 status=0
